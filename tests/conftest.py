@@ -11,7 +11,7 @@ import torch
 torch.set_num_threads(1)
 
 #: Algorithms of the tiny trained runs shared by the scheduler and alignment tests.
-TINY_RUN_ALGOS = ("scmarl", "dmarl", "centralized")
+TINY_RUN_ALGOS = ("scmarl", "dmarl", "centralized", "decentralized")
 
 
 @pytest.fixture(scope="session")

@@ -383,10 +383,13 @@ class SeasonRunner:
             th_seen = _theta_rz(x_seen, soil, f, zr)
             rec["theta_rz_seen"][t] = th_seen.cpu().numpy()
             rec["theta_rz_true_start"][t] = _theta_rz(actual.heads, soil, f, zr).cpu().numpy()
-            forecast = None
+            forecast = hz_zr = hz_fc = None
             if cfg.forecast_horizon is not None:
                 i = self.i0 + t
                 hz = min(int(cfg.forecast_horizon), len(self.weather) - i)
+                doy_hz = torch.as_tensor(self.weather.day_of_year[i : i + hz])
+                hz_zr = cfg.crop_schedule.rooting_depth(doy_hz).to(torch.float64)
+                hz_fc = cfg.crop_schedule.canopy(doy_hz).to(torch.float64)
                 forecast = forecast_weather(
                     self.rain_all,
                     self.et0_all,
@@ -408,6 +411,9 @@ class SeasonRunner:
                 root_depth=zr,
                 field=f,
                 forecast=forecast,
+                canopy_fraction=fcan,
+                horizon_root_depth=hz_zr,
+                horizon_canopy=hz_fc,
             )
             c, u_presc, u = _enforce(scheduler.decide(state), m, u_max)
             decision[t] = c

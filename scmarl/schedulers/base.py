@@ -36,6 +36,9 @@ class SchedulerInput:
         root_depth: rooting depth z_r [m] today.
         field: the field (bands, bounds, soils, areas).
         forecast: optional weather forecast from today (lead 0 = today), else ``None``.
+        canopy_fraction: canopy fraction f_c today.
+        horizon_root_depth: rooting depth ``[H]`` [m] of the forecast days (with ``forecast``).
+        horizon_canopy: canopy fraction ``[H]`` of the forecast days (with ``forecast``).
     """
 
     day: int
@@ -49,6 +52,9 @@ class SchedulerInput:
     root_depth: float
     field: Field
     forecast: Forecast | None = None
+    canopy_fraction: float = 1.0
+    horizon_root_depth: Tensor | None = None
+    horizon_canopy: Tensor | None = None
 
 
 class Decision(NamedTuple):

@@ -1,20 +1,26 @@
 """Training of the SCMARL agents (see :mod:`scmarl.training.trainer`)."""
 
 from scmarl.training.trainer import (
+    TRAIN_ALGORITHMS,
     RunResult,
     TrainConfig,
     TrainedAgents,
+    load_decentralized_agents,
     load_trained_agents,
     make_env,
     train,
     train_run,
+    training_field,
 )
 
 __all__ = [
     "RunResult",
     "TrainConfig",
+    "TRAIN_ALGORITHMS",
     "TrainedAgents",
+    "load_decentralized_agents",
     "load_trained_agents",
+    "training_field",
     "make_env",
     "train",
     "train_run",

@@ -4,6 +4,7 @@ Examples::
 
     scmarl train                                  # SCMARL, Lethbridge, paper defaults
     scmarl train --algo dmarl --episodes 640 --envs 64 --seed 3
+    scmarl train --algo decentralized             # one hybrid agent per zone (LB-MA-MPC)
     scmarl train --seeds 0-9 --out runs/paper     # 10 sequential runs + mean ± std figure
     scmarl train --config my.json --logger wandb  # TrainConfig fields from JSON (offline W&B)
 """
@@ -14,8 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
-from scmarl.modules import ALGORITHMS
-from scmarl.training.trainer import LOGGERS, TrainConfig, train
+from scmarl.training.trainer import LOGGERS, TRAIN_ALGORITHMS, TrainConfig, train
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -80,7 +80,12 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         help="train SCMARL / DMARL / centralized agents with PPO",
         description=__doc__.split("\n")[0],
     )
-    p.add_argument("--algo", choices=ALGORITHMS, default=None, help="default: scmarl")
+    p.add_argument(
+        "--algo",
+        choices=TRAIN_ALGORITHMS,
+        default=None,
+        help="default: scmarl; decentralized = one hybrid agent per zone (LB-MA-MPC)",
+    )
     p.add_argument("--episodes", type=int, default=None, help="default: 9800 (paper)")
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=int, default=None, help="one run (default 0)")

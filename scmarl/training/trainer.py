@@ -41,6 +41,7 @@ from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
 from scmarl.envs import IrrigationEnv, IrrigationEnvConfig, make_observation_scaling
+from scmarl.field import Field
 from scmarl.losses import ppo as ppo_lib
 from scmarl.modules import ALGORITHMS, CENTRALIZED_GROUP, Agents, make_agents
 from scmarl.physics.solver import SolverConfig
@@ -58,6 +59,15 @@ CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, FIGURE_FILE = (
     "checkpoints/last.pt",
     "reward_curves.png",
 )
+#: What :func:`train` trains: the joint algorithms of :data:`scmarl.modules.ALGORITHMS` and
+#: ``"decentralized"`` (one hybrid agent per zone, each trained alone on its own zone: the
+#: LB-MA-MPC baseline's agents, SPEC §5).
+TRAIN_ALGORITHMS = (*ALGORITHMS, "decentralized")
+#: Algorithm each zone's run of a ``"decentralized"`` run uses (the hybrid agent on a one-zone
+#: field: reward r^z_i − R_u·a_i − β_ca·R_c·c_i).
+DECENTRALIZED_ZONE_ALGO = "centralized"
+#: Sub-folder of a ``"decentralized"`` run holding the run of zone ``name``.
+ZONE_RUN_DIR = "zone_{name}"
 #: Summary figure of a multi-seed run.
 SEEDS_FIGURE_FILE = "reward_curves_mean_std.png"
 
@@ -67,7 +77,8 @@ class TrainConfig:
     """Settings of a training run (defaults: the paper's, §5.2)."""
 
     algo: str = "scmarl"
-    """``"scmarl"`` (zones see c), ``"dmarl"`` (they do not) or ``"centralized"`` (hybrid agent)."""
+    """``"scmarl"`` (zones see c), ``"dmarl"`` (they do not), ``"centralized"`` (hybrid agent) or
+    ``"decentralized"`` (one hybrid agent per zone, each trained alone on its zone)."""
     episodes: int = DEFAULT_EPISODES
     """Training episodes (rounded up to whole batches of ``num_envs``)."""
     episode_days: int = 30
@@ -117,6 +128,9 @@ class TrainConfig:
     """Solver steps per day (``None``: the solver's default, 48 = 30 min)."""
     compile_solver: bool = False
     """Fuse the solver residual with torch.compile (long runs; ~30–60 s compile)."""
+    zone: str | None = None
+    """Train on this zone of the Lethbridge field alone (a one-zone field; ``None``: every zone).
+    Set per zone by ``"decentralized"`` runs."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Further :class:`~scmarl.envs.IrrigationEnvConfig` fields (rewards, noise, ...)."""
     out_dir: str = "runs"
@@ -136,8 +150,10 @@ class TrainConfig:
     """Show a tqdm progress bar."""
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGORITHMS:
-            raise ValueError(f"algo must be one of {ALGORITHMS}, got {self.algo!r}")
+        if self.algo not in TRAIN_ALGORITHMS:
+            raise ValueError(f"algo must be one of {TRAIN_ALGORITHMS}, got {self.algo!r}")
+        if self.zone is not None:
+            training_field(self.zone)  # raises on an unknown zone name
         if self.logger not in LOGGERS:
             raise ValueError(f"logger must be one of {LOGGERS}, got {self.logger!r}")
         for name in ("episodes", "episode_days", "num_envs", "minibatch_size", "epochs"):
@@ -182,6 +198,22 @@ class RunResult:
 
 
 # ----------------------------------------------------------------------------- building blocks
+def training_field(zone: str | None = None) -> Field:
+    """The Lethbridge field, or its zone ``zone`` alone as a one-zone field.
+
+    Examples:
+        >>> training_field("MZ3").zone_names
+        ('MZ3',)
+    """
+    f = Field.lethbridge()
+    if zone is None:
+        return f
+    names = f.zone_names
+    if zone not in names:
+        raise ValueError(f"unknown zone {zone!r}; the Lethbridge field has zones {names}")
+    return f.with_zones([f.zones[names.index(zone)]])
+
+
 def make_env(config: TrainConfig, batch_size: int | None = None) -> TransformedEnv:
     """The training env: ``IrrigationEnv`` (built-in weather) + optional observation scaling."""
     solver = SolverConfig(compile=config.compile_solver)
@@ -191,6 +223,7 @@ def make_env(config: TrainConfig, batch_size: int | None = None) -> TransformedE
         episode_days=config.episode_days, solver=solver, **config.env_kwargs
     )
     base = IrrigationEnv(
+        field=training_field(config.zone),
         batch_size=batch_size or config.num_envs,
         config=env_cfg,
         device=config.device,
@@ -464,19 +497,34 @@ def train(config: TrainConfig) -> RunResult:
     """
     out = Path(config.out_dir)
     if not config.seeds:
-        return train_run(config, out / (config.run_name or f"{config.algo}_seed{config.seed}"))
+        return _train_seed(config, out / (config.run_name or f"{config.algo}_seed{config.seed}"))
     parent = out / (config.run_name or config.algo)
     runs = []
     for s in config.seeds:
         cfg = dataclasses.replace(config, seed=s, seeds=None)
-        runs.append(train_run(cfg, parent / f"seed_{s}"))
+        runs.append(_train_seed(cfg, parent / f"seed_{s}"))
     _write_json(parent / CONFIG_FILE, asdict(config))
     histories = [r.history for r in runs if r.history]
     fig = None
-    if histories:
+    if histories and config.algo != "decentralized":
         title = f"{config.algo}: mean ± std over {len(histories)} seeds"
         fig = plot_reward_curves(histories, parent / SEEDS_FIGURE_FILE, title)
     return RunResult(parent, [], fig, runs)
+
+
+def _train_seed(config: TrainConfig, run_dir: Path) -> RunResult:
+    """One seed of ``config``; a ``"decentralized"`` one trains every zone's agent in turn."""
+    if config.algo != "decentralized":
+        return train_run(config, run_dir)
+    if config.zone is not None:
+        raise ValueError('algo="decentralized" trains every zone; leave zone unset')
+    run_dir = Path(run_dir)
+    runs = []
+    for name in training_field().zone_names:
+        cfg = dataclasses.replace(config, algo=DECENTRALIZED_ZONE_ALGO, zone=name)
+        runs.append(train_run(cfg, run_dir / ZONE_RUN_DIR.format(name=name)))
+    _write_json(run_dir / CONFIG_FILE, asdict(config))
+    return RunResult(run_dir, [], None, runs)
 
 
 # ----------------------------------------------------------------------------- loading
@@ -508,9 +556,14 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
     """Rebuild the agents of a run folder from its ``config.json`` and last checkpoint."""
     run_dir = Path(run_dir)
     cfg_file, ckpt_file = run_dir / CONFIG_FILE, run_dir / CHECKPOINT_FILE
+    data = json.loads(cfg_file.read_text()) if cfg_file.exists() else {}
+    if data.get("algo") == "decentralized":
+        raise ValueError(
+            f"{run_dir} is a decentralized run (one run per zone): load it with "
+            "load_decentralized_agents"
+        )
     if not cfg_file.exists() or not ckpt_file.exists():
         raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE} and {CHECKPOINT_FILE}")
-    data = json.loads(cfg_file.read_text())
     if device is not None:
         data["device"] = device
     config = TrainConfig.from_dict(data)
@@ -527,3 +580,26 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
     meta["last_metrics"] = history[-1]
     env.close(raise_if_closed=False)
     return TrainedAgents(agents.policy, agents, config, transform, meta)
+
+
+def load_decentralized_agents(
+    run_dir: str | Path, device: str | None = None
+) -> dict[str, TrainedAgents]:
+    """The per-zone agents of a ``"decentralized"`` run folder: zone name → trained agents.
+
+    Raises:
+        FileNotFoundError: the folder is not a finished decentralized run.
+        ValueError: it is a run of another algorithm.
+    """
+    run_dir = Path(run_dir)
+    cfg_file = run_dir / CONFIG_FILE
+    if not cfg_file.exists():
+        raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE}")
+    algo = json.loads(cfg_file.read_text()).get("algo")
+    if algo != "decentralized":
+        raise ValueError(f"{run_dir} is a {algo!r} run, not a decentralized one")
+    out = {}
+    for name in training_field().zone_names:
+        trained = load_trained_agents(run_dir / ZONE_RUN_DIR.format(name=name), device=device)
+        out[name] = trained
+    return out

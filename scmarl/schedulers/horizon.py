@@ -1,0 +1,408 @@
+"""Horizon rollouts of trained agents (paper §6.3, Figs. 4–5; SPEC §6).
+
+The MPC schedulers need, every day, a decision sequence c_0..c_{H−1} over the prediction horizon
+(H = 14). It comes from rolling the trained agents out on a *model* of the field:
+
+* start from the state estimate of the day (the EKF's heads);
+* on rollout day k the agents see the rolled-out θ profile and the *forecast* weather of lead k
+  (ET0, Kc, rain; lead 0 included, so the whole horizon is forecast-driven);
+* their actions drive the Richards model (:class:`~scmarl.physics.solver.RichardsSolver` at
+  :data:`DEFAULT_ROLLOUT_STEPS_PER_DAY` steps per day) with the forecast weather and the season's
+  rooting depth and canopy, to the next day.
+
+:class:`AgentRollout` rolls a joint policy (SCMARL, DMARL or centralized; one field-wide c per
+day). :class:`DecentralizedRollout` rolls the decentralized hybrid agents of the LB-MA-MPC
+baseline: every zone's agent acts on its own zone with its own decision c_i (each agent
+"interacts with its respective environment"), and the M decision sequences are unified into one
+field-wide sequence by :func:`unify_decisions`. The paper does not print its heuristic;
+``"majority"`` is the default, ``"any"`` and ``"all"`` are options.
+
+:class:`DecentralizedScheduler` is the decentralized agents without a horizon or an MPC: today's
+decisions unified, each zone's own amount on an irrigation day.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from scmarl.field import Field
+from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
+from scmarl.schedulers.base import Decision, SchedulerInput
+from scmarl.schedulers.rl import RLScheduler
+
+#: Prediction horizon [days] (paper §6.3.4: 14).
+DEFAULT_HORIZON = 14
+#: Solver steps per day of the rollout model (the agents of ``benchmarks/bench_learning.py`` were
+#: trained at 12; θ_RZ differs from 48 steps/day by ~3e-4 over 14 days).
+DEFAULT_ROLLOUT_STEPS_PER_DAY = 12
+#: Rules that unify the decentralized agents' decisions into one field-wide decision.
+UNIFICATION_RULES = ("majority", "any", "all")
+#: Default unification rule (SPEC §6: the paper does not print its heuristic).
+DEFAULT_UNIFICATION = "majority"
+
+
+def unify_decisions(zone_decisions: Tensor, rule: str = DEFAULT_UNIFICATION) -> Tensor:
+    """One field-wide decision per day from per-zone decisions ``[M, H]``.
+
+    * ``"majority"``: irrigate when at least half of the zones ask for it (ties irrigate, so an
+      even field is not biased towards drought);
+    * ``"any"``: irrigate when any zone asks;
+    * ``"all"``: irrigate only when every zone asks.
+
+    Returns:
+        ``[H]`` bool.
+
+    Examples:
+        >>> c = torch.tensor([[1, 0, 1, 0], [1, 1, 0, 0], [0, 0, 1, 0]])
+        >>> unify_decisions(c).int().tolist()
+        [1, 0, 1, 0]
+        >>> unify_decisions(c, "any").int().tolist(), unify_decisions(c, "all").int().tolist()
+        ([1, 1, 1, 0], [0, 0, 0, 0])
+    """
+    if rule not in UNIFICATION_RULES:
+        raise ValueError(f"unification rule must be one of {UNIFICATION_RULES}, got {rule!r}")
+    c = torch.as_tensor(zone_decisions)
+    if c.dim() != 2 or c.shape[0] < 1:
+        raise ValueError(f"zone decisions must be [M, H], got {tuple(c.shape)}")
+    if not bool(((c == 0) | (c == 1)).all()):
+        raise ValueError("zone decisions must be 0 or 1")
+    c = c.to(torch.int64)
+    if rule == "any":
+        return c.any(0)
+    if rule == "all":
+        return c.all(0)
+    return 2 * c.sum(0) >= c.shape[0]
+
+
+@dataclass(frozen=True)
+class HorizonWeather:
+    """Forcing of the prediction horizon, each ``[H]`` (float64).
+
+    Attributes:
+        rain_mm: forecast rain [mm/day].
+        et0_mm: forecast ET0 [mm/day].
+        kc: forecast crop coefficient.
+        root_depth: rooting depth z_r [m].
+        canopy: canopy fraction f_c.
+    """
+
+    rain_mm: Tensor
+    et0_mm: Tensor
+    kc: Tensor
+    root_depth: Tensor
+    canopy: Tensor
+
+    def __post_init__(self) -> None:
+        h = None
+        for name in ("rain_mm", "et0_mm", "kc", "root_depth", "canopy"):
+            v = torch.as_tensor(getattr(self, name), dtype=torch.float64).reshape(-1)
+            if h is None:
+                h = v.numel()
+            if v.numel() != h or h < 1:
+                raise ValueError(f"HorizonWeather.{name} must have {h} (>= 1) values")
+            if not bool(torch.isfinite(v).all()):
+                raise ValueError(f"HorizonWeather.{name} must be finite")
+            object.__setattr__(self, name, v)
+
+    @property
+    def days(self) -> int:
+        return int(self.rain_mm.numel())
+
+    def truncated(self, days: int) -> HorizonWeather:
+        """The first ``days`` days."""
+        d = max(1, min(int(days), self.days))
+        return HorizonWeather(
+            self.rain_mm[:d], self.et0_mm[:d], self.kc[:d], self.root_depth[:d], self.canopy[:d]
+        )
+
+    @classmethod
+    def from_input(cls, state: SchedulerInput, horizon: int = DEFAULT_HORIZON) -> HorizonWeather:
+        """The forecast of a day's :class:`SchedulerInput` (``SeasonConfig.forecast_horizon``
+        must be set); shortened to what the forecast covers near the end of the season.
+
+        Raises:
+            ValueError: the input carries no forecast or no Kc forecast.
+        """
+        fc = state.forecast
+        if fc is None or fc.kc is None:
+            raise ValueError(
+                "horizon schedulers need a weather forecast with Kc: run the season with "
+                "SeasonConfig(forecast_horizon=14)"
+            )
+        d = min(int(horizon), int(fc.rain_mm.shape[-1]))
+        zr = state.horizon_root_depth
+        fcan = state.horizon_canopy
+        zr = torch.full((d,), state.root_depth) if zr is None else zr[:d]
+        fcan = torch.full((d,), state.canopy_fraction) if fcan is None else fcan[:d]
+        return cls(fc.rain_mm[:d], fc.et0_mm[:d], fc.kc[:d], zr, fcan)
+
+
+class HorizonPlan(NamedTuple):
+    """A rollout over the horizon (``H`` days, ``M`` zones).
+
+    Attributes:
+        decisions: field-wide c ``[H]`` (bool): the agents' own (joint agents) or the unified
+            one (decentralized agents).
+        zone_decisions: each zone's own c_i ``[M, H]`` (bool; equal to ``decisions`` for joint
+            agents).
+        raw_amounts_mm: the zones' un-switched prescriptions a_i ``[M, H]`` [mm] (the MPC's
+            warm start).
+        applied_mm: what the rollout applied, c·a ``[M, H]`` [mm] (c_i·a_i for decentralized).
+        theta_rz: rolled-out θ_RZ at the end of each day ``[M, H]``.
+        days: days actually rolled out (the rollout stops after day 0 when asked to and
+            c_0 = 0).
+    """
+
+    decisions: Tensor
+    zone_decisions: Tensor
+    raw_amounts_mm: Tensor
+    applied_mm: Tensor
+    theta_rz: Tensor
+    days: int
+
+
+def _theta_rz(heads: Tensor, theta: Tensor, field: Field, root_depth: float) -> Tensor:
+    w = field.grid.root_zone_weights(
+        torch.full((heads.shape[0],), float(root_depth), dtype=heads.dtype)
+    )
+    return (w.to(heads.device) * theta).sum(-1)
+
+
+class _RolloutModel:
+    """The Richards model of the field for rollouts (no gradient)."""
+
+    def __init__(self, field: Field, steps_per_day: int, device=None):
+        self.field = field
+        self.solver = RichardsSolver(field.grid, SolverConfig(steps_per_day=int(steps_per_day)))
+        self.soil = field.soil_parameters(torch.float64, device)
+        self.stress = field.stress_parameters(torch.float64, device)
+        self.nodal = self.soil.nodal()
+
+    def theta(self, heads: Tensor) -> Tensor:
+        from scmarl.estimation.sensor import theta_profile
+
+        return theta_profile(heads, self.soil)
+
+    def step(self, heads: Tensor, u_mm: Tensor, w: HorizonWeather, k: int) -> Tensor:
+        forcing = DailyForcing(
+            w.rain_mm[k], u_mm, w.et0_mm[k], w.kc[k], float(w.root_depth[k]), float(w.canopy[k])
+        )
+        with torch.no_grad():
+            return self.solver.step(heads, self.soil, self.stress, forcing).heads
+
+
+def zone_actions(
+    agents: Sequence[RLScheduler],
+    theta: Tensor,
+    et0_mm: float | Tensor,
+    kc: float | Tensor,
+    rain_mm: float | Tensor,
+    field: Field,
+) -> tuple[Tensor, Tensor]:
+    """Decisions c_i ``[M]`` (bool) and raw amounts a_i ``[M]`` [mm] (in [0, u_max]) of one-zone
+    agents, agent i on row i of ``theta [M, N]``."""
+    cs, amounts = [], []
+    w = [torch.as_tensor(v, dtype=torch.float64).reshape(1) for v in (et0_mm, kc, rain_mm)]
+    for i, agent in enumerate(agents):
+        act = agent.act_batch(theta[i].reshape(1, 1, -1), *w)
+        cs.append(bool(act.decision[0] == 1))
+        amounts.append(act.raw_amounts_mm[0, 0].to(torch.float64))
+    _, u_max = field.irrigation_bounds_mm(torch.float64)
+    return torch.tensor(cs), torch.minimum(torch.stack(amounts).clamp(min=0.0), u_max)
+
+
+def _empty_plan(m: int, h: int) -> dict[str, Tensor]:
+    z = torch.zeros(m, h, dtype=torch.float64)
+    return {
+        "zone_decisions": torch.zeros(m, h, dtype=torch.bool),
+        "raw": z.clone(),
+        "applied": z.clone(),
+        "theta": torch.full((m, h), float("nan"), dtype=torch.float64),
+    }
+
+
+class AgentRollout:
+    """Roll a joint policy (SCMARL, DMARL, centralized) over the horizon on the Richards model.
+
+    Args:
+        agents: the trained agents as an :class:`~scmarl.schedulers.rl.RLScheduler`.
+        field: the field (its zones must be the agents').
+        steps_per_day: solver steps per day of the rollout model.
+    """
+
+    def __init__(
+        self,
+        agents: RLScheduler,
+        field: Field | None = None,
+        steps_per_day: int = DEFAULT_ROLLOUT_STEPS_PER_DAY,
+    ):
+        self.agents = agents
+        self.field = field or Field.lethbridge()
+        if agents.n_zones != self.field.n_zones:
+            raise ValueError(
+                f"the agents control {agents.n_zones} zones, the field has {self.field.n_zones}"
+            )
+        self.model = _RolloutModel(self.field, steps_per_day)
+
+    @property
+    def name(self) -> str:
+        return self.agents.name
+
+    def plan(
+        self, heads: Tensor, weather: HorizonWeather, *, stop_if_idle: bool = False
+    ) -> HorizonPlan:
+        """Roll out from ``heads [M, N]`` over ``weather.days`` days.
+
+        Args:
+            heads: the state estimate at the start of day 0.
+            weather: forecast forcing of the horizon.
+            stop_if_idle: stop after day 0 when the agents do not irrigate on it (a receding-
+                horizon scheduler applies day 0 only, so the rest is then irrelevant).
+        """
+        m, h = self.field.n_zones, weather.days
+        out = _empty_plan(m, h)
+        _, u_max = self.field.irrigation_bounds_mm(torch.float64)
+        x = torch.as_tensor(heads, dtype=torch.float64).clone()
+        days = 0
+        for k in range(h):
+            th = self.model.theta(x)
+            act = self.agents.act_batch(
+                th.unsqueeze(0), weather.et0_mm[k : k + 1], weather.kc[k : k + 1],
+                weather.rain_mm[k : k + 1],
+            )  # fmt: skip
+            c = bool(act.decision[0] == 1)
+            a = torch.minimum(act.raw_amounts_mm[0].to(torch.float64).clamp(min=0.0), u_max)
+            u = a if c else torch.zeros_like(a)
+            out["zone_decisions"][:, k] = c
+            out["raw"][:, k], out["applied"][:, k] = a, u
+            x = self.model.step(x, u, weather, k)
+            out["theta"][:, k] = _theta_rz(
+                x, self.model.theta(x), self.field, weather.root_depth[k]
+            )
+            days = k + 1
+            if stop_if_idle and k == 0 and not c:
+                break
+        zd = out["zone_decisions"]
+        return HorizonPlan(zd[0].clone(), zd, out["raw"], out["applied"], out["theta"], days)
+
+
+class DecentralizedRollout:
+    """Roll the decentralized hybrid agents (one per zone) and unify their decisions.
+
+    Args:
+        zone_agents: zone name → the zone's trained one-zone agent (an ``RLScheduler`` of a
+            ``"centralized"`` run on that zone; see :func:`load_decentralized_schedulers`).
+        field: the field; every zone needs an agent.
+        rule: unification rule of :func:`unify_decisions`.
+        steps_per_day: solver steps per day of the rollout model.
+    """
+
+    def __init__(
+        self,
+        zone_agents: Mapping[str, RLScheduler],
+        field: Field | None = None,
+        rule: str = DEFAULT_UNIFICATION,
+        steps_per_day: int = DEFAULT_ROLLOUT_STEPS_PER_DAY,
+    ):
+        self.field = field or Field.lethbridge()
+        missing = [z for z in self.field.zone_names if z not in zone_agents]
+        if missing:
+            raise ValueError(f"no decentralized agent for zones {missing}")
+        self.agents = [zone_agents[z] for z in self.field.zone_names]
+        for z, a in zip(self.field.zone_names, self.agents, strict=True):
+            if a.n_zones != 1:
+                raise ValueError(f"the agent of zone {z} controls {a.n_zones} zones, not 1")
+        unify_decisions(torch.zeros(1, 1), rule)  # validates the rule
+        self.rule = rule
+        self.model = _RolloutModel(self.field, steps_per_day)
+
+    def zone_actions(self, theta: Tensor, weather: HorizonWeather, k: int) -> tuple[Tensor, Tensor]:
+        """Every zone agent on its own zone's profile ``theta [M, N]`` with the forcing of day
+        ``k``: (c_i ``[M]`` bool, raw a_i ``[M]`` [mm])."""
+        w = (weather.et0_mm[k], weather.kc[k], weather.rain_mm[k])
+        return zone_actions(self.agents, theta, *w, self.field)
+
+    def plan(
+        self, heads: Tensor, weather: HorizonWeather, *, stop_if_idle: bool = False
+    ) -> HorizonPlan:
+        """Roll every zone's agent on its zone (its own c_i), then unify the sequences.
+
+        With ``stop_if_idle`` the rollout stops after day 0 when the unified c_0 is 0.
+        """
+        m, h = self.field.n_zones, weather.days
+        out = _empty_plan(m, h)
+        x = torch.as_tensor(heads, dtype=torch.float64).clone()
+        days = 0
+        for k in range(h):
+            c, a = self.zone_actions(self.model.theta(x), weather, k)
+            u = torch.where(c, a, torch.zeros_like(a))
+            out["zone_decisions"][:, k], out["raw"][:, k], out["applied"][:, k] = c, a, u
+            x = self.model.step(x, u, weather, k)
+            out["theta"][:, k] = _theta_rz(
+                x, self.model.theta(x), self.field, weather.root_depth[k]
+            )
+            days = k + 1
+            if stop_if_idle and k == 0 and not bool(unify_decisions(c[:, None], self.rule)[0]):
+                break
+        unified = unify_decisions(out["zone_decisions"][:, :days], self.rule)
+        decisions = torch.zeros(h, dtype=torch.bool)
+        decisions[:days] = unified
+        return HorizonPlan(
+            decisions, out["zone_decisions"], out["raw"], out["applied"], out["theta"], days
+        )
+
+
+class DecentralizedScheduler:
+    """The decentralized hybrid agents as a daily scheduler, without horizon or MPC: today's
+    zone decisions are unified (:func:`unify_decisions`) and, on an irrigation day, every zone
+    gets its own agent's amount (u_min where that agent itself would not irrigate).
+
+    Args:
+        zone_agents: zone name → one-zone agent.
+        rule: unification rule.
+        name: label in outputs.
+    """
+
+    def __init__(
+        self,
+        zone_agents: Mapping[str, RLScheduler],
+        rule: str = DEFAULT_UNIFICATION,
+        name: str = "decentralized",
+    ):
+        self.zone_agents = dict(zone_agents)
+        unify_decisions(torch.zeros(1, 1), rule)
+        self.rule, self.name = rule, name
+        self.last_zone_decisions: Tensor | None = None
+
+    def reset(self) -> None:
+        self.last_zone_decisions = None
+
+    def decide(self, state: SchedulerInput) -> Decision:
+        f = state.field
+        missing = [z for z in f.zone_names if z not in self.zone_agents]
+        if missing:
+            raise ValueError(f"no decentralized agent for zones {missing}")
+        agents = [self.zone_agents[z] for z in f.zone_names]
+        theta = torch.as_tensor(state.theta, dtype=torch.float64)
+        c, a = zone_actions(agents, theta, state.et0_mm, state.kc, state.rain_mm, f)
+        self.last_zone_decisions = c
+        irrigate = bool(unify_decisions(c[:, None], self.rule)[0])
+        if not irrigate:
+            return Decision(False, torch.zeros_like(a))
+        u_min, u_max = f.irrigation_bounds_mm(torch.float64)
+        return Decision(True, torch.minimum(torch.maximum(a, u_min), u_max))
+
+
+def load_decentralized_schedulers(run_dir, device: str | None = None) -> dict[str, RLScheduler]:
+    """Zone name → :class:`~scmarl.schedulers.rl.RLScheduler` of a ``"decentralized"`` run."""
+    from scmarl.training.trainer import load_decentralized_agents
+
+    return {
+        z: RLScheduler(t, name=f"decentralized_{z}")
+        for z, t in load_decentralized_agents(run_dir, device=device).items()
+    }
