@@ -66,6 +66,9 @@ TRAIN_ALGORITHMS = (*ALGORITHMS, "decentralized")
 #: Algorithm each zone's run of a ``"decentralized"`` run uses (the hybrid agent on a one-zone
 #: field: reward r^z_i − R_u·a_i − β_ca·R_c·c_i).
 DECENTRALIZED_ZONE_ALGO = "centralized"
+#: Zone i of a ``"decentralized"`` run trains with seed ``seed + i·ZONE_SEED_STRIDE`` (zones with
+#: identical soils would otherwise get identical agents: independent training, SPEC §5).
+ZONE_SEED_STRIDE = 1000
 #: Sub-folder of a ``"decentralized"`` run holding the run of zone ``name``.
 ZONE_RUN_DIR = "zone_{name}"
 #: Summary figure of a multi-seed run.
@@ -520,8 +523,9 @@ def _train_seed(config: TrainConfig, run_dir: Path) -> RunResult:
         raise ValueError('algo="decentralized" trains every zone; leave zone unset')
     run_dir = Path(run_dir)
     runs = []
-    for name in training_field().zone_names:
-        cfg = dataclasses.replace(config, algo=DECENTRALIZED_ZONE_ALGO, zone=name)
+    for i, name in enumerate(training_field().zone_names):
+        seed = config.seed + i * ZONE_SEED_STRIDE
+        cfg = dataclasses.replace(config, algo=DECENTRALIZED_ZONE_ALGO, zone=name, seed=seed)
         runs.append(train_run(cfg, run_dir / ZONE_RUN_DIR.format(name=name)))
     _write_json(run_dir / CONFIG_FILE, asdict(config))
     return RunResult(run_dir, [], None, runs)

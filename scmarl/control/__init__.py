@@ -1,0 +1,39 @@
+"""Model predictive control of the irrigation amounts (paper Appendix A, SPEC §6).
+
+:class:`ZoneMPC` fixes the agents' binary decision sequence over the prediction horizon and
+optimises every zone's amounts on a differentiable zone model: the Richards solver itself
+(:class:`PhysicsZoneModel`), an LSTM surrogate (:class:`SurrogateZoneModel`) or the analytic
+:class:`BucketZoneModel`.
+"""
+
+from scmarl.control.models import (
+    DEFAULT_MPC_STEPS_PER_DAY,
+    BucketZoneModel,
+    PhysicsZoneModel,
+    SurrogateZoneModel,
+    ZoneModel,
+    per_zone_series,
+)
+from scmarl.control.mpc import (
+    DEFAULT_HORIZON,
+    MPCConfig,
+    MPCSolution,
+    ZoneMPC,
+    check_decisions,
+    mpc_cost,
+)
+
+__all__ = [
+    "DEFAULT_HORIZON",
+    "DEFAULT_MPC_STEPS_PER_DAY",
+    "BucketZoneModel",
+    "MPCConfig",
+    "MPCSolution",
+    "PhysicsZoneModel",
+    "SurrogateZoneModel",
+    "ZoneMPC",
+    "ZoneModel",
+    "check_decisions",
+    "mpc_cost",
+    "per_zone_series",
+]
