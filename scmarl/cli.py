@@ -9,6 +9,7 @@ Examples::
     scmarl train --algo dmarl --episodes 960 --seeds 0-2
     scmarl demo                         # a season on the Lethbridge field, built-in weather
     scmarl evaluate --scheduler triggered never --seeds 5   # the 2022 Lethbridge season
+    scmarl compare --runs runs --seeds 5  # the paper's Tables 1 and 4 (trains what is missing)
 """
 
 from __future__ import annotations
@@ -94,10 +95,14 @@ def build_parser() -> argparse.ArgumentParser:
     env.set_defaults(func=_bench_env)
 
     from scmarl.evaluation.cli import add_evaluate_parser
+    from scmarl.evaluation.compare import add_compare_parser
+    from scmarl.surrogate.cli import add_surrogate_parser
     from scmarl.training.cli import add_train_parser
 
     add_train_parser(sub)
     add_evaluate_parser(sub)
+    add_surrogate_parser(sub)
+    add_compare_parser(sub)
     return parser
 
 

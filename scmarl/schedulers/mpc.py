@@ -126,6 +126,8 @@ class HorizonMPCScheduler:
                 raise ValueError(
                     f"the surrogate models zones {names}, the field has {rollout.field.zone_names}"
                 )
+        if isinstance(surrogate, torch.nn.Module):
+            surrogate.requires_grad_(False)  # the MPC differentiates w.r.t. inputs only
         self.surrogate = surrogate
         self.field = rollout.field
         self.mpc = ZoneMPC(self.field, mpc_config)

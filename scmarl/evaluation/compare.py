@@ -1,0 +1,687 @@
+"""``scmarl compare``: the paper's comparison tables from our own trained agents (Tables 1 and 4).
+
+Runs a set of schedulers (default :data:`DEFAULT_COMPARE_SCHEDULERS`: triggered, DMARL, SCMARL,
+LB-MA-MPC, SCMARL + MPC, SCMARL + physics MPC, centralized) through the season-long closed loop
+(EKF, forecasts over :data:`DEFAULT_HORIZON` days) on N noise seeds and writes
+
+* ``comparison.md`` / ``comparison.json``: Table 1 (SCMARL vs DMARL) and Table 4 (SCMARL + MPC
+  vs LB-MA-MPC) — total irrigation (sum over zones, the paper's convention, and the area-weighted
+  mean depth), IWUE (paper convention and physical), mean ± std over seeds, relative differences
+  and whether the paper's orderings hold — next to the paper's numbers (SPEC §7), and one row per
+  scheduler;
+* the season outputs of :func:`~scmarl.evaluation.outputs.write_outputs` (``metrics.json``,
+  ``schedule.csv``, ``metrics_table.md``, the side-by-side ``season.png``) and one figure per
+  table pair (``season_table1.png``, ``season_table4.png``).
+
+Trained inputs come from one folder (``--runs``): ``scmarl/``, ``dmarl/``, ``centralized/`` and
+``decentralized/`` training runs and ``surrogate/model.pt``. What a requested scheduler needs and
+is missing is trained first, with a message and progress bars (``--train-episodes`` and
+``--train-config`` set the training budget; ``--no-train`` stops with the command to run
+instead). Every finished season is stored in ``seasons/`` of the output folder as it ends, and
+a rerun picks the stored ones up (nothing is lost when a long comparison is interrupted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scmarl.evaluation.metrics import season_metrics, summarize
+from scmarl.evaluation.outputs import plot_seasons, write_outputs
+from scmarl.evaluation.season import (
+    DEFAULT_STATION,
+    DEFAULT_YEAR,
+    SeasonConfig,
+    SeasonResult,
+    SeasonRunner,
+    load_evaluation_weather,
+)
+from scmarl.schedulers.horizon import DEFAULT_HORIZON
+
+#: Schedulers of a default comparison (issue: the paper's Tables 1 and 4 plus the baselines).
+DEFAULT_COMPARE_SCHEDULERS = (
+    "triggered",
+    "dmarl",
+    "scmarl",
+    "lb-ma-mpc",
+    "scmarl+mpc",
+    "scmarl+physics-mpc",
+    "centralized",
+)
+#: Noise seeds of a default comparison.
+DEFAULT_COMPARE_SEEDS = 5
+#: Default folder of the trained inputs.
+DEFAULT_RUNS_DIR = "runs"
+#: Default output folder.
+DEFAULT_COMPARE_OUT = "runs/compare"
+#: Sub-folder of ``--runs`` holding the surrogate, and its file.
+SURROGATE_DIR, SURROGATE_FILE = "surrogate", "model.pt"
+#: Sub-folder of the output folder holding the finished seasons.
+SEASONS_DIR = "seasons"
+COMPARISON_MD, COMPARISON_JSON = "comparison.md", "comparison.json"
+#: The paper's pairs (SPEC §7): table name → (proposed, baseline).
+TABLE_PAIRS = {
+    "Table 1: SCMARL alone vs DMARL": ("scmarl", "dmarl"),
+    "Table 4: SCMARL + MPC vs LB-MA-MPC": ("scmarl+mpc", "lb-ma-mpc"),
+}
+#: The paper's 2022 results (SPEC §7; its simulator): scheduler → (total irrigation, sum of
+#: zones [m], IWUE paper convention [kg/m³]).
+PAPER_RESULTS = {
+    "scmarl": (0.785, 1.118),
+    "dmarl": (0.800, 1.097),
+    "scmarl+mpc": (0.774, 1.134),
+    "lb-ma-mpc": (0.806, 1.067),
+}
+#: Metrics of the comparison tables (key of :func:`season_metrics`, label).
+COMPARE_METRICS = (
+    ("irrigation_total_sum_zones_m", "total irrigation, sum of zones [m]"),
+    ("irrigation_mean_depth_m", "mean irrigation depth [m]"),
+    ("iwue_paper_kg_m3", "IWUE, paper convention [kg/m3]"),
+    ("iwue_physical_kg_m3", "IWUE, physical [kg/m3]"),
+    ("yield_field_kg_m2", "field yield [kg/m2]"),
+    ("irrigation_events", "irrigation events"),
+    ("band_violation_integral_total", "band-violation integral"),
+)
+
+
+# ----------------------------------------------------------------------------- schedulers
+@dataclass(frozen=True)
+class CompareContext:
+    """Where the trained inputs are and how the schedulers are built.
+
+    Attributes:
+        runs_dir: folder of the training runs and the surrogate.
+        surrogate_path: the surrogate file (default ``runs_dir/surrogate/model.pt``).
+        horizon: prediction horizon of the horizon schedulers [days].
+        unification: LB-MA-MPC unification rule.
+        physics_steps_per_day: solver steps per day of the physics MPC (``None``: default).
+        device: device of the agents.
+    """
+
+    runs_dir: Path = Path(DEFAULT_RUNS_DIR)
+    surrogate_path: Path | None = None
+    horizon: int = DEFAULT_HORIZON
+    unification: str = "majority"
+    physics_steps_per_day: int | None = None
+    device: str | None = None
+
+    @property
+    def surrogate_file(self) -> Path:
+        return self.surrogate_path or self.runs_dir / SURROGATE_DIR / SURROGATE_FILE
+
+    def run(self, algo: str) -> Path:
+        return self.runs_dir / algo
+
+
+def _rl(ctx: CompareContext, algo: str):
+    from scmarl.schedulers.rl import RLScheduler
+
+    return RLScheduler.from_run(ctx.run(algo), algo=algo, device=ctx.device)
+
+
+def _zone_agents(ctx: CompareContext):
+    from scmarl.schedulers.horizon import load_decentralized_schedulers
+
+    return load_decentralized_schedulers(ctx.run("decentralized"), device=ctx.device)
+
+
+def _surrogate(ctx: CompareContext):
+    from scmarl.surrogate import FieldSurrogate
+
+    return FieldSurrogate.load(ctx.surrogate_file)
+
+
+def _horizon_config(ctx: CompareContext, model: str):
+    from scmarl.schedulers.mpc import HorizonMPCConfig
+
+    return HorizonMPCConfig(
+        horizon=ctx.horizon, model=model, physics_steps_per_day=ctx.physics_steps_per_day
+    )
+
+
+def _make_scmarl_mpc(ctx: CompareContext, model: str, algo: str = "scmarl"):
+    from scmarl.schedulers.mpc import scmarl_mpc
+
+    sur = _surrogate(ctx) if model == "surrogate" else None
+    return scmarl_mpc(_rl(ctx, algo), surrogate=sur, config=_horizon_config(ctx, model))
+
+
+def _make_lb_ma_mpc(ctx: CompareContext, model: str):
+    from scmarl.schedulers.mpc import lb_ma_mpc
+
+    sur = _surrogate(ctx) if model == "surrogate" else None
+    return lb_ma_mpc(
+        _zone_agents(ctx),
+        surrogate=sur,
+        rule=ctx.unification,
+        config=_horizon_config(ctx, model),
+    )
+
+
+def _make_rule(name: str):
+    from scmarl.evaluation.cli import RULE_SCHEDULERS
+
+    return RULE_SCHEDULERS[name]()
+
+
+def _make_decentralized(ctx: CompareContext):
+    from scmarl.schedulers.horizon import DecentralizedScheduler
+
+    return DecentralizedScheduler(_zone_agents(ctx), rule=ctx.unification)
+
+
+@dataclass(frozen=True)
+class SchedulerSpec:
+    """A scheduler of the comparison: what it needs and how it is built."""
+
+    needs: tuple[str, ...]
+    build: Callable[[CompareContext], Any]
+    description: str = ""
+
+
+#: Schedulers ``scmarl compare`` knows, by name. ``needs`` lists training runs (algorithm names,
+#: sub-folders of ``--runs``) and ``"surrogate"``.
+COMPARE_SCHEDULERS: dict[str, SchedulerSpec] = {
+    "triggered": SchedulerSpec((), lambda c: _make_rule("triggered"), "MAD-triggered refill"),
+    "never": SchedulerSpec((), lambda c: _make_rule("never"), "no irrigation"),
+    "scmarl": SchedulerSpec(("scmarl",), lambda c: _rl(c, "scmarl"), "SCMARL agents alone"),
+    "dmarl": SchedulerSpec(("dmarl",), lambda c: _rl(c, "dmarl"), "DMARL agents alone"),
+    "centralized": SchedulerSpec(
+        ("centralized",), lambda c: _rl(c, "centralized"), "one hybrid agent"
+    ),
+    "decentralized": SchedulerSpec(
+        ("decentralized",), _make_decentralized, "decentralized hybrid agents, no MPC"
+    ),
+    "lb-ma-mpc": SchedulerSpec(
+        ("decentralized", "surrogate"),
+        lambda c: _make_lb_ma_mpc(c, "surrogate"),
+        "decentralized agents + unification + LSTM MPC",
+    ),
+    "lb-ma-physics-mpc": SchedulerSpec(
+        ("decentralized",),
+        lambda c: _make_lb_ma_mpc(c, "physics"),
+        "decentralized agents + unification + physics MPC",
+    ),
+    "scmarl+mpc": SchedulerSpec(
+        ("scmarl", "surrogate"),
+        lambda c: _make_scmarl_mpc(c, "surrogate"),
+        "SCMARL decisions + LSTM MPC",
+    ),
+    "scmarl+physics-mpc": SchedulerSpec(
+        ("scmarl",), lambda c: _make_scmarl_mpc(c, "physics"), "SCMARL decisions + physics MPC"
+    ),
+    "dmarl+mpc": SchedulerSpec(
+        ("dmarl", "surrogate"),
+        lambda c: _make_scmarl_mpc(c, "surrogate", "dmarl"),
+        "DMARL decisions + LSTM MPC",
+    ),
+}
+
+
+def build_scheduler(name: str, ctx: CompareContext):
+    """The scheduler ``name`` of :data:`COMPARE_SCHEDULERS`, labelled ``name``."""
+    if name not in COMPARE_SCHEDULERS:
+        raise ValueError(f"unknown scheduler {name!r}; known: {', '.join(COMPARE_SCHEDULERS)}")
+    s = COMPARE_SCHEDULERS[name].build(ctx)
+    try:
+        s.name = name
+    except AttributeError:
+        pass
+    return s
+
+
+# ----------------------------------------------------------------------------- training inputs
+def _run_is_trained(path: Path, algo: str) -> bool:
+    cfg = path / "config.json"
+    if not cfg.exists():
+        return False
+    if algo == "decentralized":
+        from scmarl.training.trainer import ZONE_RUN_DIR, training_field
+
+        zones = training_field().zone_names
+        return all(
+            (path / ZONE_RUN_DIR.format(name=z) / "checkpoints" / "last.pt").exists() for z in zones
+        )
+    return (path / "checkpoints" / "last.pt").exists()
+
+
+def missing_inputs(names: Sequence[str], ctx: CompareContext) -> list[str]:
+    """The runs (algorithm names) and ``"surrogate"`` the schedulers ``names`` need and lack."""
+    needed: list[str] = []
+    for n in names:
+        for need in COMPARE_SCHEDULERS[n].needs:
+            if need not in needed:
+                needed.append(need)
+    out = []
+    for need in needed:
+        if need == "surrogate":
+            if not ctx.surrogate_file.exists():
+                out.append(need)
+        elif not _run_is_trained(ctx.run(need), need):
+            out.append(need)
+    return out
+
+
+def ensure_inputs(
+    names: Sequence[str],
+    ctx: CompareContext,
+    *,
+    train_overrides: dict[str, Any] | None = None,
+    surrogate_overrides: dict[str, Any] | None = None,
+    allow_training: bool = True,
+    log: Callable[[str], None] = print,
+) -> None:
+    """Train what the schedulers ``names`` need and ``ctx.runs_dir`` lacks.
+
+    Args:
+        names: scheduler names.
+        ctx: where the inputs live.
+        train_overrides: :class:`~scmarl.training.TrainConfig` fields for missing agents
+            (default: the paper's settings).
+        surrogate_overrides: ``SurrogateConfig`` fields for a missing surrogate.
+        allow_training: if false, raise ``SystemExit`` naming the commands to run instead.
+        log: where the messages go.
+    """
+    missing = missing_inputs(names, ctx)
+    if not missing:
+        return
+    if not allow_training:
+        cmds = []
+        for need in missing:
+            if need == "surrogate":
+                cmds.append(f"scmarl surrogate train --out {ctx.surrogate_file.parent}")
+            else:
+                cmds.append(f"scmarl train --algo {need} --out {ctx.runs_dir} --name {need}")
+        raise SystemExit(
+            f"scmarl compare: missing trained inputs in {ctx.runs_dir}: {', '.join(missing)}. "
+            "Train them with:\n  " + "\n  ".join(cmds)
+        )
+    for need in missing:
+        if need == "surrogate":
+            from scmarl.surrogate import SurrogateConfig, train_surrogate
+
+            cfg = SurrogateConfig(**(surrogate_overrides or {}))
+            log(
+                f"[compare] no surrogate at {ctx.surrogate_file}: training one now "
+                f"({cfg.layers} x {cfg.hidden} LSTM per zone, {cfg.lookback}-day look-back)"
+            )
+            train_surrogate(cfg, out_dir=ctx.surrogate_file.parent)
+        else:
+            from scmarl.training import TrainConfig, train
+
+            data = dict(train_overrides or {})
+            data.update(algo=need, out_dir=str(ctx.runs_dir), run_name=need, seeds=None)
+            cfg = TrainConfig.from_dict(data)
+            log(
+                f"[compare] no trained {need} agents in {ctx.run(need)}: training them now "
+                f"({cfg.episodes} episodes, {cfg.num_envs} fields per update, "
+                f"{cfg.steps_per_day or 48} solver steps/day)"
+            )
+            train(cfg)
+
+
+# ----------------------------------------------------------------------------- running
+_WORKER_CACHE: dict[str, Any] = {}
+
+
+def _season_path(out_dir: Path, name: str, seed: int) -> Path:
+    safe = name.replace("+", "_plus_").replace("/", "_")
+    return out_dir / SEASONS_DIR / f"{safe}_seed{seed}.pkl"
+
+
+def _run_one(
+    name: str,
+    seed: int,
+    ctx: CompareContext,
+    runner_args: dict[str, Any],
+    out_dir: str,
+    threads: int | None,
+) -> tuple[str, int, str]:
+    """Worker: one scheduler on one seed, stored under ``out_dir/seasons``."""
+    import torch
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    key = json.dumps([name, str(ctx)])
+    if key not in _WORKER_CACHE:
+        _WORKER_CACHE[key] = build_scheduler(name, ctx)
+    runner_key = "runner:" + json.dumps(runner_args, default=str)
+    if runner_key not in _WORKER_CACHE:
+        _WORKER_CACHE[runner_key] = SeasonRunner(**runner_args)
+    result = _WORKER_CACHE[runner_key].run(_WORKER_CACHE[key], seed=seed, progress=False)
+    path = _season_path(Path(out_dir), name, seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(result, fh)
+    os.replace(tmp, path)
+    return name, seed, str(path)
+
+
+def run_comparison(
+    names: Sequence[str],
+    ctx: CompareContext,
+    *,
+    seeds: int = DEFAULT_COMPARE_SEEDS,
+    weather=None,
+    config: SeasonConfig | None = None,
+    out_dir: str | Path = DEFAULT_COMPARE_OUT,
+    jobs: int = 1,
+    threads: int | None = 1,
+    resume: bool = True,
+    progress: bool = True,
+) -> dict[str, list[SeasonResult]]:
+    """Every scheduler on seeds ``0..seeds−1``; finished seasons are stored and reused.
+
+    Args:
+        names: scheduler names of :data:`COMPARE_SCHEDULERS` (their inputs must exist: see
+            :func:`ensure_inputs`).
+        ctx: the trained inputs.
+        seeds: number of noise seeds.
+        weather: the season's weather (default: Lethbridge CDA 2022, or a generated season).
+        config: season settings (default: EKF, forecast over ``ctx.horizon`` days).
+        out_dir: output folder (``seasons/`` holds the finished seasons).
+        jobs: worker processes (1: in this process).
+        threads: torch threads per worker.
+        resume: reuse stored seasons.
+        progress: show a progress bar over the seasons.
+
+    Returns:
+        name → one :class:`SeasonResult` per seed.
+    """
+    for n in names:
+        if n not in COMPARE_SCHEDULERS:
+            raise ValueError(f"unknown scheduler {n!r}; known: {', '.join(COMPARE_SCHEDULERS)}")
+    if seeds < 1 or jobs < 1:
+        raise ValueError("seeds and jobs must be >= 1")
+    out = Path(out_dir)
+    weather = weather if weather is not None else load_evaluation_weather()
+    config = config or SeasonConfig(forecast_horizon=ctx.horizon)
+    if config.forecast_horizon is None:
+        config = replace(config, forecast_horizon=ctx.horizon)
+    config = replace(config, progress=False)
+    runner_args = {"weather": weather, "config": config, "device": None}
+    todo = [
+        (n, s)
+        for n in names
+        for s in range(seeds)
+        if not (resume and _season_path(out, n, s).exists())
+    ]
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(todo), desc="seasons", disable=not progress or not todo)
+    if jobs == 1 or len(todo) <= 1:
+        for n, s in todo:
+            bar.set_postfix_str(f"{n} seed {s}")
+            _run_one(n, s, ctx, runner_args, str(out), threads)
+            bar.update(1)
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            futures = [
+                pool.submit(_run_one, n, s, ctx, runner_args, str(out), threads) for n, s in todo
+            ]
+            for fut in as_completed(futures):
+                n, s, _ = fut.result()
+                bar.set_postfix_str(f"{n} seed {s}")
+                bar.update(1)
+    bar.close()
+    results: dict[str, list[SeasonResult]] = {}
+    for n in names:
+        results[n] = []
+        for s in range(seeds):
+            with open(_season_path(out, n, s), "rb") as fh:
+                results[n].append(pickle.load(fh))
+    return results
+
+
+# ----------------------------------------------------------------------------- tables
+def _stat(metrics: list[dict], key: str) -> dict[str, float | None]:
+    vals = [m.get(key) for m in metrics]
+    if any(v is None for v in vals):
+        return {"mean": None, "std": None}
+    a = np.asarray(vals, dtype=np.float64)
+    return {"mean": float(a.mean()), "std": float(a.std())}
+
+
+def relative_difference(a: float | None, b: float | None) -> float | None:
+    """(a − b) / b in percent (``None`` when undefined).
+
+    Examples:
+        >>> round(relative_difference(0.774, 0.806), 1)
+        -4.0
+    """
+    if a is None or b is None or b == 0:
+        return None
+    return 100.0 * (a - b) / b
+
+
+def comparison_tables(per: dict[str, list[dict]]) -> dict[str, Any]:
+    """The comparison document: every scheduler's metrics (mean, std over seeds) and, for each
+    paper pair present, the relative differences, the paper's values and whether the paper's
+    orderings (less water, higher IWUE for the proposed scheduler) hold."""
+    schedulers = {
+        n: {key: _stat(ms, key) for key, _ in COMPARE_METRICS} | {"seeds": len(ms)}
+        for n, ms in per.items()
+    }
+    tables = {}
+    for title, (a, b) in TABLE_PAIRS.items():
+        if a not in per or b not in per:
+            continue
+        sa, sb = schedulers[a], schedulers[b]
+        w_a, w_b = (
+            sa["irrigation_total_sum_zones_m"]["mean"],
+            sb["irrigation_total_sum_zones_m"]["mean"],
+        )
+        i_a, i_b = sa["iwue_paper_kg_m3"]["mean"], sb["iwue_paper_kg_m3"]["mean"]
+        pa, pb = PAPER_RESULTS.get(a), PAPER_RESULTS.get(b)
+        tables[title] = {
+            "proposed": a,
+            "baseline": b,
+            "water_rel_diff_pct": relative_difference(w_a, w_b),
+            "iwue_rel_diff_pct": relative_difference(i_a, i_b),
+            "less_water_holds": None if w_a is None or w_b is None else bool(w_a < w_b),
+            "higher_iwue_holds": None if i_a is None or i_b is None else bool(i_a > i_b),
+            "paper": None
+            if pa is None or pb is None
+            else {
+                "proposed": {"irrigation_m": pa[0], "iwue": pa[1]},
+                "baseline": {"irrigation_m": pb[0], "iwue": pb[1]},
+                "water_rel_diff_pct": relative_difference(pa[0], pb[0]),
+                "iwue_rel_diff_pct": relative_difference(pa[1], pb[1]),
+            },
+        }
+    return {"schedulers": schedulers, "tables": tables}
+
+
+def _ms(s: dict[str, float | None], digits: int = 3) -> str:
+    if s["mean"] is None:
+        return "n/a"
+    return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}"
+
+
+def _pct(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:+.1f} %"
+
+
+def format_comparison(doc: dict[str, Any], title: str = "") -> str:
+    """Markdown of :func:`comparison_tables`."""
+    lines = [f"# {title}".rstrip() if title else "# Scheduler comparison", ""]
+    for name, t in doc["tables"].items():
+        a, b = t["proposed"], t["baseline"]
+        sa, sb = doc["schedulers"][a], doc["schedulers"][b]
+        lines += [f"## {name}", "", f"| metric | {a} | {b} | difference | paper ({a} vs {b}) |"]
+        lines.append("|---|---|---|---|---|")
+        p = t["paper"]
+        rows = (
+            ("irrigation_total_sum_zones_m", "water_rel_diff_pct", "irrigation_m"),
+            ("iwue_paper_kg_m3", "iwue_rel_diff_pct", "iwue"),
+        )
+        labels = dict(COMPARE_METRICS)
+        for key, diff, pkey in rows:
+            paper = "n/a"
+            if p is not None:
+                paper = f"{p['proposed'][pkey]:.3f} vs {p['baseline'][pkey]:.3f} ({_pct(p[diff])})"
+            lines.append(
+                f"| {labels[key]} | {_ms(sa[key])} | {_ms(sb[key])} | {_pct(t[diff])} | {paper} |"
+            )
+        for key in ("irrigation_mean_depth_m", "iwue_physical_kg_m3", "yield_field_kg_m2"):
+            d = relative_difference(sa[key]["mean"], sb[key]["mean"])
+            lines.append(f"| {labels[key]} | {_ms(sa[key])} | {_ms(sb[key])} | {_pct(d)} | |")
+        hold = {True: "holds", False: "does not hold", None: "n/a"}
+        lines += [
+            "",
+            f"Less water for {a}: {hold[t['less_water_holds']]}; higher IWUE for {a}: "
+            f"{hold[t['higher_iwue_holds']]} (means over {sa['seeds']} seeds).",
+            "",
+        ]
+    lines += ["## All schedulers", ""]
+    keys = [k for k, _ in COMPARE_METRICS]
+    labels = dict(COMPARE_METRICS)
+    lines.append("| scheduler | " + " | ".join(labels[k] for k in keys) + " |")
+    lines.append("|---" * (len(keys) + 1) + "|")
+    for n, s in doc["schedulers"].items():
+        cells = [_ms(s[k], 1 if k == "irrigation_events" else 3) for k in keys]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_comparison(
+    results: dict[str, list[SeasonResult]], out_dir: str | Path, title: str = ""
+) -> dict[str, Path]:
+    """Season outputs plus ``comparison.md``/``.json`` and one figure per paper pair."""
+    out = Path(out_dir)
+    paths = write_outputs(results, out)
+    per = {n: [season_metrics(r) for r in rs] for n, rs in results.items()}
+    doc = comparison_tables(per)
+    doc["title"] = title
+    doc["summary"] = {n: summarize(ms) for n, ms in per.items()}
+    paths["comparison_json"] = out / COMPARISON_JSON
+    paths["comparison_json"].write_text(json.dumps(doc, indent=2, allow_nan=False))
+    paths["comparison_md"] = out / COMPARISON_MD
+    paths["comparison_md"].write_text(format_comparison(doc, title))
+    for i, (a, b) in enumerate(TABLE_PAIRS.values()):
+        if a in results and b in results:
+            p = out / f"season_table{(1, 4)[i]}.png"
+            plot_seasons({a: results[a][0], b: results[b][0]}, p)
+            paths[f"figure_table{(1, 4)[i]}"] = p
+    return paths
+
+
+# ----------------------------------------------------------------------------- CLI
+def _compare(args: argparse.Namespace) -> int:
+    from scmarl.weather.readers import read_weather_csv
+
+    names = args.scheduler or list(DEFAULT_COMPARE_SCHEDULERS)
+    unknown = [n for n in names if n not in COMPARE_SCHEDULERS]
+    if unknown:
+        raise SystemExit(f"unknown scheduler(s) {unknown}; known: {', '.join(COMPARE_SCHEDULERS)}")
+    ctx = CompareContext(
+        runs_dir=Path(args.runs),
+        surrogate_path=Path(args.surrogate) if args.surrogate else None,
+        horizon=args.horizon,
+        unification=args.unification,
+        physics_steps_per_day=args.physics_steps_per_day,
+        device=args.device,
+    )
+    train_overrides: dict[str, Any] = {}
+    if args.train_config:
+        train_overrides = json.loads(Path(args.train_config).read_text())
+        if not isinstance(train_overrides, dict):
+            raise SystemExit(f"{args.train_config} must hold a JSON object of TrainConfig fields")
+    if args.train_episodes is not None:
+        train_overrides["episodes"] = args.train_episodes
+    ensure_inputs(names, ctx, train_overrides=train_overrides, allow_training=not args.no_train)
+    if args.weather is not None:
+        weather = read_weather_csv(args.weather)
+    else:
+        weather = load_evaluation_weather(DEFAULT_STATION, args.year)
+    config = SeasonConfig(forecast_horizon=args.horizon)
+    if args.days:
+        config = replace(config, n_days=args.days)
+    src = weather.source or weather.station
+    title = f"{weather.station} {weather.start.year} ({src}), {args.seeds} seeds"
+    print(f"compare: {', '.join(names)} on {title}; trained inputs from {ctx.runs_dir}")
+    t0 = time.perf_counter()
+    results = run_comparison(
+        names,
+        ctx,
+        seeds=args.seeds,
+        weather=weather,
+        config=config,
+        out_dir=args.out,
+        jobs=args.jobs,
+        resume=not args.fresh,
+    )
+    paths = write_comparison(results, args.out, title)
+    print(paths["comparison_md"].read_text())
+    print(f"outputs written to {args.out}/ ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def add_compare_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``scmarl compare``."""
+    p = sub.add_parser(
+        "compare",
+        help="the paper's comparison tables (1 and 4) from trained agents, N seeds",
+        description=__doc__.split("\n")[0],
+    )
+    p.add_argument(
+        "--scheduler",
+        nargs="+",
+        default=None,
+        help=f"schedulers (default: {' '.join(DEFAULT_COMPARE_SCHEDULERS)}; "
+        f"known: {' '.join(COMPARE_SCHEDULERS)})",
+    )
+    p.add_argument("--seeds", type=int, default=DEFAULT_COMPARE_SEEDS, help="noise seeds 0..N-1")
+    p.add_argument("--runs", default=DEFAULT_RUNS_DIR, help="folder of the trained inputs")
+    p.add_argument("--surrogate", default=None, help="surrogate file (default RUNS/surrogate/)")
+    p.add_argument("--out", default=DEFAULT_COMPARE_OUT)
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--weather", default=None, help="weather CSV (ACIS export or tidy)")
+    src.add_argument("--year", type=int, default=DEFAULT_YEAR, help="Lethbridge CDA season")
+    p.add_argument("--days", type=int, default=None, help="season length from 15 May")
+    p.add_argument("--horizon", type=int, default=DEFAULT_HORIZON, help="prediction horizon")
+    p.add_argument(
+        "--unification",
+        choices=("majority", "any", "all"),
+        default="majority",
+        help="LB-MA-MPC rule",
+    )
+    p.add_argument(
+        "--physics-steps-per-day", type=int, default=None, help="solver steps of the physics MPC"
+    )
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (one season each)")
+    p.add_argument(
+        "--train-episodes", type=int, default=None, help="episodes for agents trained here"
+    )
+    p.add_argument("--train-config", default=None, help="JSON of TrainConfig fields for them")
+    p.add_argument("--no-train", action="store_true", help="stop instead of training inputs")
+    p.add_argument("--fresh", action="store_true", help="ignore stored seasons")
+    p.add_argument("--device", default=None)
+    p.set_defaults(func=_compare)
+
+
+__all__ = [
+    "COMPARE_SCHEDULERS",
+    "DEFAULT_COMPARE_SCHEDULERS",
+    "CompareContext",
+    "build_scheduler",
+    "comparison_tables",
+    "ensure_inputs",
+    "format_comparison",
+    "missing_inputs",
+    "run_comparison",
+    "write_comparison",
+]
