@@ -1,12 +1,16 @@
 """Wall time of ONE per-zone MPC day (paper Appendix A) on the surrogate and the physics model.
 
-Usage: ``python benchmarks/bench_mpc.py [--surrogate PATH] [--steps-per-day 6 12] [--json OUT]``.
+Usage: ``python benchmarks/bench_mpc.py [--surrogate PATH] [--steps-per-day 6 12]
+[--method scp|lbfgsb|both] [--json OUT]``.
 
 Setting: the Lethbridge field (3 zones) from its initial heads, a 14-day forecast window of the
 2022 evaluation season (``load_evaluation_weather`` + ``forecast_weather``, seeded), Kc from the
 season's temperatures, rooting depth and canopy from the default crop schedule, and a field-wide
-decision sequence with 5 irrigation days (``--decisions``). All zones are solved together in one
-L-BFGS-B problem. Models:
+decision sequence with 5 irrigation days (``--decisions``). All zones are solved together, by
+each ``--method`` (``scp``: sequential convex programming on batched finite-difference Jacobians;
+``lbfgsb``: L-BFGS-B on autograd gradients; ``both``, the default: one row per method). "evals"
+are model calls: forward+backward passes for L-BFGS-B, batched forward passes on 1 + n_free
+candidates per zone for SCP. Models:
 
 * ``surrogate``: a trained ``FieldSurrogate`` from ``--surrogate PATH`` (``model.pt``), else a
   randomly initialised default-size one (2 × 400 LSTM, same cost per evaluation; its optimum means
@@ -33,7 +37,7 @@ import torch
 
 from scmarl.control import MPCConfig, PhysicsZoneModel, SurrogateZoneModel, ZoneMPC
 from scmarl.control.models import DEFAULT_MPC_STEPS_PER_DAY
-from scmarl.control.mpc import DEFAULT_HORIZON
+from scmarl.control.mpc import DEFAULT_HORIZON, METHODS
 from scmarl.crop.kc import series_kc
 from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE
 from scmarl.evaluation.season import load_evaluation_weather
@@ -140,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps-per-day", type=int, nargs="*", default=list(DEFAULT_STEPS))
     p.add_argument("--start", default=DEFAULT_START, help="first forecast day (ISO date)")
     p.add_argument("--decisions", default=DEFAULT_DECISIONS, help="0/1 string, one per day")
-    p.add_argument("--maxiter", type=int, default=MPCConfig().maxiter)
+    p.add_argument("--maxiter", type=int, default=MPCConfig().maxiter, help="L-BFGS-B maxiter")
+    p.add_argument("--method", choices=(*METHODS, "both"), default="both")
     p.add_argument("--repeats", type=int, default=DEFAULT_REPEATS)
     p.add_argument("--seed", type=int, default=DEFAULT_SEED)
     p.add_argument("--threads", type=int, default=1)
@@ -156,21 +161,29 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--decisions must be a 0/1 string")
     horizon = len(c) or DEFAULT_HORIZON
     s = setup(a.start, horizon, a.seed)
-    mpc = ZoneMPC(s["field"], MPCConfig(maxiter=a.maxiter))
+    methods = METHODS if a.method == "both" else (a.method,)
+    mpcs = {m: ZoneMPC(s["field"], MPCConfig(maxiter=a.maxiter, method=m)) for m in methods}
+    mpc = mpcs[methods[0]]
     rows = []
     if not a.no_surrogate:
         model, kind, size = surrogate_model(s, a.surrogate)
-        run_one(mpc, model, c)  # warm-up
-        runs = [run_one(mpc, model, c) for _ in range(max(1, a.repeats))]
-        r = dict(runs[len(runs) // 2])
-        r["wall_s"] = statistics.median(x["wall_s"] for x in runs)
-        rows.append({"model": f"surrogate {size} {kind}", "steps_per_day": "-", **r})
+        for meth, mp in mpcs.items():
+            run_one(mp, model, c)  # warm-up
+            runs = [run_one(mp, model, c) for _ in range(max(1, a.repeats))]
+            r = dict(runs[len(runs) // 2])
+            r["wall_s"] = statistics.median(x["wall_s"] for x in runs)
+            rows.append(
+                {"model": f"surrogate {size} {kind}", "method": meth, "steps_per_day": "-", **r}
+            )
     for spd in a.steps_per_day:
         model = PhysicsZoneModel(
             s["field"], s["heads"], s["rain"], s["et0"], s["kc"], s["zr"], s["canopy"],
             steps_per_day=spd,
         )  # fmt: skip
-        rows.append({"model": "physics", "steps_per_day": spd, **run_one(mpc, model, c)})
+        for meth, mp in mpcs.items():
+            rows.append(
+                {"model": "physics", "method": meth, "steps_per_day": spd, **run_one(mp, model, c)}
+            )
     if not a.no_check:  # every solution's cost on the reference physics (48 steps/day)
         ref = PhysicsZoneModel(
             s["field"], s["heads"], s["rain"], s["et0"], s["kc"], s["zr"], s["canopy"],
@@ -185,14 +198,16 @@ def main(argv: list[str] | None = None) -> int:
         f"MPC day: Lethbridge 3 zones, H = {horizon}, {sum(c)} irrigation days ({n_free} free "
         f"variables), window from {a.start} ({s['source']}), torch threads = {a.threads}"
     )
-    head = f"{'model':34} {'spd':>4} {'wall [s]':>9} {'evals':>6} {'iters':>6} {'s/eval':>7}"
+    head = f"{'model':34} {'method':>6} {'spd':>4} {'wall [s]':>9} {'evals':>6} {'iters':>6}"
+    head += f" {'s/eval':>7}"
     head += f" {'cost':>10} {'ref cost':>10} {'u [mm]':>8}  message"
     print(head)
     print("-" * len(head))
     for r in rows:
         per = r["wall_s"] / max(1, r["evaluations"])
         print(
-            f"{r['model']:34} {r['steps_per_day']!s:>4} {r['wall_s']:9.2f} {r['evaluations']:6d} "
+            f"{r['model']:34} {r['method']:>6} {r['steps_per_day']!s:>4} {r['wall_s']:9.2f} "
+            f"{r['evaluations']:6d} "
             f"{r['iterations']:6d} {per:7.3f} {r['cost']:10.2f} "
             f"{r.get('cost_reference', float('nan')):10.2f} {r['irrigation_mm']:8.1f}  "
             f"{r['message'][:48]}"

@@ -195,8 +195,9 @@ def test_mpc_scheduler_constraints_and_lookback(field, scmarl_agents):
             assert r.irrigation_mm[t].tolist() == pytest.approx([row[0] for row in entry["mpc_mm"]])
         else:
             assert (r.irrigation_mm[t] == 0).all()
-    # Look-back of the last day: the four previous days as the scheduler saw and applied them.
-    past, theta0 = sur.calls[-1]
+    # Look-back of the last day: the four previous days as the scheduler saw and applied them
+    # (the MPC evaluates candidate batches: candidate 0 is the current point).
+    past, theta0 = _unbatched(*sur.calls[-1])
     assert past.shape == (3, 4, 5)
     for j, t in enumerate(range(r.n_days - 5, r.n_days - 1)):
         torch.testing.assert_close(past[:, j, 0], torch.as_tensor(r.theta_rz_seen[t]))
@@ -204,8 +205,12 @@ def test_mpc_scheduler_constraints_and_lookback(field, scmarl_agents):
         torch.testing.assert_close(past[:, j, 1], water)
     torch.testing.assert_close(theta0, torch.as_tensor(r.theta_rz_seen[-1]))
     # Day 0: the window is padded with the day's own features.
-    first_past, first_theta = sur.calls[0]
+    first_past, first_theta = _unbatched(*sur.calls[0])
     torch.testing.assert_close(first_past[:, 0, 0], first_theta)
+
+
+def _unbatched(past, theta0):
+    return (past[:, 0], theta0[:, 0]) if past.dim() == 4 else (past, theta0)
 
 
 def test_idle_days_skip_the_mpc(field, zone_agents):

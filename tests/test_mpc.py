@@ -1,5 +1,6 @@
 """Per-zone MPC (paper Appendix A): constraints, optimality against grid search, sanity, gradients,
-input validation, and the physics / surrogate / bucket zone models."""
+input validation, and the physics / surrogate / bucket zone models; both solve methods
+("lbfgsb" and "scp") where cheap."""
 
 import math
 
@@ -15,9 +16,22 @@ from scmarl.control import (
     check_decisions,
     mpc_cost,
 )
+from scmarl.control.mpc import (
+    DEFAULT_FD_STEP_MM,
+    DEFAULT_METHOD,
+    METHOD_LBFGSB,
+    METHOD_SCP,
+    METHODS,
+    autograd_jacobian,
+    fd_jacobian,
+    free_days,
+    hinge_box_qp,
+)
 from scmarl.field import Field
 
 F64 = torch.float64
+#: relative tolerance between the costs the two methods reach
+METHOD_RTOL = 1e-3
 
 
 def t64(x):
@@ -66,8 +80,9 @@ def test_mpc_cost_default_weights_are_the_env_rewards():
 
 
 # ---------------------------------------------------------------------- constraints
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("per_zone", [False, True])
-def test_constraints_hold_exactly(field, per_zone):
+def test_constraints_hold_exactly(field, per_zone, method):
     h = 6
     model = bucket([0.15, 0.24, 0.33], h, et0=6.0)
     c = (
@@ -76,7 +91,8 @@ def test_constraints_hold_exactly(field, per_zone):
         else [1, 0, 1, 0, 1, 0]
     )
     u0 = t64([[-5.0, 7.0, 100.0, 1e-3, 50.0, -1.0]] * 3)  # far outside the bounds
-    sol = ZoneMPC(field).solve(model, c, u0)
+    sol = ZoneMPC(field, MPCConfig(method=method)).solve(model, c, u0)
+    assert sol.method == method
     assert_feasible(field, sol, c)
     assert sol.u_mm.dtype == F64 and sol.u_mm.shape == (3, h)
     assert sol.theta_rz.shape == (3, h) and sol.cost.shape == (3,)
@@ -134,12 +150,13 @@ def grid_search(mpc, model, c, n):
     return cost.min(1).values, cand[torch.arange(m), best]
 
 
-def test_bucket_optimum_matches_grid_search(field):
+@pytest.mark.parametrize("method", METHODS)
+def test_bucket_optimum_matches_grid_search(field, method):
     h = 4
     # below the band, inside it, and a zone that needs most of two full irrigations
     model = bucket([0.17, 0.24, 0.19], h, et0=7.0)
     c = [1, 0, 1, 0]
-    mpc = ZoneMPC(field)
+    mpc = ZoneMPC(field, MPCConfig(method=method))
     sol = mpc.solve(model, c)
     assert_feasible(field, sol, c)
     n = 201
@@ -151,31 +168,35 @@ def test_bucket_optimum_matches_grid_search(field):
     assert bool((j_grid - sol.cost).abs().max() < 5.0)
 
 
-def test_dry_zone_gets_more_water(field):
+@pytest.mark.parametrize("method", METHODS)
+def test_dry_zone_gets_more_water(field, method):
     h = 3
     model = bucket([0.14, 0.24, 0.24], h, et0=3.0)  # MZ1 far below ν_lo = 0.20, MZ2 inside
-    sol = ZoneMPC(field).solve(model, [1, 0, 0])
+    sol = ZoneMPC(field, MPCConfig(method=method)).solve(model, [1, 0, 0])
     assert float(sol.u_mm[0, 0]) > float(sol.u_mm[1, 0]) + 5.0
     assert float(sol.u_mm[0, 0]) == pytest.approx(float(field.irrigation_bounds_mm()[1][0]))
     assert float(sol.u_mm[1, 0]) == pytest.approx(float(field.irrigation_bounds_mm()[0][1]))
 
 
-def test_huge_irrigation_cost_gives_u_min(field):
+@pytest.mark.parametrize("method", METHODS)
+def test_huge_irrigation_cost_gives_u_min(field, method):
     h = 4
     model = bucket([0.12, 0.15, 0.18], h, et0=6.0)  # all dry: water would be wanted
     c = [[1, 1, 0, 1], [0, 1, 1, 0], [1, 0, 0, 0]]
-    cheap = ZoneMPC(field).solve(model, c)
+    cheap = ZoneMPC(field, MPCConfig(method=method)).solve(model, c)
     assert float(cheap.u_mm.max()) > 20.0  # with the default R_u the dry zones irrigate a lot
-    sol = ZoneMPC(field, MPCConfig(r_u=1e12)).solve(model, c, u0=torch.full((3, h), 20.0))
+    cfg = MPCConfig(r_u=1e12, method=method)
+    sol = ZoneMPC(field, cfg).solve(model, c, u0=torch.full((3, h), 20.0))
     cm = check_decisions(c, 3, h)
     lo = field.irrigation_bounds_mm()[0][:, None].expand(3, h)
     assert torch.equal(sol.u_mm[cm], lo[cm])
     assert bool((sol.u_mm[~cm] == 0).all())
 
 
-def test_zero_weights_on_the_band_give_u_min(field):
+@pytest.mark.parametrize("method", METHODS)
+def test_zero_weights_on_the_band_give_u_min(field, method):
     model = bucket([0.12, 0.15, 0.18], 2)
-    sol = ZoneMPC(field, MPCConfig(q_hi=0.0, q_lo=0.0)).solve(model, [1, 1])
+    sol = ZoneMPC(field, MPCConfig(q_hi=0.0, q_lo=0.0, method=method)).solve(model, [1, 1])
     assert torch.allclose(sol.u_mm, field.irrigation_bounds_mm()[0][:, None].expand(3, 2))
 
 
@@ -214,10 +235,12 @@ def test_physics_model_batch_matches_single(field, physics3):
     assert bool((thb[:, 0, 0] >= thb[:, 1, 0]).all()) and float(thb[2, 0, 0] - thb[2, 1, 0]) > 0.01
 
 
-def test_physics_optimum_matches_grid_search(field, physics3):
+@pytest.mark.parametrize("method", METHODS)
+def test_physics_optimum_matches_grid_search(field, physics3, method):
     c = [1, 0, 0]
-    mpc = ZoneMPC(field)
+    mpc = ZoneMPC(field, MPCConfig(method=method))
     sol = mpc.solve(physics3, c)
+    assert sol.method == method
     assert_feasible(field, sol, c)
     n = 41
     j_grid, u_grid = grid_search(mpc, physics3, c, n)
@@ -317,12 +340,19 @@ def test_bad_config_raises():
         {"maxfun": 1.5},
         {"gtol": 0.0},
         {"warm_start": "agents"},
+        {"method": "newton"},
+        {"jacobian": "exact"},
+        {"fd_step_mm": 0.0},
+        {"scp_maxiter": 0},
+        {"scp_trust_fraction": -1.0},
+        {"scp_ftol": math.inf},
     ):
         with pytest.raises(ValueError):
             MPCConfig(**kw)
 
 
-def test_non_finite_model_output_raises(field):
+@pytest.mark.parametrize("method", METHODS)
+def test_non_finite_model_output_raises(field, method):
     class Broken:
         n_zones, horizon = 3, 2
 
@@ -330,7 +360,7 @@ def test_non_finite_model_output_raises(field):
             return u_mm * math.nan
 
     with pytest.raises(RuntimeError, match="non-finite"):
-        ZoneMPC(field).solve(Broken(), [1, 0])
+        ZoneMPC(field, MPCConfig(method=method)).solve(Broken(), [1, 0])
 
 
 # ---------------------------------------------------------------------- surrogate adapter
@@ -379,12 +409,13 @@ def test_surrogate_adapter_builds_future(field):
     assert s.calls[-1].shape == (3, 3, 3, 4)
 
 
-def test_surrogate_mpc_matches_grid(field):
+@pytest.mark.parametrize("method", METHODS)
+def test_surrogate_mpc_matches_grid(field, method):
     s = BucketSurrogate()
     past, th0 = surrogate_inputs(3, s.lookback)
     h = 3
     m = SurrogateZoneModel(s, past, th0, [0.0] * h, [1.0] * h, [6.0] * h, [0.4] * h)
-    mpc = ZoneMPC(field)
+    mpc = ZoneMPC(field, MPCConfig(method=method))
     c = [0, 1, 0]
     sol = mpc.solve(m, c, u0=t64([[0.0, 50.0, 0.0]] * 3))
     assert_feasible(field, sol, c)
@@ -431,3 +462,119 @@ def test_real_field_surrogate_in_the_mpc(field):
         u_start = mpc.warm_start(check_decisions(c, 3, h), u0)
         j_start = mpc.cost(model.predict(u_start), u_start)
     assert float(sol.cost.sum()) <= float(j_start.sum()) + 1e-9
+
+
+# ---------------------------------------------------------------------- SCP method
+def test_method_resolution(field):
+    assert DEFAULT_METHOD in METHODS and MPCConfig().method is None
+    model = bucket([0.2] * 3, 2)
+    assert ZoneMPC(field).method_for(model) == DEFAULT_METHOD
+    model.preferred_method = METHOD_LBFGSB
+    assert ZoneMPC(field).method_for(model) == METHOD_LBFGSB
+    assert ZoneMPC(field).solve(model, [1, 0]).method == METHOD_LBFGSB
+    assert ZoneMPC(field, MPCConfig(method=METHOD_SCP)).method_for(model) == METHOD_SCP
+    model.preferred_method = "bogus"  # ignored
+    assert ZoneMPC(field).method_for(model) == DEFAULT_METHOD
+    # finite-difference step: config, else the model's suggestion, else the default
+    assert ZoneMPC(field).fd_step_for(model) == DEFAULT_FD_STEP_MM
+    model.fd_step_mm = 0.3
+    assert ZoneMPC(field).fd_step_for(model) == 0.3
+    assert ZoneMPC(field, MPCConfig(fd_step_mm=0.01)).fd_step_for(model) == 0.01
+
+
+def test_surrogate_suggests_a_larger_fd_step_in_float32(field):
+    sm = pytest.importorskip("scmarl.surrogate.model")
+    from scmarl.control.models import SURROGATE_FD_STEP_MM_FLOAT32
+
+    cfg = sm.SurrogateConfig(hidden=4, layers=1)
+    net = sm.FieldSurrogate(field.zone_names, cfg, torch.Generator().manual_seed(0))
+    past, th0 = surrogate_inputs(3, net.lookback)
+    wx = (past, th0, [0.0], [1.0], [5.0], [0.4])
+    assert SurrogateZoneModel(net, *wx).fd_step_mm == SURROGATE_FD_STEP_MM_FLOAT32
+    assert SurrogateZoneModel(net.double(), *wx).fd_step_mm is None
+    s = BucketSurrogate()
+    assert SurrogateZoneModel(s, *surrogate_inputs(3, s.lookback), [0.0], [1.0], [5.0],
+                              [0.4]).fd_step_mm is None  # fmt: skip
+
+
+def test_free_days_padding():
+    cm = torch.tensor([[1, 0, 1, 1], [0, 0, 0, 0], [0, 1, 0, 0]], dtype=torch.bool)
+    assert free_days(cm).tolist() == [[0, 2, 3], [-1, -1, -1], [1, -1, -1]]
+
+
+def test_fd_jacobian_matches_autograd_on_physics(field):
+    heads = torch.tensor([-5.0, -0.3, -3.0], dtype=F64)[:, None].expand(3, field.grid.n_nodes)
+    model = PhysicsZoneModel(field, heads, [0.0, 2.0, 0.0], [6.0, 4.0, 5.0], [1.1, 1.0, 1.0],
+                             [0.3, 0.35, 0.35], steps_per_day=6)  # fmt: skip
+    # per-zone free days (padded candidate batch), amounts inside the bounds
+    cm = check_decisions([[1, 0, 1], [1, 1, 0], [0, 1, 0]], 3, 3)
+    u = torch.where(cm, t64([[5.0, 0.0, 12.0], [20.0, 8.0, 0.0], [0.0, 30.0, 0.0]]), 0.0)
+    th_a, g_a = autograd_jacobian(model, u, cm)
+    th_f, g_f = fd_jacobian(model, u, cm, DEFAULT_FD_STEP_MM)
+    assert g_a.shape == g_f.shape == (3, 3, 2)
+    assert torch.allclose(th_a, th_f, atol=1e-12) and torch.allclose(th_a, model.predict(u))
+    assert float(g_a.abs().max()) > 1e-3  # a real sensitivity (≈ 1/(1000·root depth))
+    err = float((g_f - g_a).abs().max() / g_a.abs().max())
+    assert err < 1e-3, err
+    # the padding column of MZ3 (one free day) and days before a free day are exactly 0
+    assert bool((g_f[2, :, 1] == 0).all()) and float(g_f[2, 0, 0]) == 0.0
+    # a day at u_max is differenced backwards (never outside the bounds)
+    hi = field.irrigation_bounds_mm()[1][:, None].expand(3, 3)
+    u_hi = torch.where(cm, hi, 0.0)
+    _, g_b = fd_jacobian(model, u_hi, cm, DEFAULT_FD_STEP_MM, hi)
+    _, g_ab = autograd_jacobian(model, u_hi, cm)
+    assert float((g_b - g_ab).abs().max() / g_ab.abs().max()) < 1e-3
+
+
+def test_hinge_box_qp_matches_brute_force():
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    th = np.array([0.17, 0.19, 0.27, 0.29])
+    g = np.tril(np.full((4, 2), 0.002)) + 1e-4 * rng.random((4, 2))
+    lo, hi = np.array([-10.0, -10.0]), np.array([25.0, 25.0])
+    d, f = hinge_box_qp(th, g, 0.2, 0.28, 1.2e6, 1.0e6, 9.0, lo, hi)
+    s = np.linspace(-10.0, 25.0, 351)
+    dd = np.stack(np.meshgrid(s, s, indexing="ij"), -1).reshape(-1, 2)
+    tl = th[None] + dd @ g.T
+    cost = (1.2e6 * np.maximum(tl - 0.28, 0) ** 2 + 1e6 * np.maximum(0.2 - tl, 0) ** 2).sum(1)
+    cost = cost + 9.0 * dd.sum(1)
+    assert f <= cost.min() + 1e-9 and bool(np.all(d >= lo) and np.all(d <= hi))
+    assert float(np.abs(d - dd[cost.argmin()]).max()) <= 0.1
+
+
+def test_scp_autograd_jacobian_matches(field):
+    model = bucket([0.17, 0.24, 0.19], 4, et0=7.0)
+    c = [[1, 0, 1, 0], [0, 1, 0, 0], [1, 1, 1, 1]]
+    ref = ZoneMPC(field, MPCConfig(method=METHOD_LBFGSB)).solve(model, c)
+    for jac in ("fd", "autograd"):
+        sol = ZoneMPC(field, MPCConfig(method=METHOD_SCP, jacobian=jac)).solve(model, c)
+        assert_feasible(field, sol, c)
+        assert sol.success and sol.n_evaluations == sol.n_iterations + 1
+        assert sol.n_evaluations <= 3  # the model is linear: one step (plus its check)
+        assert torch.allclose(sol.cost, ref.cost, rtol=1e-6, atol=1e-6)
+
+
+def test_scp_matches_lbfgsb_on_physics(field, physics3):
+    # two free days for every zone, and per-zone decisions
+    for c in ([1, 1, 0], [[1, 0, 1], [0, 1, 1], [1, 1, 0]]):
+        sols = {m: ZoneMPC(field, MPCConfig(method=m)).solve(physics3, c) for m in METHODS}
+        a, b = sols[METHOD_SCP], sols[METHOD_LBFGSB]
+        assert_feasible(field, a, c)
+        assert float(a.cost.sum()) <= float(b.cost.sum()) * (1 + METHOD_RTOL), (a.cost, b.cost)
+        assert torch.allclose(a.cost, b.cost, rtol=METHOD_RTOL)
+        assert a.n_evaluations < b.n_evaluations
+        assert torch.allclose(a.theta_rz, physics3.predict(a.u_mm), atol=1e-12)
+
+
+def test_scp_maxiter_stops_feasibly(field, physics3):
+    c = [[1, 0, 0], [1, 0, 0], [0, 0, 1]]
+    mpc = ZoneMPC(field, MPCConfig(method=METHOD_SCP, scp_maxiter=1))
+    sol = mpc.solve(physics3, c)
+    assert_feasible(field, sol, c)
+    assert sol.n_iterations == 1 and sol.n_evaluations == 2
+    with torch.no_grad():
+        u_start = mpc.warm_start(check_decisions(c, 3, 3))
+        j_start = mpc.cost(physics3.predict(u_start), u_start)
+    assert bool((sol.cost <= j_start + 1e-9).all())
+    assert not sol.success or "converged" in sol.message

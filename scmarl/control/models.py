@@ -11,7 +11,10 @@ moisture θ_RZ at the end of every horizon day, for all M zones at once, differe
   doctests and quick experiments only (it has no drainage or stress).
 
 Every model accepts ``u_mm`` of shape ``[M, H]`` or ``[M, B, H]`` (a batch of B candidates per
-zone) and returns θ_RZ of the same shape.
+zone) and returns θ_RZ of the same shape. Two optional attributes steer the MPC
+(:class:`~scmarl.control.mpc.ZoneMPC`) where its config leaves them open: ``preferred_method``
+(one of ``scmarl.control.mpc.METHODS``) and ``fd_step_mm`` (the SCP finite-difference step;
+:class:`SurrogateZoneModel` sets it for float32 surrogates).
 """
 
 from __future__ import annotations
@@ -40,6 +43,13 @@ DEFAULT_BUCKET_DEPTH_M = 0.5
 DEFAULT_SURROGATE_LOOKBACK = 5
 #: Number of features of one surrogate look-back day (θ_RZ, water, Kc, ET0, z_r).
 SURROGATE_PAST_FEATURES = 5
+#: Forward-difference step [mm] that :class:`SurrogateZoneModel` suggests to the MPC's SCP
+#: method (its ``fd_step_mm`` attribute) when the surrogate computes in float32 or lower (a float64
+#: one leaves the MPC's default, ``fd_step_mm = None``). Measured on the trained default 2 × 400
+#: float32 surrogate (14 days, 5 free days): the largest Jacobian error relative to autograd is
+#: 6e-3 at 1 mm, 3e-3 at 0.5 mm, 6e-4 at 0.1 mm (truncation), 5e-4 at 0.05 mm and 1.6e-3 at
+#: 0.01 mm (float32 round-off).
+SURROGATE_FD_STEP_MM_FLOAT32 = 0.1
 
 
 @runtime_checkable
@@ -309,6 +319,8 @@ class SurrogateZoneModel:
         self.kc = per_zone_series(kc, "kc", m, self.horizon, device=device)
         self.et0_mm = per_zone_series(et0_mm, "et0_mm", m, self.horizon, device=device)
         self.root_depth = per_zone_series(root_depth, "root_depth", m, self.horizon, device=device)
+        #: SCP finite-difference step suggested to the MPC (``None``: the MPC's default)
+        self.fd_step_mm = SURROGATE_FD_STEP_MM_FLOAT32 if _low_precision(surrogate) else None
 
     def predict(self, u_mm: Tensor) -> Tensor:
         """θ_RZ ``[M, H]`` or ``[M, B, H]`` for amounts ``u_mm`` [mm]."""
@@ -330,6 +342,18 @@ class SurrogateZoneModel:
         if out.shape != u.shape:
             raise ValueError(f"surrogate.rollout returned {tuple(out.shape)}, not {tuple(u.shape)}")
         return out.to(torch.float64)
+
+
+def _low_precision(surrogate) -> bool:
+    """Whether the surrogate's floating parameters are float32 or lower (no parameters: no)."""
+    params = getattr(surrogate, "parameters", None)
+    if not callable(params):
+        return False
+    try:
+        fl = [p for p in params() if isinstance(p, Tensor) and p.is_floating_point()]
+    except TypeError:
+        return False
+    return bool(fl) and torch.finfo(fl[0].dtype).eps > torch.finfo(torch.float64).eps
 
 
 class BucketZoneModel:
