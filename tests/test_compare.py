@@ -110,3 +110,36 @@ def test_compare_command(tmp_path, capsys):
         main(["compare", "--scheduler", "scmarl", "--runs", str(tmp_path), "--no-train"])
     with pytest.raises(SystemExit, match="unknown scheduler"):
         main(["compare", "--scheduler", "magic"])
+
+
+def test_table4_pair_end_to_end(tmp_path, tiny_runs):
+    """A missing surrogate is trained, then SCMARL + MPC and LB-MA-MPC run and tabulate."""
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for algo in ("scmarl", "decentralized"):
+        (runs / algo).symlink_to(tiny_runs[algo])
+    ctx = cmp.CompareContext(runs_dir=runs, horizon=3)
+    tiny_surrogate = dict(
+        hidden=8, layers=1, epochs=1, trajectories=2, eval_trajectories=2, steps_per_day=4,
+        data_end=(5, 31), generated_seasons=(2, 1, 1), weather="generated", horizon=3,
+        progress=False,
+    )  # fmt: skip
+    names = ["scmarl+mpc", "lb-ma-mpc"]
+    assert cmp.missing_inputs(names, ctx) == ["surrogate"]
+    messages = []
+    cmp.ensure_inputs(names, ctx, surrogate_overrides=tiny_surrogate, log=messages.append)
+    assert ctx.surrogate_file.exists() and "surrogate" in messages[0]
+    res = cmp.run_comparison(names, ctx, seeds=1, config=SHORT, out_dir=tmp_path / "out",
+                             progress=False)  # fmt: skip
+    for name in names:
+        r = res[name][0]
+        assert r.scheduler == name
+        u_min = r.field.irrigation_bounds_mm()[0].numpy()
+        for t in range(r.n_days):  # zero on c = 0 days, at least u_min on c = 1 days
+            assert (
+                (r.irrigation_mm[t] == 0).all()
+                if not r.decision[t]
+                else (r.irrigation_mm[t] >= u_min - 1e-12).all()
+            )
+    doc = cmp.comparison_tables({n: [cmp.season_metrics(r) for r in v] for n, v in res.items()})
+    assert list(doc["tables"]) == ["Table 4: SCMARL + MPC vs LB-MA-MPC"]
