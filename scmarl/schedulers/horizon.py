@@ -360,7 +360,8 @@ class DecentralizedRollout:
 class DecentralizedScheduler:
     """The decentralized hybrid agents as a daily scheduler, without horizon or MPC: today's
     zone decisions are unified (:func:`unify_decisions`) and, on an irrigation day, every zone
-    gets its own agent's amount (u_min where that agent itself would not irrigate).
+    gets its own agent's amount a_i clipped into [u_min, u_max] (also a zone whose agent would
+    not irrigate: its a_i is then small, the hybrid agents pay R_u·a_i whatever their c_i).
 
     Args:
         zone_agents: zone name → one-zone agent.
