@@ -178,6 +178,7 @@ class _RolloutModel:
 
     def __init__(self, field: Field, steps_per_day: int, device=None):
         self.field = field
+        self.device = device
         self.solver = RichardsSolver(field.grid, SolverConfig(steps_per_day=int(steps_per_day)))
         self.soil = field.soil_parameters(torch.float64, device)
         self.stress = field.stress_parameters(torch.float64, device)
@@ -205,24 +206,26 @@ def zone_actions(
     field: Field,
 ) -> tuple[Tensor, Tensor]:
     """Decisions c_i ``[M]`` (bool) and raw amounts a_i ``[M]`` [mm] (in [0, u_max]) of one-zone
-    agents, agent i on row i of ``theta [M, N]``."""
+    agents, agent i on row i of ``theta [M, N]``; on ``theta``'s device."""
     cs, amounts = [], []
     w = [torch.as_tensor(v, dtype=torch.float64).reshape(1) for v in (et0_mm, kc, rain_mm)]
     for i, agent in enumerate(agents):
         act = agent.act_batch(theta[i].reshape(1, 1, -1), *w)
         cs.append(bool(act.decision[0] == 1))
         amounts.append(act.raw_amounts_mm[0, 0].to(torch.float64))
-    _, u_max = field.irrigation_bounds_mm(torch.float64)
-    return torch.tensor(cs), torch.minimum(torch.stack(amounts).clamp(min=0.0), u_max)
+    dev = theta.device
+    _, u_max = field.irrigation_bounds_mm(torch.float64, dev)
+    a = torch.stack(amounts).to(dev).clamp(min=0.0)
+    return torch.tensor(cs, device=dev), torch.minimum(a, u_max)
 
 
-def _empty_plan(m: int, h: int) -> dict[str, Tensor]:
-    z = torch.zeros(m, h, dtype=torch.float64)
+def _empty_plan(m: int, h: int, device=None) -> dict[str, Tensor]:
+    z = torch.zeros(m, h, dtype=torch.float64, device=device)
     return {
-        "zone_decisions": torch.zeros(m, h, dtype=torch.bool),
+        "zone_decisions": torch.zeros(m, h, dtype=torch.bool, device=device),
         "raw": z.clone(),
         "applied": z.clone(),
-        "theta": torch.full((m, h), float("nan"), dtype=torch.float64),
+        "theta": torch.full((m, h), float("nan"), dtype=torch.float64, device=device),
     }
 
 
@@ -233,6 +236,7 @@ class AgentRollout:
         agents: the trained agents as an :class:`~scmarl.schedulers.rl.RLScheduler`.
         field: the field (its zones must be the agents').
         steps_per_day: solver steps per day of the rollout model.
+        device: device of the rollout model's state.
     """
 
     def __init__(
@@ -240,6 +244,7 @@ class AgentRollout:
         agents: RLScheduler,
         field: Field | None = None,
         steps_per_day: int = DEFAULT_ROLLOUT_STEPS_PER_DAY,
+        device: torch.device | str | None = None,
     ):
         self.agents = agents
         self.field = field or Field.lethbridge()
@@ -247,7 +252,7 @@ class AgentRollout:
             raise ValueError(
                 f"the agents control {agents.n_zones} zones, the field has {self.field.n_zones}"
             )
-        self.model = _RolloutModel(self.field, steps_per_day)
+        self.model = _RolloutModel(self.field, steps_per_day, device)
 
     @property
     def name(self) -> str:
@@ -265,9 +270,9 @@ class AgentRollout:
                 horizon scheduler applies day 0 only, so the rest is then irrelevant).
         """
         m, h = self.field.n_zones, weather.days
-        out = _empty_plan(m, h)
-        _, u_max = self.field.irrigation_bounds_mm(torch.float64)
-        x = torch.as_tensor(heads, dtype=torch.float64).clone()
+        out = _empty_plan(m, h, self.model.device)
+        _, u_max = self.field.irrigation_bounds_mm(torch.float64, self.model.device)
+        x = torch.as_tensor(heads, dtype=torch.float64, device=self.model.device).clone()
         days = 0
         for k in range(h):
             th = self.model.theta(x)
@@ -276,7 +281,8 @@ class AgentRollout:
                 weather.rain_mm[k : k + 1],
             )  # fmt: skip
             c = bool(act.decision[0] == 1)
-            a = torch.minimum(act.raw_amounts_mm[0].to(torch.float64).clamp(min=0.0), u_max)
+            a = act.raw_amounts_mm[0].to(device=x.device, dtype=torch.float64)
+            a = torch.minimum(a.clamp(min=0.0), u_max)
             u = a if c else torch.zeros_like(a)
             out["zone_decisions"][:, k] = c
             out["raw"][:, k], out["applied"][:, k] = a, u
@@ -300,6 +306,7 @@ class DecentralizedRollout:
         field: the field; every zone needs an agent.
         rule: unification rule of :func:`unify_decisions`.
         steps_per_day: solver steps per day of the rollout model.
+        device: device of the rollout model's state.
     """
 
     def __init__(
@@ -308,6 +315,7 @@ class DecentralizedRollout:
         field: Field | None = None,
         rule: str = DEFAULT_UNIFICATION,
         steps_per_day: int = DEFAULT_ROLLOUT_STEPS_PER_DAY,
+        device: torch.device | str | None = None,
     ):
         self.field = field or Field.lethbridge()
         missing = [z for z in self.field.zone_names if z not in zone_agents]
@@ -319,7 +327,7 @@ class DecentralizedRollout:
                 raise ValueError(f"the agent of zone {z} controls {a.n_zones} zones, not 1")
         unify_decisions(torch.zeros(1, 1), rule)  # validates the rule
         self.rule = rule
-        self.model = _RolloutModel(self.field, steps_per_day)
+        self.model = _RolloutModel(self.field, steps_per_day, device)
 
     def zone_actions(self, theta: Tensor, weather: HorizonWeather, k: int) -> tuple[Tensor, Tensor]:
         """Every zone agent on its own zone's profile ``theta [M, N]`` with the forcing of day
@@ -335,8 +343,8 @@ class DecentralizedRollout:
         With ``stop_if_idle`` the rollout stops after day 0 when the unified c_0 is 0.
         """
         m, h = self.field.n_zones, weather.days
-        out = _empty_plan(m, h)
-        x = torch.as_tensor(heads, dtype=torch.float64).clone()
+        out = _empty_plan(m, h, self.model.device)
+        x = torch.as_tensor(heads, dtype=torch.float64, device=self.model.device).clone()
         days = 0
         for k in range(h):
             c, a = self.zone_actions(self.model.theta(x), weather, k)
@@ -350,7 +358,7 @@ class DecentralizedRollout:
             if stop_if_idle and k == 0 and not bool(unify_decisions(c[:, None], self.rule)[0]):
                 break
         unified = unify_decisions(out["zone_decisions"][:, :days], self.rule)
-        decisions = torch.zeros(h, dtype=torch.bool)
+        decisions = torch.zeros(h, dtype=torch.bool, device=unified.device)
         decisions[:days] = unified
         return HorizonPlan(
             decisions, out["zone_decisions"], out["raw"], out["applied"], out["theta"], days

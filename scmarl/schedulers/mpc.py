@@ -234,14 +234,16 @@ def scmarl_mpc(
     config: HorizonMPCConfig | None = None,
     mpc_config=None,
     name: str | None = None,
+    device: torch.device | str | None = None,
 ) -> HorizonMPCScheduler:
-    """SCMARL + MPC: the joint agents' rollout gives c, the MPC the amounts.
+    """SCMARL + MPC: the joint agents' rollout gives c, the MPC the amounts (``device``: of the
+    rollout model).
 
     ``agents`` may be any joint policy (SCMARL, DMARL, centralized). The default name is
     ``"{algo}+mpc"`` (``"{algo}+physics-mpc"`` with the physics model).
     """
     config = config or HorizonMPCConfig()
-    rollout = AgentRollout(agents, steps_per_day=config.rollout_steps_per_day)
+    rollout = AgentRollout(agents, steps_per_day=config.rollout_steps_per_day, device=device)
     suffix = "mpc" if config.model == "surrogate" else "physics-mpc"
     return HorizonMPCScheduler(
         rollout,
@@ -260,12 +262,13 @@ def lb_ma_mpc(
     config: HorizonMPCConfig | None = None,
     mpc_config=None,
     name: str | None = None,
+    device: torch.device | str | None = None,
 ) -> HorizonMPCScheduler:
     """LB-MA-MPC: the decentralized agents' rollouts, unified by ``rule``, give c; the MPC the
     amounts (paper §6.3.1, Fig. 4)."""
     config = config or HorizonMPCConfig()
     rollout = DecentralizedRollout(
-        zone_agents, rule=rule, steps_per_day=config.rollout_steps_per_day
+        zone_agents, rule=rule, steps_per_day=config.rollout_steps_per_day, device=device
     )
     suffix = "" if config.model == "surrogate" else "-physics"
     return HorizonMPCScheduler(
