@@ -241,6 +241,20 @@ def scmarl_mpc(
 
     ``agents`` may be any joint policy (SCMARL, DMARL, centralized). The default name is
     ``"{algo}+mpc"`` (``"{algo}+physics-mpc"`` with the physics model).
+
+    Examples:
+        >>> import tempfile
+        >>> from scmarl.evaluation.season import SeasonConfig, SeasonRunner
+        >>> from scmarl.training import TrainConfig, train
+        >>> run = train(TrainConfig(episodes=2, num_envs=2, episode_days=2, steps_per_day=2,
+        ...     epochs=1, logger="none", progress=False, out_dir=tempfile.mkdtemp())).run_dir
+        >>> cfg = HorizonMPCConfig(horizon=2, model="physics", rollout_steps_per_day=2,
+        ...                        physics_steps_per_day=2)
+        >>> sched = scmarl_mpc(RLScheduler.from_run(run), config=cfg)
+        >>> season = SeasonConfig(n_days=2, forecast_horizon=2, progress=False)
+        >>> r = SeasonRunner(config=season).run(sched, seed=0)
+        >>> sched.name, r.n_days, len(sched.log)
+        ('scmarl+physics-mpc', 2, 2)
     """
     config = config or HorizonMPCConfig()
     rollout = AgentRollout(agents, steps_per_day=config.rollout_steps_per_day, device=device)
