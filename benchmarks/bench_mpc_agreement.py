@@ -31,6 +31,7 @@ import torch
 from scmarl.control import PhysicsZoneModel, SurrogateZoneModel, ZoneMPC
 from scmarl.evaluation.season import SeasonConfig, SeasonRunner
 from scmarl.schedulers.horizon import HorizonWeather
+from scmarl.schedulers.mpc import surrogate_features
 from scmarl.schedulers.rules import TriggeredScheduler
 from scmarl.surrogate import FieldSurrogate, pad_past
 
@@ -59,21 +60,6 @@ class Recorder:
         return d
 
 
-def features(state, u_mm: torch.Tensor) -> torch.Tensor:
-    """Surrogate features ``[M, 5]`` of a day (as :class:`HorizonMPCScheduler` records them)."""
-    m = state.theta_rz.shape[0]
-    return torch.stack(
-        [
-            state.theta_rz.to(torch.float64),
-            u_mm.to(torch.float64) + state.rain_mm,
-            torch.full((m,), state.kc, dtype=torch.float64),
-            torch.full((m,), state.et0_mm, dtype=torch.float64),
-            torch.full((m,), state.root_depth, dtype=torch.float64),
-        ],
-        -1,
-    )
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--surrogate", required=True, help="trained FieldSurrogate (model.pt)")
@@ -99,8 +85,10 @@ def main(argv=None) -> int:
         t = runner.dates.index(date.fromisoformat(text))
         s = rec.inputs[t]
         w = HorizonWeather.from_input(s, h)
-        hist = torch.stack([features(rec.inputs[j], rec.applied[j]) for j in range(t)], 1)
-        past = pad_past(hist if t > 0 else features(s, torch.zeros(3)).unsqueeze(1), sur.lookback)
+        hist = torch.stack([surrogate_features(rec.inputs[j], rec.applied[j]) for j in range(t)], 1)
+        past = pad_past(
+            hist if t > 0 else surrogate_features(s, torch.zeros(3)).unsqueeze(1), sur.lookback
+        )
         lstm = SurrogateZoneModel(sur, past, s.theta_rz, w.rain_mm, w.kc, w.et0_mm, w.root_depth)
         phys = PhysicsZoneModel(
             field, s.heads, w.rain_mm, w.et0_mm, w.kc, w.root_depth, w.canopy,

@@ -64,8 +64,9 @@ DEFAULT_COMPARE_SEEDS = 5
 DEFAULT_RUNS_DIR = "runs"
 #: Default output folder.
 DEFAULT_COMPARE_OUT = "runs/compare"
-#: Sub-folder of ``--runs`` holding the surrogate, and its file.
-SURROGATE_DIR, SURROGATE_FILE = "surrogate", "model.pt"
+#: Sub-folder of ``--runs`` holding the surrogate (the model file is
+#: :data:`scmarl.surrogate.train.MODEL_FILE`, as ``scmarl surrogate train`` writes it).
+SURROGATE_DIR = "surrogate"
 #: Sub-folder of the output folder holding the finished seasons.
 SEASONS_DIR = "seasons"
 COMPARISON_MD, COMPARISON_JSON = "comparison.md", "comparison.json"
@@ -117,7 +118,9 @@ class CompareContext:
 
     @property
     def surrogate_file(self) -> Path:
-        return self.surrogate_path or self.runs_dir / SURROGATE_DIR / SURROGATE_FILE
+        from scmarl.surrogate.train import MODEL_FILE
+
+        return self.surrogate_path or self.runs_dir / SURROGATE_DIR / MODEL_FILE
 
     def run(self, algo: str) -> Path:
         return self.runs_dir / algo
@@ -242,17 +245,14 @@ def build_scheduler(name: str, ctx: CompareContext):
 
 # ----------------------------------------------------------------------------- training inputs
 def _run_is_trained(path: Path, algo: str) -> bool:
-    cfg = path / "config.json"
-    if not cfg.exists():
+    from scmarl.training.trainer import CHECKPOINT_FILE, CONFIG_FILE, ZONE_RUN_DIR, training_field
+
+    if not (path / CONFIG_FILE).exists():
         return False
     if algo == "decentralized":
-        from scmarl.training.trainer import ZONE_RUN_DIR, training_field
-
         zones = training_field().zone_names
-        return all(
-            (path / ZONE_RUN_DIR.format(name=z) / "checkpoints" / "last.pt").exists() for z in zones
-        )
-    return (path / "checkpoints" / "last.pt").exists()
+        return all((path / ZONE_RUN_DIR.format(name=z) / CHECKPOINT_FILE).exists() for z in zones)
+    return (path / CHECKPOINT_FILE).exists()
 
 
 def missing_inputs(names: Sequence[str], ctx: CompareContext) -> list[str]:

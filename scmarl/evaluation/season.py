@@ -39,7 +39,12 @@ from torch import Tensor
 from scmarl.crop.kc import series_kc
 from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
 from scmarl.estimation.ekf import EKFConfig, OpenLoopEstimator, ZoneEKF
-from scmarl.estimation.sensor import SensorConfig, SoilMoistureSensor, theta_profile
+from scmarl.estimation.sensor import (
+    SensorConfig,
+    SoilMoistureSensor,
+    root_zone_moisture,
+    theta_profile,
+)
 from scmarl.evaluation.actual_field import ActualField, ActualFieldConfig
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters, pressure_head
@@ -380,9 +385,11 @@ class SeasonRunner:
         for t in days:
             zr, fcan = float(zr_all[t]), float(fc_all[t])
             x_seen = actual.heads if est is None else est.x
-            th_seen = _theta_rz(x_seen, soil, f, zr)
+            th_seen = root_zone_moisture(x_seen, soil, f.grid, zr)
             rec["theta_rz_seen"][t] = th_seen.cpu().numpy()
-            rec["theta_rz_true_start"][t] = _theta_rz(actual.heads, soil, f, zr).cpu().numpy()
+            rec["theta_rz_true_start"][t] = (
+                root_zone_moisture(actual.heads, soil, f.grid, zr).cpu().numpy()
+            )
             forecast = hz_zr = hz_fc = None
             if cfg.forecast_horizon is not None:
                 i = self.i0 + t
@@ -435,8 +442,10 @@ class SeasonRunner:
             if est is not None:
                 est.update(y)
             x_now = actual.heads if est is None else est.x
-            rec["theta_rz_true"][t] = _theta_rz(actual.heads, soil, f, zr).cpu().numpy()
-            rec["theta_rz_est"][t] = _theta_rz(x_now, soil, f, zr).cpu().numpy()
+            rec["theta_rz_true"][t] = (
+                root_zone_moisture(actual.heads, soil, f.grid, zr).cpu().numpy()
+            )
+            rec["theta_rz_est"][t] = root_zone_moisture(x_now, soil, f.grid, zr).cpu().numpy()
         return SeasonResult(
             scheduler=name,
             field=f,
@@ -485,11 +494,6 @@ _REC_ZONE = (
     "theta_rz_est",
     "sensor",
 )
-
-
-def _theta_rz(heads: Tensor, soil: SoilParameters, f: Field, zr: float) -> Tensor:
-    w = f.grid.root_zone_weights(torch.full((heads.shape[0],), zr, dtype=heads.dtype))
-    return (w.to(heads.device) * theta_profile(heads, soil)).sum(-1)
 
 
 def _enforce(decision, m: int, u_max: Tensor) -> tuple[bool, Tensor, Tensor]:

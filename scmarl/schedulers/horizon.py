@@ -30,6 +30,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from scmarl.estimation.sensor import root_zone_moisture, theta_profile
 from scmarl.field import Field
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
 from scmarl.schedulers.base import Decision, SchedulerInput
@@ -44,6 +45,13 @@ DEFAULT_ROLLOUT_STEPS_PER_DAY = 12
 UNIFICATION_RULES = ("majority", "any", "all")
 #: Default unification rule (SPEC §6: the paper does not print its heuristic).
 DEFAULT_UNIFICATION = "majority"
+
+
+def check_unification_rule(rule: str) -> str:
+    """``rule`` if it is one of :data:`UNIFICATION_RULES`, else ``ValueError``."""
+    if rule not in UNIFICATION_RULES:
+        raise ValueError(f"unification rule must be one of {UNIFICATION_RULES}, got {rule!r}")
+    return rule
 
 
 def unify_decisions(zone_decisions: Tensor, rule: str = DEFAULT_UNIFICATION) -> Tensor:
@@ -64,8 +72,7 @@ def unify_decisions(zone_decisions: Tensor, rule: str = DEFAULT_UNIFICATION) -> 
         >>> unify_decisions(c, "any").int().tolist(), unify_decisions(c, "all").int().tolist()
         ([1, 1, 1, 0], [0, 0, 0, 0])
     """
-    if rule not in UNIFICATION_RULES:
-        raise ValueError(f"unification rule must be one of {UNIFICATION_RULES}, got {rule!r}")
+    check_unification_rule(rule)
     c = torch.as_tensor(zone_decisions)
     if c.dim() != 2 or c.shape[0] < 1:
         raise ValueError(f"zone decisions must be [M, H], got {tuple(c.shape)}")
@@ -166,13 +173,6 @@ class HorizonPlan(NamedTuple):
     days: int
 
 
-def _theta_rz(heads: Tensor, theta: Tensor, field: Field, root_depth: float) -> Tensor:
-    w = field.grid.root_zone_weights(
-        torch.full((heads.shape[0],), float(root_depth), dtype=heads.dtype)
-    )
-    return (w.to(heads.device) * theta).sum(-1)
-
-
 class _RolloutModel:
     """The Richards model of the field for rollouts (no gradient)."""
 
@@ -182,12 +182,12 @@ class _RolloutModel:
         self.solver = RichardsSolver(field.grid, SolverConfig(steps_per_day=int(steps_per_day)))
         self.soil = field.soil_parameters(torch.float64, device)
         self.stress = field.stress_parameters(torch.float64, device)
-        self.nodal = self.soil.nodal()
 
     def theta(self, heads: Tensor) -> Tensor:
-        from scmarl.estimation.sensor import theta_profile
-
         return theta_profile(heads, self.soil)
+
+    def theta_rz(self, heads: Tensor, root_depth: Tensor | float) -> Tensor:
+        return root_zone_moisture(heads, self.soil, self.field.grid, float(root_depth))
 
     def step(self, heads: Tensor, u_mm: Tensor, w: HorizonWeather, k: int) -> Tensor:
         forcing = DailyForcing(
@@ -287,9 +287,7 @@ class AgentRollout:
             out["zone_decisions"][:, k] = c
             out["raw"][:, k], out["applied"][:, k] = a, u
             x = self.model.step(x, u, weather, k)
-            out["theta"][:, k] = _theta_rz(
-                x, self.model.theta(x), self.field, weather.root_depth[k]
-            )
+            out["theta"][:, k] = self.model.theta_rz(x, weather.root_depth[k])
             days = k + 1
             if stop_if_idle and k == 0 and not c:
                 break
@@ -325,8 +323,7 @@ class DecentralizedRollout:
         for z, a in zip(self.field.zone_names, self.agents, strict=True):
             if a.n_zones != 1:
                 raise ValueError(f"the agent of zone {z} controls {a.n_zones} zones, not 1")
-        unify_decisions(torch.zeros(1, 1), rule)  # validates the rule
-        self.rule = rule
+        self.rule = check_unification_rule(rule)
         self.model = _RolloutModel(self.field, steps_per_day, device)
 
     def zone_actions(self, theta: Tensor, weather: HorizonWeather, k: int) -> tuple[Tensor, Tensor]:
@@ -351,9 +348,7 @@ class DecentralizedRollout:
             u = torch.where(c, a, torch.zeros_like(a))
             out["zone_decisions"][:, k], out["raw"][:, k], out["applied"][:, k] = c, a, u
             x = self.model.step(x, u, weather, k)
-            out["theta"][:, k] = _theta_rz(
-                x, self.model.theta(x), self.field, weather.root_depth[k]
-            )
+            out["theta"][:, k] = self.model.theta_rz(x, weather.root_depth[k])
             days = k + 1
             if stop_if_idle and k == 0 and not bool(unify_decisions(c[:, None], self.rule)[0]):
                 break
@@ -384,8 +379,7 @@ class DecentralizedScheduler:
         name: str = "decentralized",
     ):
         self.zone_agents = dict(zone_agents)
-        unify_decisions(torch.zeros(1, 1), rule)
-        self.rule, self.name = rule, name
+        self.rule, self.name = check_unification_rule(rule), name
         self.last_zone_decisions: Tensor | None = None
 
     def reset(self) -> None:

@@ -198,33 +198,34 @@ class HorizonMPCScheduler:
         )
 
     def past_window(self, state: SchedulerInput) -> Tensor:
-        """The surrogate's L − 1 look-back days ``[M, L−1, 5]`` (padded at the season start)."""
-        n_past = int(getattr(self.surrogate, "lookback", 5)) - 1
-        rows = self._history[-n_past:] if n_past > 0 else []
-        if len(rows) < n_past:
-            pad = rows[0] if rows else self._features(state, torch.zeros(self.field.n_zones))
-            rows = [pad] * (n_past - len(rows)) + rows
-        m = self.field.n_zones
-        if not rows:
-            return torch.zeros(m, 0, 5, dtype=torch.float64)
-        return torch.stack(rows, 1)
+        """The surrogate's L − 1 look-back days ``[M, L−1, 5]`` (padded at the season start by
+        :func:`scmarl.surrogate.pad_past`; before any history, with the day's own features)."""
+        from scmarl.surrogate import pad_past
 
-    def _features(self, state: SchedulerInput, u_mm: Tensor) -> Tensor:
-        """Surrogate features ``[M, 5]`` of the day: θ_RZ seen, u + observed rain, Kc, ET0, z_r."""
-        th = torch.as_tensor(state.theta_rz, dtype=torch.float64).cpu()
-        m = th.shape[0]
-        water = u_mm.to(torch.float64).cpu() + float(state.rain_mm)
-        cols = [th, water] + [
-            torch.full((m,), float(v), dtype=torch.float64)
-            for v in (state.kc, state.et0_mm, state.root_depth)
+        lookback = int(getattr(self.surrogate, "lookback", 5))
+        rows = self._history[-(lookback - 1) :] or [
+            surrogate_features(state, torch.zeros(self.field.n_zones))
         ]
-        return torch.stack(cols, -1)
+        return pad_past(torch.stack(rows, 1), lookback)
 
     def _remember(self, state: SchedulerInput, u_mm: Tensor) -> None:
-        self._history.append(self._features(state, u_mm))
+        self._history.append(surrogate_features(state, u_mm))
 
     def __repr__(self) -> str:
         return f"HorizonMPCScheduler(name={self.name!r}, model={self.config.model!r})"
+
+
+def surrogate_features(state: SchedulerInput, u_mm: Tensor) -> Tensor:
+    """The surrogate's features ``[M, 5]`` of a day as a scheduler knows them: the θ_RZ it saw,
+    applied u + observed rain [mm], observed Kc and ET0 [mm], rooting depth z_r [m]."""
+    th = torch.as_tensor(state.theta_rz, dtype=torch.float64).cpu()
+    m = th.shape[0]
+    water = u_mm.to(torch.float64).cpu() + float(state.rain_mm)
+    cols = [th, water] + [
+        torch.full((m,), float(v), dtype=torch.float64)
+        for v in (state.kc, state.et0_mm, state.root_depth)
+    ]
+    return torch.stack(cols, -1)
 
 
 def scmarl_mpc(
