@@ -46,6 +46,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -58,8 +59,35 @@ from scmarl.physics.hydraulics import (
 )
 from scmarl.physics.uptake import StressParameters, root_uptake_weights, stress_factor_and_slope
 
-#: Implicit-Euler steps per day (paper §5.1: 30-minute steps).
+#: Implicit-Euler steps per day of the fixed time stepping (paper §5.1: 30-minute steps).
 DEFAULT_STEPS_PER_DAY = 48
+#: Time control: ``"adaptive"`` (error-controlled step sizes, the default) or ``"fixed"``
+#: (``steps_per_day`` equal steps, halved only where Newton fails: the paper's scheme).
+TIME_STEPPING_CHOICES = ("adaptive", "fixed")
+DEFAULT_TIME_STEPPING = "adaptive"
+#: Where the forward integration runs: ``"auto"`` (compiled CPU integrator on the CPU when numba
+#: is importable, torch otherwise), ``"torch"`` (batched tensor code, any device) or ``"numba"``.
+BACKEND_CHOICES = ("auto", "torch", "numba")
+DEFAULT_BACKEND = "auto"
+#: Adaptive stepping (docs/physics.md, "Adaptive time stepping"): backward-Euler steps of
+#: 2^k nominal steps (k ≥ 0; halvings below the nominal step after Newton failures, as in
+#: fixed stepping), so that wherever the solution changes fast the steps are exactly those of
+#: fixed stepping and the result stays close to it. The local error of a step is estimated as
+#: half the largest nodal difference between its θ and the explicit (forward-Euler) prediction
+#: θ_old + dt·dθ/dt(t_old) (Kavetski, Binning & Sloan 2001, Water Resour. Res. 37(3)): a step
+#: longer than the nominal one whose estimate exceeds ADAPTIVE_ERROR_TOL is redone at half its
+#: length; the next step doubles while the estimate stays below ADAPTIVE_GROW_BELOW × tol (a
+#: doubled backward-Euler step has about 4× its error) and halves back above
+#: ADAPTIVE_SHRINK_ABOVE × tol.
+#: Local error tolerance on θ per step [m³/m³] (sets the accuracy against fixed stepping).
+ADAPTIVE_ERROR_TOL = 3.0e-5
+#: Longest adaptive step [day] (rounded down to nominal × a power of two).
+ADAPTIVE_DT_MAX = 1.0 / 3
+ADAPTIVE_GROW_BELOW = 0.2
+ADAPTIVE_SHRINK_ABOVE = 0.8
+#: Newton linear solves in a step from which the next step does not grow and a long one halves
+#: (the iteration heuristic of HYDRUS: hard steps are followed by shorter ones).
+ADAPTIVE_ITER_HIGH = 7
 #: Surface head below which evaporation is limited [m] (SPEC §2).
 DEFAULT_H_CRIT = -100.0
 #: Newton iterations before a step counts as failed and is halved.
@@ -72,7 +100,7 @@ NEWTON_STEP_REL = 0.5
 NEWTON_PREDICT_FACTOR = 0.1
 #: Smallest Newton damping factor; below it the trial step is taken regardless.
 DAMPING_FLOOR = 1.0 / 64
-#: Halvings allowed per nominal step before the solver gives up.
+#: Halvings allowed per nominal step before the solver gives up (fixed stepping).
 DEFAULT_MAX_HALVINGS = 12
 #: Newton tolerance on the per-node residual, in units of water content per step.
 NEWTON_TOL_FLOAT64 = 1e-13
@@ -83,6 +111,9 @@ DEFAULT_INPUT_HOURS = 24.0
 #: Safety bounds on Newton iterates [m] (an iterate outside is clipped; a converged head outside
 #: them is reported as a failure, never returned).
 HEAD_ITERATE_BOUNDS = (-1.0e4, 10.0)
+#: Steps recorded per column for the autograd re-attachment by the compiled integrator (doubled
+#: and rerun when a column needs more).
+RECORD_CAPACITY = 256
 
 #: Batches up to this many columns (and grids up to DENSE_SOLVE_MAX_NODES) solve the Newton
 #: systems densely; larger ones use the Thomas algorithm.
@@ -94,25 +125,50 @@ _TICKS = 1 << 20  # sub-step bookkeeping in integer ticks per nominal step (exac
 _FLUX, _SATURATED, _DRY = 0, 1, 2
 
 
+def numba_available() -> bool:
+    """Whether the compiled CPU integrator (numba) can be imported."""
+    try:
+        import scmarl.physics.column_integrator  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """Numerical settings of :class:`RichardsSolver`.
 
     Attributes:
-        steps_per_day: nominal implicit-Euler steps per day.
+        steps_per_day: nominal steps per day (``None``: 48): the step of fixed stepping, and
+            the shortest regular step of adaptive stepping. Giving it without
+            ``time_stepping`` selects fixed stepping.
+        time_stepping: ``"adaptive"`` or ``"fixed"`` (``None``: fixed when ``steps_per_day``
+            is given, else :data:`DEFAULT_TIME_STEPPING`).
+        backend: ``"auto"``, ``"torch"`` or ``"numba"`` (see :data:`BACKEND_CHOICES`).
+        dt_max: longest adaptive step [day], rounded down to a power-of-two multiple of the
+            nominal step ``1/steps_per_day`` (at least the nominal step).
+        error_tol: adaptive local error tolerance on θ per step [m³/m³].
         max_newton_iter: Newton iterations before a step is halved.
         newton_tol: residual tolerance (water content per step); ``None`` picks
             ``NEWTON_TOL_FLOAT64`` or ``NEWTON_TOL_FLOAT32`` from the dtype.
-        max_halvings: consecutive halvings of one step before ``RuntimeError``.
+        max_halvings: consecutive halvings of one fixed step before ``RuntimeError``.
         h_crit: evaporation-limiting surface head [m].
         input_hours: hours over which the day's rain and irrigation fall (from 00:00).
         max_bc_switches: top-boundary switches tried within one step before halving it.
         validate: check the inputs (finite, non-negative, shapes); costs a device sync on GPU.
-        compile: fuse the residual/Jacobian evaluation with ``torch.compile`` (needs a C++
-            compiler on CPU; the first call of each batch size pays the compilation).
+        compile: fuse the residual/Jacobian evaluation with ``torch.compile`` (torch backend;
+            needs a C++ compiler on CPU; the first call of each batch size pays the compilation).
+
+    Examples:
+        >>> SolverConfig().time_stepping, SolverConfig(steps_per_day=12).time_stepping
+        ('adaptive', 'fixed')
     """
 
-    steps_per_day: int = DEFAULT_STEPS_PER_DAY
+    steps_per_day: int | None = None
+    time_stepping: str | None = None
+    backend: str = DEFAULT_BACKEND
+    dt_max: float = ADAPTIVE_DT_MAX
+    error_tol: float = ADAPTIVE_ERROR_TOL
     max_newton_iter: int = DEFAULT_MAX_NEWTON_ITER
     newton_tol: float | None = None
     max_halvings: int = DEFAULT_MAX_HALVINGS
@@ -123,8 +179,22 @@ class SolverConfig:
     compile: bool = False
 
     def __post_init__(self) -> None:
-        if int(self.steps_per_day) != self.steps_per_day or self.steps_per_day < 1:
-            raise ValueError(f"steps_per_day must be a positive integer, got {self.steps_per_day}")
+        stepping = self.time_stepping
+        if stepping is None:
+            stepping = "fixed" if self.steps_per_day is not None else DEFAULT_TIME_STEPPING
+        if stepping not in TIME_STEPPING_CHOICES:
+            raise ValueError(
+                f"time_stepping must be one of {TIME_STEPPING_CHOICES}, got {stepping!r}"
+            )
+        object.__setattr__(self, "time_stepping", stepping)
+        spd = DEFAULT_STEPS_PER_DAY if self.steps_per_day is None else self.steps_per_day
+        if int(spd) != spd or spd < 1:
+            raise ValueError(f"steps_per_day must be a positive integer, got {spd}")
+        object.__setattr__(self, "steps_per_day", int(spd))
+        if self.backend not in BACKEND_CHOICES:
+            raise ValueError(f"backend must be one of {BACKEND_CHOICES}, got {self.backend!r}")
+        if self.backend == "numba" and self.compile:
+            raise ValueError("compile=True fuses the torch backend; it cannot use backend='numba'")
         if not 0 < self.input_hours <= 24:
             raise ValueError(f"input_hours must lie in (0, 24], got {self.input_hours}")
         if not self.h_crit < 0:
@@ -133,6 +203,27 @@ class SolverConfig:
             raise ValueError("max_newton_iter, max_bc_switches must be >= 1, max_halvings >= 0")
         if self.newton_tol is not None and not self.newton_tol > 0:
             raise ValueError(f"newton_tol must be > 0, got {self.newton_tol}")
+        if not (math.isfinite(self.dt_max) and 0 < self.dt_max <= 1):
+            raise ValueError(f"dt_max must lie in (0, 1] day, got {self.dt_max}")
+        if not (math.isfinite(self.error_tol) and self.error_tol > 0):
+            raise ValueError(f"error_tol must be a finite number > 0, got {self.error_tol}")
+
+    @property
+    def max_doublings(self) -> int:
+        """Doublings of the nominal step adaptive stepping may take (from ``dt_max``)."""
+        if self.time_stepping != "adaptive":
+            return 0
+        return max(0, int(math.floor(math.log2(self.dt_max * self.steps_per_day) + 1e-9)))
+
+    def uses_numba(self, device: torch.device | str) -> bool:
+        """Whether a step on ``device`` runs in the compiled CPU integrator."""
+        if torch.device(device).type != "cpu" or self.compile or self.backend == "torch":
+            return False
+        if self.backend == "numba":
+            if not numba_available():
+                raise ImportError("SolverConfig(backend='numba') needs the numba package")
+            return True
+        return numba_available()
 
 
 class DailyForcing(NamedTuple):
@@ -174,12 +265,16 @@ class DayResult(NamedTuple):
     Attributes:
         heads: heads at the end of the day, same shape as the input heads [m].
         balance: the day's :class:`WaterBalance` [mm], each ``[*batch]``.
-        substeps: implicit steps each column took (``steps_per_day`` unless it halved).
+        substeps: accepted implicit steps of each column (fixed stepping: ``steps_per_day``
+            unless it halved).
+        newton_solves: linear (Newton) solves of each column, rejected steps included
+            (``None`` where not counted).
     """
 
     heads: Tensor
     balance: WaterBalance
     substeps: Tensor
+    newton_solves: Tensor | None = None
 
 
 class _Columns(NamedTuple):
@@ -341,7 +436,11 @@ class RichardsSolver:
             )
         )
         with torch.no_grad():
-            h_end, sums, substeps, records = self._integrate(
+            if self.config.uses_numba(flat_h.device):
+                integrate = self._integrate_numba
+            else:
+                integrate = self._integrate
+            h_end, sums, substeps, solves, records = integrate(
                 flat_h.detach(), _detach(cols), dtype, keep=need_grad
             )
         if need_grad:
@@ -349,7 +448,7 @@ class RichardsSolver:
         n = self.grid.n_nodes
         heads_out = h_end.transpose(0, 1).reshape(*batch, n)
         bal = WaterBalance(*[(s * _MM_PER_M).reshape(batch) for s in sums])
-        return DayResult(heads_out, bal, substeps.reshape(batch))
+        return DayResult(heads_out, bal, substeps.reshape(batch), solves.reshape(batch))
 
     def simulate(
         self,
@@ -455,23 +554,40 @@ class RichardsSolver:
 
     # ------------------------------------------------------------------ time loop
     def _integrate(self, h0: Tensor, cols: _Columns, dtype, keep: bool):
+        """Torch time loop over all columns, fixed or adaptive (``config.time_stepping``).
+
+        Every pass tries one step on every column that has not reached the end of the day,
+        each column with its own step. Time runs in integer ticks, :data:`_TICKS` per nominal
+        step; a column's step is ``_TICKS >> level`` for level ≥ 0 (halvings after Newton
+        failures) and ``_TICKS << −level`` for level < 0 (adaptive doublings). The decisions are
+        those of the compiled integrator (:mod:`scmarl.physics.column_integrator`).
+        """
         cfg = self.config
+        adaptive = cfg.time_stepping == "adaptive"
+        spd = cfg.steps_per_day
         n, c = h0.shape
         device = h0.device
-        end = cfg.steps_per_day * _TICKS
-        t = torch.zeros(c, dtype=torch.int64, device=device)
-        level = torch.zeros(c, dtype=torch.int64, device=device)
-        mode = torch.zeros(c, dtype=torch.int64, device=device)
-        substeps = torch.zeros(c, dtype=torch.int64, device=device)
+        int_zeros = torch.zeros(c, dtype=torch.int64, device=device)
+        t, level, mode, substeps, solves = (int_zeros.clone() for _ in range(5))
         h = h0.clone()
         soil = cols.soil
         se = effective_saturation(h, soil.alpha, soil.n)
         theta = soil.theta_r + (soil.theta_s - soil.theta_r) * se
-        rate = torch.zeros_like(h)  # dh/dt of each column's last step, for the initial guess
+        # dh/dt of each column's last two accepted steps, their lengths and how many of them
+        # are valid: Newton's first iterate extrapolates them (quadratic after two steps).
+        rate, rate0 = torch.zeros_like(h), torch.zeros_like(h)
+        dt1, dt0 = (torch.ones(c, dtype=dtype, device=device) for _ in range(2))
+        n_rates = int_zeros.clone()
         sums = [torch.zeros(c, dtype=dtype, device=device) for _ in WaterBalance._fields]
         records: list[_StepRecord] = []
-        day_per_tick = 1.0 / (cfg.steps_per_day * _TICKS)
         input_end = cfg.input_hours / 24.0
+        end = spd * _TICKS
+        day_per_tick = 1.0 / (spd * _TICKS)
+        # Large steps stop at the nominal grid points around the end of the input window.
+        w_lo = math.floor(input_end * spd + 1e-9) * _TICKS
+        w_hi = math.ceil(input_end * spd - 1e-9) * _TICKS
+        if adaptive:
+            rate_theta = self._explicit_rate(h, theta, cols, cols.supply / input_end - cols.ep)
         while True:
             active = t < end
             n_active = int(active.sum())
@@ -482,9 +598,17 @@ class RichardsSolver:
             def sel(x, idx=idx):
                 return x if idx is None else x[..., idx]
 
-            lvl = sel(level)
-            dt_ticks = torch.div(_TICKS, torch.pow(2, lvl), rounding_mode="floor")
-            t0 = sel(t)
+            lvl, t0 = sel(level), sel(t)
+            dt_ticks = torch.where(
+                lvl >= 0,
+                torch.div(_TICKS, torch.pow(2, lvl.clamp(min=0)), rounding_mode="floor"),
+                _TICKS * torch.pow(2, (-lvl).clamp(min=0)),
+            )
+            clipped = torch.zeros_like(active[: len(t0)])
+            if adaptive:
+                stop = torch.where(t0 < w_lo, w_lo, torch.where(t0 < w_hi, w_hi, end))
+                clipped = (lvl < 0) & (t0 + dt_ticks > stop)
+                dt_ticks = torch.where(clipped, stop - t0, dt_ticks)
             t_start = t0.to(dtype) * day_per_tick
             dt = dt_ticks.to(dtype) * day_per_tick
             overlap = torch.clamp(torch.clamp(t_start + dt, max=input_end) - t_start, min=0.0)
@@ -492,48 +616,91 @@ class RichardsSolver:
             supply_share = overlap / (dt * input_end)
             supply_rate = ccols.supply * supply_share
             h_old, theta_old, se_old = sel(h), sel(theta), sel(se)
-            guess = h_old + sel(rate) * dt
-            h_new, ok, new_mode, ev, step_sums = self._solve_step(
+            r1, d1 = sel(rate), sel(dt1)
+            curv_w = torch.where(
+                sel(n_rates) >= 2, dt * 0.5 * (d1 + dt) / (0.5 * (d1 + sel(dt0))), 0.0
+            )
+            guess = h_old + r1 * dt + curv_w * (r1 - sel(rate0))
+            h_new, ok, new_mode, ev, step_sums, n_solves = self._solve_step(
                 h_old, theta_old, se_old, guess, dt, supply_rate, sel(mode), ccols, dtype
             )
-            # Successful columns advance; failed ones halve their step.
-            t_next = torch.where(ok, t0 + dt_ticks, t0)
+            # Newton failures halve the step (below the nominal one if need be).
             lvl_next = torch.where(ok, lvl, lvl + 1)
-            # Step back up when the next, doubled step stays aligned.
-            can_grow = ok & (lvl_next > 0) & (t_next % (2 * dt_ticks) == 0)
-            lvl_next = torch.where(can_grow, lvl_next - 1, lvl_next)
             if bool((lvl_next > cfg.max_halvings).any()):
                 bad = (lvl_next > cfg.max_halvings).nonzero().squeeze(1)
-                cols_bad = bad if idx is None else idx[bad]
-                raise RuntimeError(
-                    f"Richards solver: column(s) {cols_bad[:5].tolist()} did not converge after "
-                    f"{cfg.max_halvings} step halvings (heads at the failing step "
-                    f"{[round(v, 6) for v in h_old[:, bad[0]].tolist()]}); check the soil "
-                    "parameters and the forcing"
+                self._raise_failure(bad, idx, h_old, f"{cfg.max_halvings} step halvings")
+            accept = ok
+            if adaptive:
+                err = 0.5 * (ev.theta - theta_old - dt * sel(rate_theta)).abs().amax(0)
+                # A step longer than the nominal one that is too inaccurate is redone at half.
+                redo = ok & (lvl < 0) & (err > cfg.error_tol)
+                lvl_next = torch.where(redo, lvl + 1, lvl_next)
+                accept = ok & ~redo
+            t_next = torch.where(accept, t0 + dt_ticks, t0)
+            # Below the nominal step: step back up when the next, doubled step stays aligned.
+            can_grow = accept & (lvl_next > 0) & (t_next % (2 * dt_ticks) == 0)
+            lvl_next = torch.where(can_grow, lvl_next - 1, lvl_next)
+            if adaptive:
+                free = accept & (lvl <= 0) & ~clipped
+                easy = n_solves < ADAPTIVE_ITER_HIGH
+                grow = (
+                    free
+                    & (err <= ADAPTIVE_GROW_BELOW * cfg.error_tol)
+                    & easy
+                    & (lvl > -cfg.max_doublings)
+                    & (t_next % _TICKS == 0)
                 )
-            ok2 = ok.unsqueeze(0)
-            upd = [
-                torch.where(ok2, h_new, h_old),
-                torch.where(ok2, ev.theta, theta_old),
-                torch.where(ok2, ev.se, se_old),
-                torch.where(ok2, (h_new - h_old) / dt, torch.zeros_like(h_old)),
+                shrink = (
+                    free
+                    & ~grow
+                    & (lvl < 0)
+                    & ((err > ADAPTIVE_SHRINK_ABOVE * cfg.error_tol) | ~easy)
+                )
+                lvl_next = lvl_next - grow.long() + shrink.long()
+            acc2 = accept.unsqueeze(0)
+            # Failed steps restart their Newton guess from h_old; redone ones keep the rates.
+            new_rate = torch.where(acc2, (h_new - h_old) / dt, torch.zeros_like(h_old))
+            new_rate = torch.where((ok & ~accept).unsqueeze(0), r1, new_rate)
+            new_n = torch.where(accept, (sel(n_rates) + 1).clamp(max=2), sel(n_rates))
+            new_n = torch.where(ok, new_n, 0)
+
+            def put(full, part, idx=idx):
+                if idx is None:
+                    return part
+                full[..., idx] = part
+                return full
+
+            h = put(h, torch.where(acc2, h_new, h_old))
+            theta = put(theta, torch.where(acc2, ev.theta, theta_old))
+            se = put(se, torch.where(acc2, ev.se, se_old))
+            rate0 = put(rate0, torch.where(acc2, r1, sel(rate0)))
+            rate = put(rate, new_rate)
+            n_rates = put(n_rates, new_n)
+            dt0 = put(dt0, torch.where(accept, d1, sel(dt0)))
+            dt1 = put(dt1, torch.where(accept, dt, d1))
+            t = put(t, t_next)
+            level = put(level, lvl_next)
+            mode = put(mode, torch.where(accept, new_mode, sel(mode)))
+            substeps = put(substeps, sel(substeps) + accept.long())
+            solves = put(solves, sel(solves) + n_solves)
+            sums = [
+                put(s, sel(s) + torch.where(accept, v, torch.zeros_like(v)))
+                for s, v in zip(sums, step_sums, strict=True)
             ]
-            mode_upd = torch.where(ok, new_mode, sel(mode))
-            step_sums = [torch.where(ok, v, torch.zeros_like(v)) for v in step_sums]
-            if idx is None:
-                h, theta, se, rate = upd
-                t, level, mode = t_next, lvl_next, mode_upd
-                substeps = substeps + ok.to(substeps.dtype)
-                sums = [s + v for s, v in zip(sums, step_sums, strict=True)]
-            else:
-                for full, part in zip((h, theta, se, rate), upd, strict=True):
-                    full[:, idx] = part
-                t[idx], level[idx], mode[idx] = t_next, lvl_next, mode_upd
-                substeps[idx] += ok.to(substeps.dtype)
-                for s, v in zip(sums, step_sums, strict=True):
-                    s[idx] += v
-            if keep and bool(ok.any()):
-                okidx = ok.nonzero().squeeze(1)
+            if adaptive:
+                new_rt = torch.where(acc2, (ev.theta - theta_old) / dt, sel(rate_theta))
+                crossed = accept & (t_start < input_end) & (t_start + dt >= input_end)
+                crossed = crossed & (t_start + dt < 1.0)
+                if bool(crossed.any()):
+                    # The forcing changes at the end of the input window: restart the predictor.
+                    cidx = crossed.nonzero().squeeze(1)
+                    sub = ccols.take(cidx)
+                    new_rt[:, cidx] = self._explicit_rate(
+                        h_new[:, cidx], ev.theta[:, cidx], sub, -sub.ep
+                    )
+                rate_theta = put(rate_theta, new_rt)
+            if keep and bool(accept.any()):
+                okidx = accept.nonzero().squeeze(1)
                 gidx = okidx if idx is None else idx[okidx]
                 all_cols = idx is None and len(okidx) == c
                 records.append(
@@ -545,12 +712,141 @@ class RichardsSolver:
                         h_new[:, okidx],
                     )
                 )
-        return h, sums, substeps, records
+        return h, sums, substeps, solves, records
+
+    def _raise_failure(self, bad: Tensor, idx: Tensor | None, h_old: Tensor, what: str):
+        cols_bad = bad if idx is None else idx[bad]
+        raise RuntimeError(
+            f"Richards solver: column(s) {cols_bad[:5].tolist()} did not converge after "
+            f"{what} (heads at the failing step "
+            f"{[round(v, 6) for v in h_old[:, bad[0]].tolist()]}); check the soil "
+            "parameters and the forcing"
+        )
+
+    def _explicit_rate(self, h: Tensor, theta: Tensor, cols: _Columns, q_pot: Tensor) -> Tensor:
+        """dθ/dt [1/day] of the semi-discrete equations at ``h`` with a flux top boundary
+        carrying ``q_pot`` (zero on Dirichlet nodes): the adaptive error predictor."""
+        c = h.shape[1]
+        mode = torch.zeros(c, dtype=torch.int64, device=h.device)
+        one = torch.ones(c, dtype=h.dtype, device=h.device)
+        ev = self._evaluate(h, h, theta, torch.zeros_like(h), one, q_pot, mode, cols, False)
+        vol = self.grid.volumes_tensor(h.dtype, h.device).unsqueeze(1)
+        rate = -ev.res / vol
+        top_h, bot_h = self._dirichlet_values(mode, cols)
+        rate[0] = torch.where(torch.isnan(top_h), rate[0], 0.0)
+        rate[-1] = torch.where(torch.isnan(bot_h), rate[-1], 0.0)
+        return rate
+
+    def _integrate_numba(self, h0: Tensor, cols: _Columns, dtype, keep: bool):
+        """The compiled CPU integrator (:mod:`scmarl.physics.column_integrator`)."""
+        from scmarl.physics import column_integrator as ci
+        from scmarl.physics.hydraulics import K_SATURATION_BAND
+
+        cfg = self.config
+        n, c = h0.shape
+
+        def arr(t: Tensor | None, fill: float = math.nan):
+            if t is None:
+                return np.full(c, fill)
+            return t.detach().to(torch.float64).reshape(-1).expand(c).numpy()
+
+        def flat(t: Tensor) -> np.ndarray:
+            return t.detach().to(torch.float64).reshape(-1).expand(c).numpy()
+
+        soil = np.ascontiguousarray(np.stack([flat(t) for t in cols.soil], 1))
+        stress = np.ascontiguousarray(np.stack([flat(t) for t in cols.stress], 1))
+        band = np.ascontiguousarray(np.stack([flat(t) for t in cols.band], 1))
+        weights = np.ascontiguousarray(cols.weights.to(torch.float64).T.numpy())
+        h_in = np.ascontiguousarray(h0.to(torch.float64).T.numpy())
+        vol = self.grid.volumes_tensor(torch.float64).numpy()
+        vols = np.ascontiguousarray(np.stack([vol, 1.0 / vol]))
+        tol = cfg.newton_tol or (
+            NEWTON_TOL_FLOAT64 if dtype == torch.float64 else NEWTON_TOL_FLOAT32
+        )
+        lo, hi = HEAD_ITERATE_BOUNDS
+        fcfg = np.array(
+            [
+                tol,
+                cfg.h_crit,
+                cfg.max_newton_iter,
+                NEWTON_STEP_ABS,
+                NEWTON_STEP_REL,
+                NEWTON_PREDICT_FACTOR,
+                DAMPING_FLOOR,
+                lo,
+                hi,
+                K_SATURATION_BAND,
+                cfg.input_hours / 24.0,
+            ]
+        )
+        icfg = np.array(
+            [
+                int(cfg.time_stepping == "adaptive"),
+                cfg.steps_per_day,
+                cfg.max_halvings,
+                cfg.max_bc_switches,
+                _TICKS,
+                cfg.max_doublings,
+                ADAPTIVE_ITER_HIGH,
+            ],
+            dtype=np.int64,
+        )
+        acfg = np.array([cfg.error_tol, ADAPTIVE_GROW_BELOW, ADAPTIVE_SHRINK_ABOVE])
+        cap = RECORD_CAPACITY if keep else 0
+        while True:
+            out = ci.integrate_day(
+                h_in,
+                soil,
+                stress,
+                weights,
+                arr(cols.tp),
+                arr(cols.ep),
+                arr(cols.supply),
+                arr(cols.top_head),
+                arr(cols.bottom_head),
+                band,
+                vols,
+                self.grid.dz,
+                fcfg,
+                icfg,
+                acfg,
+                cap,
+            )
+            status = out[4]
+            if keep and (status == ci.STATUS_RECORDS_FULL).any():
+                cap *= 4
+                continue
+            break
+        h_end, sums, substeps, solves, status, n_rec, rec_dt, rec_share, rec_mode, rec_h = out
+        bad = np.flatnonzero(status != ci.STATUS_OK)
+        if bad.size:
+            what = f"{cfg.max_halvings} step halvings"
+            self._raise_failure(torch.from_numpy(bad), None, torch.from_numpy(h_end.T.copy()), what)
+        to = dict(dtype=dtype, device=h0.device)
+        h_t = torch.from_numpy(h_end.T.copy()).to(**to)
+        sums_t = [torch.from_numpy(sums[i].copy()).to(**to) for i in range(7)]
+        records: list[_StepRecord] = []
+        if keep:
+            n_rec_t = torch.from_numpy(n_rec)
+            for k in range(int(n_rec.max(initial=0))):
+                has = n_rec_t > k
+                idx = None if bool(has.all()) else has.nonzero().squeeze(1)
+                pick = slice(None) if idx is None else idx.numpy()
+                records.append(
+                    _StepRecord(
+                        idx,
+                        torch.from_numpy(rec_dt[pick, k].copy()).to(**to),
+                        torch.from_numpy(rec_share[pick, k].copy()).to(**to),
+                        torch.from_numpy(rec_mode[pick, k].copy()),
+                        torch.from_numpy(rec_h[pick, k].T.copy()).to(**to),
+                    )
+                )
+        return h_t, sums_t, torch.from_numpy(substeps), torch.from_numpy(solves), records
 
     def _solve_step(self, h_old, theta_old, se_old, guess, dt, supply_rate, mode, cols, dtype):
         """One implicit step with top-boundary switching.
 
-        Returns (h, ok, mode, evaluation at h, fluxes in WaterBalance order).
+        Returns (h, ok, mode, evaluation at h, fluxes in WaterBalance order, linear solves).
         """
         cfg = self.config
         c = h_old.shape[1]
@@ -565,12 +861,13 @@ class RichardsSolver:
         free = ~fixed_top
         # Flux-mode columns may switch to a head boundary inside the Newton iteration (the
         # iterate saturating or drying the surface); once switched back to flux within this
-        # step they may not, so the switching cannot cycle.
+        # step they may not, so the switching cannot cycle. Only the columns whose converged
+        # solution asks for another boundary are solved again (from h_old).
         auto = free.clone()
-        for _ in range(cfg.max_bc_switches):
-            h, conv, mode, ev = self._newton(
-                h_old, theta_old, ss_coef, guess, dt, q_pot, mode, auto, cols, dtype
-            )
+        h, conv, mode, ev, solves = self._newton(
+            h_old, theta_old, ss_coef, guess, dt, q_pot, mode, auto, cols, dtype
+        )
+        for attempt in range(cfg.max_bc_switches):
             q_top = self._implied_top_flux(h, h_old, theta_old, ss_coef, dt, ev)
             h0 = h[0]
             new_mode = mode
@@ -580,17 +877,38 @@ class RichardsSolver:
             new_mode = torch.where(free & (mode == _DRY) & (q_top < q_pot), _FLUX, new_mode)
             # Only a converged solution may decide a switch; a failed one halves the step.
             new_mode = torch.where(conv, new_mode, mode)
-            settled = new_mode == mode
-            ok = conv & settled
-            if bool(settled.all()) or not bool(conv[~settled].any()):
+            retry = conv & (new_mode != mode)
+            ok = conv & ~retry
+            if attempt == cfg.max_bc_switches - 1 or not bool(retry.any()):
                 break
-            auto = auto & ~(~settled & (new_mode == _FLUX))
+            auto = auto & ~(retry & (new_mode == _FLUX))
             mode = new_mode
-            guess = h_old
+            r = retry.nonzero().squeeze(1)
+            h_r, conv_r, mode_r, ev_r, solves_r = self._newton(
+                h_old[:, r],
+                theta_old[:, r],
+                ss_coef[:, r],
+                h_old[:, r],
+                dt[r],
+                q_pot[r],
+                mode[r],
+                auto[r],
+                cols.take(r),
+                dtype,
+            )
+            h, conv, mode = h.clone(), conv.clone(), mode.clone()
+            h[:, r], conv[r], mode[r] = h_r, conv_r, mode_r
+            solves = solves.index_add(0, r, solves_r)
+            parts = {}
+            for name in ("theta", "se", "k", "uptake"):
+                full = getattr(ev, name).clone()
+                full[:, r] = getattr(ev_r, name)
+                parts[name] = full
+            ev = ev._replace(**parts)
         lo, hi = HEAD_ITERATE_BOUNDS
         ok = ok & torch.isfinite(h).all(0) & (h > lo).all(0) & (h < hi).all(0)
         sums = self._step_fluxes(h, h_old, theta_old, ss_coef, dt, supply_rate, mode, cols, ev)
-        return h, ok, mode, ev, sums
+        return h, ok, mode, ev, sums, solves
 
     # ------------------------------------------------------------------ residual & Newton
     def _evaluate(
@@ -641,7 +959,7 @@ class RichardsSolver:
         return top, bot
 
     def _newton(self, h_old, theta_old, ss_coef, guess, dt, q_pot, mode, auto, cols, dtype):
-        """Damped Newton iteration; returns (h, converged, mode, evaluation at h)."""
+        """Damped Newton iteration; returns (h, converged, mode, evaluation at h, solves)."""
         cfg = self.config
         tol = cfg.newton_tol or (
             NEWTON_TOL_FLOAT64 if dtype == torch.float64 else NEWTON_TOL_FLOAT32
@@ -660,6 +978,7 @@ class RichardsSolver:
         update = self._compiled_update if cfg.compile else _damped_update
         vol = self.grid.volumes_tensor(dtype, h.device).unsqueeze(1)
         res_max = None
+        solves = torch.zeros(c, dtype=torch.int64, device=h.device)
         for _ in range(cfg.max_newton_iter):
             if res_max is not None and bool((res_max <= NEWTON_PREDICT_FACTOR * tol**0.5).all()):
                 # Quadratic convergence: the next residual is almost surely below tol, so check
@@ -675,6 +994,7 @@ class RichardsSolver:
             if bool(conv.all()):
                 break
             dh = tridiagonal_solve(ev.lower, ev.diag, ev.upper, ev.res)
+            solves = solves + (~conv).long()
             h, h_acc, dh_acc, norm_acc, lam = update(
                 h, dh, h_acc, dh_acc, ev.res_norm, norm_acc, lam, conv
             )
@@ -686,7 +1006,7 @@ class RichardsSolver:
                 h = self._impose_dirichlet(h, mode, cols)
                 norm_acc = torch.where(to_sat | to_dry, math.inf, norm_acc)
         conv = conv & torch.isfinite(h).all(0)
-        return h, conv, mode, ev
+        return h, conv, mode, ev, solves
 
     def _impose_dirichlet(self, h, mode, cols):
         top_h, bot_h = self._dirichlet_values(mode, cols)
