@@ -1,68 +1,65 @@
 """Time a short training run and report where the time goes; extrapolate to 9,800 episodes.
 
 Splits each update into collection (environment + policy inference, the latter measured with
-forward hooks on the joint policy), advantage (successor augmentation + GAE) and PPO updates.
+forward hooks on the joint policy), advantage (successor augmentation + GAE + episode metrics)
+and the PPO optimisation steps of the profile's schedule. The first update also pays the
+collector / solver warm-up, so per-update figures are steady-state means over the updates after
+the first; the paper-run estimate adds the first update's excess once.
 
 Usage::
 
-    python benchmarks/bench_training.py                      # B=64, 2 updates, paper solver
-    python benchmarks/bench_training.py --envs 16 --updates 3 --steps-per-day 4 --json
+    python benchmarks/bench_training.py                      # B=64, 2 updates, default profile
+    python benchmarks/bench_training.py --profile legacy     # minibatch 64 × 20 epochs
+    python benchmarks/bench_training.py --envs 4 --updates 2 --steps-per-day 4 --episode-days 3 \
+        --json
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import datetime
 import json
+import math
+import os
+import platform
 import tempfile
 import time
 
 import torch
 
-from scmarl.training import TrainConfig, trainer
+from scmarl.training import DEFAULT_PROFILE, PROFILE_NAMES, TrainConfig, trainer
+from scmarl.training.profiles import PAPER_EPISODES
 
-PAPER_EPISODES = 9800
+#: Per-update time columns of the trainer's metrics rows.
+TIME_KEYS = ("time/collect_s", "time/advantage_s", "time/update_s")
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--profile", choices=PROFILE_NAMES, default=DEFAULT_PROFILE)
     p.add_argument("--algo", default="scmarl")
     p.add_argument("--envs", type=int, default=64, help="parallel fields B")
     p.add_argument("--updates", type=int, default=2, help="timed PPO updates")
     p.add_argument("--steps-per-day", type=int, default=None, help="solver steps (default 48)")
-    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--episode-days", type=int, default=None, help="default: the profile's (30)")
+    p.add_argument("--epochs", type=int, default=None, help="minibatch-epochs schedule only")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--compile", action="store_true", help="torch.compile the solver residual")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args()
 
-    policy_time = [0.0]
-    make_agents = trainer.make_agents
-
-    def timed_agents(*a, **kw):
-        agents = make_agents(*a, **kw)
-        start = {}
-
-        def pre(module, inputs):
-            if args.device.startswith("cuda"):
-                torch.cuda.synchronize()
-            start["t"] = time.perf_counter()
-
-        def post(module, inputs, output):
-            if args.device.startswith("cuda"):
-                torch.cuda.synchronize()
-            policy_time[0] += time.perf_counter() - start["t"]
-
-        agents.policy.register_forward_pre_hook(pre)
-        agents.policy.register_forward_hook(post)
-        return agents
-
-    trainer.make_agents = timed_agents
-    cfg = TrainConfig(
+    overrides = {}
+    if args.episode_days is not None:
+        overrides["episode_days"] = args.episode_days
+    if args.epochs is not None:
+        overrides["epochs"] = args.epochs
+    cfg = TrainConfig.from_profile(
+        args.profile,
         algo=args.algo,
         episodes=args.envs * args.updates,
         num_envs=args.envs,
-        epochs=args.epochs,
         steps_per_day=args.steps_per_day,
         compile_solver=args.compile,
         num_threads=args.threads,
@@ -70,49 +67,117 @@ def main() -> None:
         out_dir=tempfile.mkdtemp(prefix="bench_training_"),
         logger="none",
         progress=False,
+        **overrides,
     )
-    t0 = time.perf_counter()
-    result = trainer.train(cfg)
-    wall = time.perf_counter() - t0
-    trainer.make_agents = make_agents
+    if args.epochs is not None and cfg.schedule != "minibatch-epochs":
+        p.error(f"--epochs applies to the minibatch-epochs schedule only, not {cfg.schedule!r}")
+
+    def sync() -> None:
+        if args.device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    policy_time = [0.0]
+    policy_marks = []  # cumulative policy time at the end of each collection
+    solver = {}
+    make_agents, episode_metrics = trainer.make_agents, trainer.episode_metrics
+
+    def timed_agents(env, *a, **kw):
+        solver.update(dataclasses.asdict(env.base_env.config.solver))
+        agents = make_agents(env, *a, **kw)
+        start = {}
+
+        def pre(module, inputs):
+            sync()
+            start["t"] = time.perf_counter()
+
+        def post(module, inputs, output):
+            sync()
+            policy_time[0] += time.perf_counter() - start["t"]
+
+        agents.policy.register_forward_pre_hook(pre)
+        agents.policy.register_forward_hook(post)
+        return agents
+
+    def marked_metrics(*a, **kw):  # called once per update, after its collection
+        policy_marks.append(policy_time[0])
+        return episode_metrics(*a, **kw)
+
+    trainer.make_agents, trainer.episode_metrics = timed_agents, marked_metrics
+    try:
+        t0 = time.perf_counter()
+        result = trainer.train(cfg)
+        wall = time.perf_counter() - t0
+    finally:
+        trainer.make_agents, trainer.episode_metrics = make_agents, episode_metrics
     h = result.history
-    collect = sum(r["time/collect_s"] for r in h)
-    adv = sum(r["time/advantage_s"] for r in h)
-    upd = sum(r["time/update_s"] for r in h)
-    # The first collection also pays the collector / solver warm-up: extrapolate from the others.
-    steady = h[1:] if len(h) > 1 else h
-    per_update = sum(
-        r["time/collect_s"] + r["time/advantage_s"] + r["time/update_s"] for r in steady
-    ) / len(steady)
-    n_paper = -(-PAPER_EPISODES // args.envs)
+    policy = [b - a for a, b in zip([0.0, *policy_marks], policy_marks, strict=False)]
+    totals = [sum(r[k] for k in TIME_KEYS) for r in h]
+    steady = slice(1, None) if len(h) > 1 else slice(None)
+
+    def mean(values) -> float:
+        values = values[steady]
+        return sum(values) / len(values)
+
+    per_update = mean(totals)
+    warmup_excess = totals[0] - per_update
+    updates_per_run = math.ceil(PAPER_EPISODES / cfg.num_envs)
+    schedule_args = (
+        {
+            "optimization_steps": cfg.optimization_steps,
+            "subsampling_fraction": cfg.subsampling_fraction,
+        }
+        if cfg.schedule == "tensorforce"
+        else {"epochs": cfg.epochs, "minibatch_size": cfg.minibatch_size}
+    )
     out = {
         "benchmark": "training",
-        "algo": args.algo,
-        "device": args.device,
-        "num_envs": args.envs,
-        "steps_per_day": args.steps_per_day or 48,
-        "epochs": args.epochs,
+        "profile": cfg.profile,
+        "schedule": cfg.schedule,
+        **schedule_args,
+        "algo": cfg.algo,
+        "device": cfg.device,
+        "num_envs": cfg.num_envs,
+        "episode_days": cfg.episode_days,
+        "steps_per_day": solver["steps_per_day"],
         "updates": len(h),
         "wall_s": wall,
-        "collect_s": collect,
-        "policy_inference_s": policy_time[0],
-        "env_and_collector_s": collect - policy_time[0],
-        "advantage_s": adv,
-        "ppo_update_s": upd,
-        "steady_s_per_update": per_update,
-        "paper_updates": n_paper,
-        "extrapolated_9800_episodes_h": per_update * n_paper / 3600,
+        "seconds_per_update": per_update,
+        "collection_s": mean([r["time/collect_s"] for r in h]),
+        "policy_inference_s": mean(policy),
+        "advantage_s": mean([r["time/advantage_s"] for r in h]),
+        "ppo_s": mean([r["time/update_s"] for r in h]),
+        "warmup_excess_s": warmup_excess,
+        "updates_per_run": updates_per_run,
+        "minutes_per_paper_run": (per_update * updates_per_run + warmup_excess) / 60,
+        "solver": solver,
+        "machine": {
+            "processor": platform.processor(),
+            "machine": platform.machine(),
+            "cpu_count": os.cpu_count(),
+        },
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "loadavg": os.getloadavg(),
     }
     if args.json:
         print(json.dumps(out, indent=2))
         return
-    print(f"training benchmark: {args.algo}, B={args.envs}, {len(h)} updates, {args.device}")
-    for k in ("env_and_collector_s", "policy_inference_s", "advantage_s", "ppo_update_s"):
-        print(f"  {k:22s} {out[k]:8.2f} s  ({100 * out[k] / (collect + adv + upd):5.1f} %)")
+    collect = sum(r["time/collect_s"] for r in h)
+    parts = {
+        "env_and_collector_s": collect - policy_time[0],
+        "policy_inference_s": policy_time[0],
+        "advantage_s": sum(r["time/advantage_s"] for r in h),
+        "ppo_update_s": sum(r["time/update_s"] for r in h),
+    }
+    print(
+        f"training benchmark: {cfg.algo}, profile {cfg.profile} ({cfg.schedule}), "
+        f"B={cfg.num_envs}, {len(h)} updates, {cfg.device}"
+    )
+    for k, v in parts.items():
+        print(f"  {k:22s} {v:8.2f} s  ({100 * v / sum(totals):5.1f} %)")
     print(f"  steady s/update        {per_update:8.2f} s")
     print(
-        f"  9,800 episodes = {n_paper} updates at B={args.envs}: "
-        f"~{out['extrapolated_9800_episodes_h']:.2f} h per run"
+        f"  {PAPER_EPISODES:,} episodes = {updates_per_run} updates at B={cfg.num_envs}: "
+        f"~{out['minutes_per_paper_run']:.1f} min per run"
     )
 
 

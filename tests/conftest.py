@@ -25,7 +25,7 @@ def tiny_runs(tmp_path_factory) -> dict:
         episodes=4,
         episode_days=3,
         steps_per_day=4,
-        epochs=1,
+        optimization_steps=1,
         logger="none",
         progress=False,
         out_dir=str(out),

@@ -61,7 +61,7 @@ def test_missing_agents_are_trained_then_compared(tmp_path, tiny_runs):
     runs.mkdir()
     (runs / "scmarl").symlink_to(tiny_runs["scmarl"])
     ctx = cmp.CompareContext(runs_dir=runs)
-    tiny = dict(episodes=2, num_envs=2, episode_days=2, steps_per_day=2, epochs=1)
+    tiny = dict(episodes=2, num_envs=2, episode_days=2, steps_per_day=2, optimization_steps=1)
     tiny.update(logger="none", progress=False)
     messages = []
     cmp.ensure_inputs(["scmarl", "dmarl"], ctx, train_overrides=tiny, log=messages.append)

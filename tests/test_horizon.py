@@ -267,7 +267,7 @@ def test_runner_passes_the_horizon_crop_schedule(field):
 def test_decentralized_train_rejects_a_zone(tmp_path):
     cfg = TrainConfig(
         algo="decentralized", zone="MZ1", episodes=1, num_envs=1, episode_days=1,
-        steps_per_day=2, epochs=1, logger="none", progress=False, out_dir=str(tmp_path),
+        steps_per_day=2, optimization_steps=1, logger="none", progress=False, out_dir=str(tmp_path),
     )  # fmt: skip
     with pytest.raises(ValueError, match="leave zone unset"):
         train(cfg)

@@ -21,6 +21,7 @@ def tiny(tmp_path, **kw) -> TrainConfig:
         num_envs=4,
         episode_days=5,
         steps_per_day=4,
+        schedule="minibatch-epochs",
         epochs=2,
         minibatch_size=8,
         out_dir=str(tmp_path),

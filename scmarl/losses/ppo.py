@@ -13,17 +13,26 @@ The pipeline for one collected batch ``[B, T]``:
    r = Σ_i r_la,i − β_ca·R_c·c; (SCMARL) write the successor zone states with
    c⁺ = coordinator policy on the next coordinator observation (``augment_next_state``);
    write the scaled training reward; run each group's GAE (no grad).
-2. :func:`ppo_update`: ``epochs`` passes over shuffled minibatches of transitions; for each
-   minibatch every group takes one optimiser step on its own loss, with optional gradient-norm
-   clipping; returns per-group statistics (loss terms, entropy, KL, clip fraction).
+2. the PPO optimisation, in one of two :data:`SCHEDULES`:
 
-Paper settings (§5.2) are the defaults: lr 1e-5, minibatch 64, 20 epochs, γ 0.99, λ 0.97, clip
-0.25, entropy coefficient 0.01.
+   * ``"tensorforce"`` (:func:`ppo_update_subsampled`), the paper's own: Tensorforce 0.6 PPO
+     takes ``multi_step`` optimisation steps per update, each on a fresh random
+     ``subsampling_fraction`` of the batch's timesteps (drawn without replacement);
+   * ``"minibatch-epochs"`` (:func:`ppo_update`), the SB3 / CleanRL reading of the paper's
+     "minibatch size 64, 20 epochs": ``epochs`` passes over shuffled minibatches of transitions.
+
+   In both, every step is one backward pass through the sum of the groups' losses on the same
+   transitions, then per group optional gradient-norm clipping and one optimiser step; both
+   return the same per-group statistics (loss terms, entropy, KL, clip fraction).
+
+Paper settings (§5.2) are the defaults of the loss: lr 1e-5, γ 0.99, λ 0.97, clip 0.25, entropy
+coefficient 0.01; the named training profiles of :mod:`scmarl.training.profiles` combine them
+with a schedule and Tensorforce's other defaults.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
 import torch
@@ -37,10 +46,20 @@ from scmarl.modules.agents import CENTRALIZED_GROUP, JOINT_ACTION_KEY, VALUE_KEY
 
 #: Learning rate of every actor and critic (paper §5.2).
 DEFAULT_LR = 1e-5
-#: Transitions per minibatch (paper §5.2).
+#: The PPO optimisation schedules: ``"tensorforce"`` (:func:`ppo_update_subsampled`) and
+#: ``"minibatch-epochs"`` (:func:`ppo_update`).
+SCHEDULES = ("tensorforce", "minibatch-epochs")
+#: Transitions per minibatch of the ``"minibatch-epochs"`` schedule (paper §5.2 "minibatch size
+#: 64", read the SB3 / CleanRL way).
 DEFAULT_MINIBATCH_SIZE = 64
-#: Passes over each batch (paper §5.2).
+#: Passes over each batch of the ``"minibatch-epochs"`` schedule (paper §5.2 "20 epochs").
 DEFAULT_EPOCHS = 20
+#: Optimisation steps per update of the ``"tensorforce"`` schedule: Tensorforce 0.6 PPO
+#: ``multi_step``, which the paper (§5.2) sets to 20 ("20 epochs").
+DEFAULT_OPTIMIZATION_STEPS = 20
+#: Fraction of the batch's timesteps each ``"tensorforce"`` step is taken on: Tensorforce 0.6
+#: PPO ``subsampling_fraction``, whose default (0.33) the paper does not override.
+DEFAULT_SUBSAMPLING_FRACTION = 0.33
 #: Discount factor γ (paper §5.2).
 DEFAULT_GAMMA = 0.99
 #: GAE λ (paper §5.2).
@@ -232,6 +251,60 @@ def _policy_shift(gl: GroupLoss, data: TensorDictBase) -> tuple[float, float]:
     return float((old - new).mean()), float(clip)
 
 
+#: Statistics of each optimisation step, averaged over the steps of an update.
+_STEP_KEYS = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx")
+
+
+def _optimise(
+    batch: TensorDictBase,
+    losses: Mapping[str, GroupLoss],
+    optimisers: Mapping[str, torch.optim.Optimizer],
+    max_grad_norm: float | None,
+    index_sets: Callable[[int], Iterator[torch.Tensor]],
+) -> dict[str, dict[str, float]]:
+    """One step of every group per index set of ``index_sets(n)`` (n: transitions of the batch).
+
+    Returns the statistics documented in :func:`ppo_update`.
+    """
+    flat = batch.reshape(-1)
+    data = {g: flat.select(gl.data_group) for g, gl in losses.items()}
+    sums: dict[str, dict[str, torch.Tensor]] = {g: {} for g in losses}
+    count = 0
+    params = {
+        g: [p for pg in opt.param_groups for p in pg["params"]] for g, opt in optimisers.items()
+    }
+    for idx in index_sets(flat.shape[0]):
+        idx = idx.to(flat.device)
+        count += 1
+        # The groups share no parameters, so one backward pass through the sum of their losses
+        # gives every group exactly its own gradient (one autograd run instead of one per
+        # group); clipping and the optimiser step stay per group.
+        outs = {g: gl.loss(data[g][idx]) for g, gl in losses.items()}
+        for opt in optimisers.values():
+            opt.zero_grad(set_to_none=True)
+        total = sum(
+            out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+            for out in outs.values()
+        )
+        total.backward()
+        for g, out in outs.items():
+            ps = params[g]
+            if max_grad_norm is not None:
+                norm = torch.nn.utils.clip_grad_norm_(ps, max_grad_norm)
+            else:
+                norm = torch.nn.utils.get_total_norm([p.grad for p in ps if p.grad is not None])
+            optimisers[g].step()
+            acc = sums[g]
+            for k in _STEP_KEYS:
+                acc[k] = acc.get(k, 0.0) + out[k].detach()
+            acc["grad_norm"] = acc.get("grad_norm", 0.0) + norm.detach()
+    stats = {}
+    for g, gl in losses.items():
+        stats[g] = {k: float(v) / count for k, v in sums[g].items()}
+        stats[g]["kl"], stats[g]["clip_fraction"] = _policy_shift(gl, data[g])
+    return stats
+
+
 def ppo_update(
     batch: TensorDictBase,
     losses: Mapping[str, GroupLoss],
@@ -242,7 +315,11 @@ def ppo_update(
     max_grad_norm: float | None = DEFAULT_MAX_GRAD_NORM,
     generator: torch.Generator | None = None,
 ) -> dict[str, dict[str, float]]:
-    """PPO epochs over shuffled minibatches of transitions; one step per group per minibatch.
+    """The ``"minibatch-epochs"`` schedule: epochs over shuffled minibatches of transitions.
+
+    Every epoch shuffles all transitions of the batch and splits them into minibatches of
+    ``minibatch_size``; every group takes one optimiser step per minibatch, i.e.
+    ``epochs · ceil(n / minibatch_size)`` steps per update for ``n`` transitions.
 
     Args:
         batch: a batch processed by :func:`prepare_batch` (any batch shape).
@@ -260,46 +337,58 @@ def ppo_update(
     """
     if epochs < 1 or minibatch_size < 1:
         raise ValueError("epochs and minibatch_size must be >= 1")
-    flat = batch.reshape(-1)
-    data = {g: flat.select(gl.data_group) for g, gl in losses.items()}
-    n = flat.shape[0]
-    sums: dict[str, dict[str, float]] = {g: {} for g in losses}
-    count = 0
-    keys = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx")
-    params = {
-        g: [p for pg in opt.param_groups for p in pg["params"]] for g, opt in optimisers.items()
-    }
-    for _ in range(epochs):
-        perm = torch.randperm(n, generator=generator).to(flat.device)
-        for idx in perm.split(minibatch_size):
-            count += 1
-            # The groups share no parameters, so one backward pass through the sum of their
-            # losses gives every group exactly its own gradient (one autograd run instead of
-            # one per group); clipping and the optimiser step stay per group.
-            outs = {g: gl.loss(data[g][idx]) for g, gl in losses.items()}
-            for opt in optimisers.values():
-                opt.zero_grad(set_to_none=True)
-            total = sum(
-                out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-                for out in outs.values()
-            )
-            total.backward()
-            for g, out in outs.items():
-                ps = params[g]
-                if max_grad_norm is not None:
-                    norm = torch.nn.utils.clip_grad_norm_(ps, max_grad_norm)
-                else:
-                    norm = torch.nn.utils.get_total_norm([p.grad for p in ps if p.grad is not None])
-                optimisers[g].step()
-                acc = sums[g]
-                for k in keys:
-                    acc[k] = acc.get(k, 0.0) + out[k].detach()
-                acc["grad_norm"] = acc.get("grad_norm", 0.0) + norm.detach()
-    stats = {}
-    for g, gl in losses.items():
-        stats[g] = {k: float(v) / count for k, v in sums[g].items()}
-        stats[g]["kl"], stats[g]["clip_fraction"] = _policy_shift(gl, data[g])
-    return stats
+
+    def minibatches(n: int) -> Iterator[torch.Tensor]:
+        for _ in range(epochs):
+            yield from torch.randperm(n, generator=generator).split(minibatch_size)
+
+    return _optimise(batch, losses, optimisers, max_grad_norm, minibatches)
+
+
+def ppo_update_subsampled(
+    batch: TensorDictBase,
+    losses: Mapping[str, GroupLoss],
+    optimisers: Mapping[str, torch.optim.Optimizer],
+    *,
+    optimization_steps: int = DEFAULT_OPTIMIZATION_STEPS,
+    subsampling_fraction: float = DEFAULT_SUBSAMPLING_FRACTION,
+    max_grad_norm: float | None = DEFAULT_MAX_GRAD_NORM,
+    generator: torch.Generator | None = None,
+) -> dict[str, dict[str, float]]:
+    """The ``"tensorforce"`` schedule: each step on a fresh random subsample of the batch.
+
+    Tensorforce 0.6 PPO's update: ``optimization_steps`` (its ``multi_step``) optimisation
+    steps, each on ``k = max(1, round(subsampling_fraction · n))`` distinct transitions drawn
+    anew from the ``n`` transitions of the batch. Every group sees the same transitions in a
+    step.
+
+    Args:
+        batch: a batch processed by :func:`prepare_batch` (any batch shape).
+        losses: from :func:`make_group_losses`.
+        optimisers: from :func:`make_optimisers`.
+        optimization_steps: optimiser steps per group (Tensorforce ``multi_step``).
+        subsampling_fraction: fraction of the transitions each step is taken on, in (0, 1]
+            (Tensorforce ``subsampling_fraction``).
+        max_grad_norm: clip each group's gradient norm to this (``None``: no clipping).
+        generator: generator of the subsampling (CPU).
+
+    Returns:
+        The statistics of :func:`ppo_update`, averaged over the steps.
+
+    Raises:
+        ValueError: ``optimization_steps < 1`` or ``subsampling_fraction`` outside (0, 1].
+    """
+    if optimization_steps < 1:
+        raise ValueError(f"optimization_steps must be >= 1, got {optimization_steps}")
+    if not 0 < subsampling_fraction <= 1:
+        raise ValueError(f"subsampling_fraction must lie in (0, 1], got {subsampling_fraction}")
+
+    def subsamples(n: int) -> Iterator[torch.Tensor]:
+        k = max(1, round(subsampling_fraction * n))
+        for _ in range(optimization_steps):
+            yield torch.randperm(n, generator=generator)[:k]
+
+    return _optimise(batch, losses, optimisers, max_grad_norm, subsamples)
 
 
 def evaluate_losses(batch: TensorDictBase, losses: Mapping[str, GroupLoss]) -> dict[str, float]:

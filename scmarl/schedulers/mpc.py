@@ -248,7 +248,8 @@ def scmarl_mpc(
         >>> from scmarl.evaluation.season import SeasonConfig, SeasonRunner
         >>> from scmarl.training import TrainConfig, train
         >>> run = train(TrainConfig(episodes=2, num_envs=2, episode_days=2, steps_per_day=2,
-        ...     epochs=1, logger="none", progress=False, out_dir=tempfile.mkdtemp())).run_dir
+        ...     optimization_steps=1, logger="none", progress=False,
+        ...     out_dir=tempfile.mkdtemp())).run_dir
         >>> cfg = HorizonMPCConfig(horizon=2, model="physics", rollout_steps_per_day=2,
         ...                        physics_steps_per_day=2)
         >>> sched = scmarl_mpc(RLScheduler.from_run(run), config=cfg)

@@ -150,7 +150,8 @@ class RLScheduler:
         >>> from scmarl.training import TrainConfig, train
         >>> from scmarl.field import Field
         >>> run = train(TrainConfig(episodes=2, num_envs=2, episode_days=2, steps_per_day=4,
-        ...     epochs=1, logger="none", progress=False, out_dir=tempfile.mkdtemp())).run_dir
+        ...     optimization_steps=1, logger="none", progress=False,
+        ...     out_dir=tempfile.mkdtemp())).run_dir
         >>> sched = RLScheduler.from_run(run, algo="scmarl")
         >>> f = Field.lethbridge()
         >>> th = f.initial_theta()

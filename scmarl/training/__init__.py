@@ -1,6 +1,8 @@
 """Training of the SCMARL agents (see :mod:`scmarl.training.trainer`)."""
 
+from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 from scmarl.training.trainer import (
+    SCHEDULES,
     TRAIN_ALGORITHMS,
     RunResult,
     TrainConfig,
@@ -14,6 +16,10 @@ from scmarl.training.trainer import (
 )
 
 __all__ = [
+    "DEFAULT_PROFILE",
+    "PROFILE_NAMES",
+    "SCHEDULES",
+    "TRAINING_PROFILES",
     "RunResult",
     "TrainConfig",
     "TRAIN_ALGORITHMS",

@@ -1,9 +1,17 @@
 """``scmarl train``: the command-line front of :func:`scmarl.training.train`.
 
+Settings come from a training profile (``--profile``, see :mod:`scmarl.training.profiles`),
+then a ``--config`` JSON file of ``TrainConfig`` fields, then the explicit flags, each
+overriding the one before.
+
 Examples::
 
-    scmarl train                                  # SCMARL, Lethbridge, paper defaults
-    scmarl train --algo dmarl --episodes 640 --envs 64 --seed 3
+    scmarl train                                  # SCMARL, Lethbridge, the default profile
+    scmarl train --profile fast --episodes 640    # the provisional faster-learning profile
+    scmarl train --profile legacy                 # minibatch 64 × 20 epochs (the old trainer)
+    scmarl train --schedule minibatch-epochs      # the paper profile, SB3-style optimisation
+    scmarl train --lr 3e-4 --optimization-steps 10 --subsampling-fraction 0.5
+    scmarl train --algo dmarl --episodes 640 --envs 64 --seed 3 --steps-per-day 12
     scmarl train --algo decentralized             # one hybrid agent per zone (LB-MA-MPC)
     scmarl train --seeds 0-9 --out runs/paper     # 10 sequential runs + mean ± std figure
     scmarl train --config my.json --logger wandb  # TrainConfig fields from JSON (offline W&B)
@@ -15,7 +23,8 @@ import argparse
 import json
 from pathlib import Path
 
-from scmarl.training.trainer import LOGGERS, TRAIN_ALGORITHMS, TrainConfig, train
+from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES
+from scmarl.training.trainer import LOGGERS, SCHEDULES, TRAIN_ALGORITHMS, TrainConfig, train
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -41,12 +50,18 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    """TrainConfig: defaults ← ``--config`` JSON ← explicit flags."""
+    """TrainConfig: profile ← ``--config`` JSON ← explicit flags.
+
+    The profile is ``--profile`` if given, else the JSON's ``profile`` entry (e.g. a run's
+    ``config.json``) if set, else :data:`~scmarl.training.profiles.DEFAULT_PROFILE`.
+    """
     data: dict = {}
     if args.config:
         data = json.loads(Path(args.config).read_text())
         if not isinstance(data, dict):
             raise ValueError(f"{args.config} must hold a JSON object of TrainConfig fields")
+    profile = args.profile or data.pop("profile", None) or DEFAULT_PROFILE
+    data.pop("profile", None)
     flags = {
         "algo": args.algo,
         "episodes": args.episodes,
@@ -57,11 +72,16 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         "logger": args.logger,
         "device": args.device,
         "run_name": args.name,
+        "schedule": args.schedule,
+        "lr": args.lr,
+        "optimization_steps": args.optimization_steps,
+        "subsampling_fraction": args.subsampling_fraction,
+        "steps_per_day": args.steps_per_day,
     }
     data.update({k: v for k, v in flags.items() if v is not None})
     if args.no_progress:
         data["progress"] = False
-    return TrainConfig.from_dict(data)
+    return TrainConfig.from_profile(profile, **data)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -86,6 +106,12 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         default=None,
         help="default: scmarl; decentralized = one hybrid agent per zone (LB-MA-MPC)",
     )
+    p.add_argument(
+        "--profile",
+        choices=PROFILE_NAMES,
+        default=None,
+        help=f"training profile (default: {DEFAULT_PROFILE}, or the --config file's profile)",
+    )
     p.add_argument("--episodes", type=int, default=None, help="default: 9800 (paper)")
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=int, default=None, help="one run (default 0)")
@@ -96,6 +122,25 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="parent folder of the run folders (default runs)")
     p.add_argument("--name", default=None, help="run folder name (default {algo}_seed{seed})")
     p.add_argument("--logger", choices=LOGGERS, default=None, help="default: csv")
+    p.add_argument(
+        "--schedule", choices=SCHEDULES, default=None, help="PPO schedule (default: the profile's)"
+    )
+    p.add_argument("--lr", type=float, default=None, help="learning rate (paper: 1e-5)")
+    p.add_argument(
+        "--optimization-steps",
+        type=int,
+        default=None,
+        help="tensorforce schedule: optimiser steps per update (paper: 20)",
+    )
+    p.add_argument(
+        "--subsampling-fraction",
+        type=float,
+        default=None,
+        help="tensorforce schedule: fraction of the batch per step (paper: 0.33)",
+    )
+    p.add_argument(
+        "--steps-per-day", type=int, default=None, help="solver steps per day (default 48)"
+    )
     p.add_argument("--config", default=None, help="JSON file of TrainConfig fields")
     p.add_argument("--device", default=None, help="cpu or cuda (default cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

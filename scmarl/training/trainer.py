@@ -5,16 +5,24 @@ The whole algorithm reads top to bottom in :func:`train_run`:
 1. build the env (``B`` parallel fields, observations min–max scaled to [−2, 2]), the agents
    (:func:`scmarl.modules.make_agents`), one ``ClipPPOLoss`` + ``GAE`` + Adam per group;
 2. a ``torchrl.collectors.Collector`` yields batches of ``B × episode_days`` frames, i.e. exactly
-   one whole episode per field (``reset_at_each_iter=True``);
-3. per batch: episode metrics → successor augmentation (SCMARL) + per-group GAE → PPO epochs
-   over minibatches → log ``train/{group}/...`` → checkpoint every ``checkpoint_every`` updates.
+   one whole episode per field (``reset_at_each_iter=True``), so Tensorforce's ``batch_size``
+   (episodes per update, the paper's "minibatch size 64") is ``num_envs``;
+3. per batch: episode metrics → successor augmentation (SCMARL) + per-group GAE → the PPO
+   optimisation of ``config.schedule`` (:data:`SCHEDULES`: ``"tensorforce"``,
+   ``optimization_steps`` steps on random ``subsampling_fraction`` subsamples, or
+   ``"minibatch-epochs"``, ``epochs`` over minibatches of ``minibatch_size``) → log
+   ``train/{group}/...`` → checkpoint every ``checkpoint_every`` updates.
+
+Defaults: the fields a training profile sets (:data:`~scmarl.training.profiles.PROFILE_FIELDS`)
+default to the values of :data:`~scmarl.training.profiles.DEFAULT_PROFILE`;
+:meth:`TrainConfig.from_profile` starts from another profile and records its name.
 
 Run folder (``out_dir/run_name``): ``config.json`` (the resolved :class:`TrainConfig`),
 ``metrics.jsonl`` (one row per update), ``logs/`` (the torchrl logger's files),
 ``checkpoints/last.pt`` (atomic: written to a temporary file, then ``os.replace``) and
 ``reward_curves.png``. With ``resume=True`` a run folder holding a checkpoint continues exactly
-where it stopped: weights, optimisers, the torch, env and minibatch generators and the update
-counter are restored, so the continued run reproduces the uninterrupted one.
+where it stopped: weights, optimisers, the torch, env and minibatch / subsampling generators and
+the update counter are restored, so the continued run reproduces the uninterrupted one.
 
 Several seeds (``seeds=[0, …, 9]``): sequential runs in ``out_dir/run_name/seed_{s}``, then a
 mean ± std reward figure per agent (paper Fig. 6) in ``out_dir/run_name``.
@@ -45,11 +53,12 @@ from scmarl.field import Field
 from scmarl.losses import ppo as ppo_lib
 from scmarl.modules import ALGORITHMS, CENTRALIZED_GROUP, Agents, make_agents
 from scmarl.physics.solver import SolverConfig
+from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 
-#: Episodes of one run (paper §5.2).
-DEFAULT_EPISODES = 9800
-#: Parallel fields B simulated per collector batch (one episode each per update).
-DEFAULT_NUM_ENVS = 64
+#: The PPO optimisation schedules (see :mod:`scmarl.losses.ppo`).
+SCHEDULES = ppo_lib.SCHEDULES
+#: Defaults of the fields a training profile sets: the default profile's values.
+_DEFAULTS = TRAINING_PROFILES[DEFAULT_PROFILE]
 #: Logger kinds.
 LOGGERS = ("csv", "wandb", "tensorboard", "none")
 #: File names inside a run folder.
@@ -77,52 +86,64 @@ SEEDS_FIGURE_FILE = "reward_curves_mean_std.png"
 
 @dataclass
 class TrainConfig:
-    """Settings of a training run (defaults: the paper's, §5.2)."""
+    """Settings of a training run (defaults: the :data:`DEFAULT_PROFILE` training profile's).
+
+    Build one from a named profile with :meth:`from_profile`.
+    """
 
     algo: str = "scmarl"
     """``"scmarl"`` (zones see c), ``"dmarl"`` (they do not), ``"centralized"`` (hybrid agent) or
     ``"decentralized"`` (one hybrid agent per zone, each trained alone on its zone)."""
-    episodes: int = DEFAULT_EPISODES
+    episodes: int = _DEFAULTS["episodes"]
     """Training episodes (rounded up to whole batches of ``num_envs``)."""
-    episode_days: int = 30
-    """Days per episode (paper: time horizon 30)."""
-    num_envs: int = DEFAULT_NUM_ENVS
-    """Parallel fields B (the env's ``batch_size``); one update per B episodes."""
+    episode_days: int = _DEFAULTS["episode_days"]
+    """Days per episode (paper: time horizon 30; Tensorforce ``max_episode_timesteps``)."""
+    num_envs: int = _DEFAULTS["num_envs"]
+    """Parallel fields B (the env's ``batch_size``); one update per B episodes, so this is
+    Tensorforce's ``batch_size`` (paper: 64)."""
     seed: int = 0
-    """Seed of torch, the env and the minibatch shuffling."""
+    """Seed of torch, the env and the minibatch shuffling / subsampling."""
     seeds: list[int] | None = None
     """Several seeds run one after the other (paper: 10 runs); overrides ``seed``."""
     device: str = "cpu"
     """Device of the env and the networks."""
-    lr: float = ppo_lib.DEFAULT_LR
+    lr: float = _DEFAULTS["lr"]
     """Adam learning rate of every actor and critic (paper: 1e-5)."""
-    minibatch_size: int = ppo_lib.DEFAULT_MINIBATCH_SIZE
-    """Transitions per minibatch (paper: 64)."""
-    epochs: int = ppo_lib.DEFAULT_EPOCHS
-    """PPO epochs per batch (paper: 20)."""
-    gamma: float = ppo_lib.DEFAULT_GAMMA
+    schedule: str = _DEFAULTS["schedule"]
+    """PPO optimisation schedule, one of :data:`SCHEDULES`: ``"tensorforce"`` (the paper's)
+    or ``"minibatch-epochs"`` (SB3 / CleanRL style)."""
+    optimization_steps: int = _DEFAULTS["optimization_steps"]
+    """``"tensorforce"``: optimiser steps per update (Tensorforce ``multi_step``; paper: 20)."""
+    subsampling_fraction: float = _DEFAULTS["subsampling_fraction"]
+    """``"tensorforce"``: fraction of the batch per step (Tensorforce ``subsampling_fraction``)."""
+    minibatch_size: int = _DEFAULTS["minibatch_size"]
+    """``"minibatch-epochs"`` only: transitions per minibatch."""
+    epochs: int = _DEFAULTS["epochs"]
+    """``"minibatch-epochs"`` only: passes over each batch."""
+    gamma: float = _DEFAULTS["gamma"]
     """Discount factor (paper: 0.99)."""
-    lmbda: float = ppo_lib.DEFAULT_LMBDA
+    lmbda: float = _DEFAULTS["lmbda"]
     """GAE λ (paper: 0.97)."""
-    clip_epsilon: float = ppo_lib.DEFAULT_CLIP_EPSILON
+    clip_epsilon: float = _DEFAULTS["clip_epsilon"]
     """PPO clipping parameter (paper: 0.25)."""
-    entropy_coeff: float = ppo_lib.DEFAULT_ENTROPY_COEFF
+    entropy_coeff: float = _DEFAULTS["entropy_coeff"]
     """Entropy coefficient (paper: 0.01)."""
-    critic_coeff: float = ppo_lib.DEFAULT_CRITIC_COEFF
-    """Weight of the critic loss."""
-    critic_loss: str = ppo_lib.DEFAULT_CRITIC_LOSS
-    """Critic loss: ``"l1"``, ``"l2"`` or ``"smooth_l1"``."""
-    normalize_advantage: bool = ppo_lib.DEFAULT_NORMALIZE_ADVANTAGE
-    """Normalise advantages per minibatch."""
-    max_grad_norm: float | None = ppo_lib.DEFAULT_MAX_GRAD_NORM
-    """Gradient-norm clipping per group (``None``: off)."""
-    reward_scale: float = ppo_lib.DEFAULT_REWARD_SCALE
+    critic_coeff: float = _DEFAULTS["critic_coeff"]
+    """Weight of the critic loss (0.5 with ``"l2"``: Tensorforce's 0.5·squared error)."""
+    critic_loss: str = _DEFAULTS["critic_loss"]
+    """Critic loss: ``"l1"``, ``"l2"`` (squared error) or ``"smooth_l1"``."""
+    normalize_advantage: bool = _DEFAULTS["normalize_advantage"]
+    """Normalise advantages per minibatch / subsample (Tensorforce: off)."""
+    max_grad_norm: float | None = _DEFAULTS["max_grad_norm"]
+    """Gradient-norm clipping per group (``None``: off, as in Tensorforce)."""
+    reward_scale: float = _DEFAULTS["reward_scale"]
     """Fixed multiplier of the learners' rewards (1: paper's raw rewards; e.g. 1e-3 scales the
     ~1e3–1e4 daily rewards to order 1). Logged rewards are always raw."""
     next_decision: str = "mode"
     """c⁺ in the SCMARL successor zone states: ``"mode"`` or ``"sample"`` of the coordinator."""
-    observation_scaling: bool = True
-    """Min–max scale every observation to [−2, 2] (paper §5.2)."""
+    observation_scaling: bool = _DEFAULTS["observation_scaling"]
+    """Min–max scale every observation to [−2, 2] (paper §5.2; Tensorforce
+    ``state_preprocessing='linear_normalization'``)."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layers of every actor and critic (paper: 2 × 64, tanh)."""
     init_scale: float = 1.0
@@ -151,6 +172,9 @@ class TrainConfig:
     """torch intra-op threads (``None``: unchanged); see the module docstring."""
     progress: bool = True
     """Show a tqdm progress bar."""
+    profile: str | None = None
+    """The training profile this config was built from (:meth:`from_profile`; ``None``: built
+    from the field defaults, i.e. :data:`DEFAULT_PROFILE`'s values, plus any overrides)."""
 
     def __post_init__(self) -> None:
         if self.algo not in TRAIN_ALGORITHMS:
@@ -159,9 +183,26 @@ class TrainConfig:
             training_field(self.zone)  # raises on an unknown zone name
         if self.logger not in LOGGERS:
             raise ValueError(f"logger must be one of {LOGGERS}, got {self.logger!r}")
-        for name in ("episodes", "episode_days", "num_envs", "minibatch_size", "epochs"):
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if self.profile is not None and self.profile not in TRAINING_PROFILES:
+            raise ValueError(f"profile must be one of {PROFILE_NAMES}, got {self.profile!r}")
+        positive = (
+            "episodes",
+            "episode_days",
+            "num_envs",
+            "minibatch_size",
+            "epochs",
+            "optimization_steps",
+        )
+        for name in positive:
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 < self.subsampling_fraction <= 1:
+            raise ValueError(
+                f"TrainConfig.subsampling_fraction must lie in (0, 1], got "
+                f"{self.subsampling_fraction}"
+            )
         if self.next_decision not in ppo_lib.NEXT_DECISION_CHOICES:
             raise ValueError(f"next_decision must be one of {tuple(ppo_lib.NEXT_DECISION_CHOICES)}")
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -176,6 +217,26 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown TrainConfig fields {unknown}; valid: {sorted(names)}")
         return cls(**data)
+
+    @classmethod
+    def from_profile(cls, name: str, **overrides: Any) -> TrainConfig:
+        """The training profile ``name`` with ``overrides`` on top, recording ``profile=name``.
+
+        Args:
+            name: one of :data:`~scmarl.training.profiles.PROFILE_NAMES`.
+            **overrides: further ``TrainConfig`` fields (they win over the profile's).
+
+        Raises:
+            ValueError: unknown profile or field.
+
+        Examples:
+            >>> cfg = TrainConfig.from_profile("legacy", seed=3)
+            >>> cfg.profile, cfg.schedule, cfg.epochs, cfg.seed
+            ('legacy', 'minibatch-epochs', 20, 3)
+        """
+        if name not in TRAINING_PROFILES:
+            raise ValueError(f"unknown training profile {name!r}; valid: {PROFILE_NAMES}")
+        return cls.from_dict({**TRAINING_PROFILES[name], **overrides, "profile": name})
 
     @property
     def num_updates(self) -> int:
@@ -436,15 +497,26 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
             }
             row.update(episode_metrics(batch, agents, base))
             t1 = time.perf_counter()
-            stats = ppo_lib.ppo_update(
-                batch,
-                losses,
-                optimisers,
-                epochs=config.epochs,
-                minibatch_size=config.minibatch_size,
-                max_grad_norm=config.max_grad_norm,
-                generator=mb_gen,
-            )
+            if config.schedule == "tensorforce":
+                stats = ppo_lib.ppo_update_subsampled(
+                    batch,
+                    losses,
+                    optimisers,
+                    optimization_steps=config.optimization_steps,
+                    subsampling_fraction=config.subsampling_fraction,
+                    max_grad_norm=config.max_grad_norm,
+                    generator=mb_gen,
+                )
+            else:
+                stats = ppo_lib.ppo_update(
+                    batch,
+                    losses,
+                    optimisers,
+                    epochs=config.epochs,
+                    minibatch_size=config.minibatch_size,
+                    max_grad_norm=config.max_grad_norm,
+                    generator=mb_gen,
+                )
             t2 = time.perf_counter()
             for g, s in stats.items():
                 row.update({f"train/{g}/{k}": v for k, v in s.items()})
@@ -492,7 +564,7 @@ def train(config: TrainConfig) -> RunResult:
     Examples:
         >>> import tempfile
         >>> cfg = TrainConfig(episodes=2, num_envs=2, episode_days=2, steps_per_day=4,
-        ...                   epochs=1, out_dir=tempfile.mkdtemp(), logger="none",
+        ...                   optimization_steps=1, out_dir=tempfile.mkdtemp(), logger="none",
         ...                   progress=False)
         >>> result = train(cfg)
         >>> len(result.history), (result.run_dir / "checkpoints" / "last.pt").exists()
