@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import dataclasses
 import json
 import math
 import multiprocessing as mp
@@ -61,9 +62,45 @@ LOCAL_HELD_OUT = (
     ("lethbridge_demo_farm_imcin", 2024),
 )
 BASELINES = ("random", "never", "always_max", "triggered", "triggered_zero")
+#: A finished run's results (training and evaluation), written next to its checkpoint: a
+#: re-invocation reuses it instead of recomputing.
+RESULT_FILE = "bench_result.json"
+
+
+#: Env seed of the first validation chunk (training-role seasons; far from the training seeds
+#: and from EVAL_SEED). Profiles and settings are chosen on this set, never on the held-out one.
+VALIDATION_SEED = 20_000
+#: Evaluation sets: ``heldout`` (the seasons above, for reporting) and ``validation`` (new
+#: episodes of the training-role seasons, for choosing between configurations).
+EVAL_SETS = ("validation", "heldout")
 
 
 # ----------------------------------------------------------------------------- evaluation
+def validation_weather(episode_days: int):
+    """(weather source, description) of the validation set: training-role seasons (the
+    generator without a data folder), under env seeds disjoint from training."""
+    from scmarl.weather.sampler import SamplerConfig, TrainingWeatherSampler
+    from scmarl.weather.seasons import find_weather_dir, load_seasons, training_seasons
+
+    if find_weather_dir(required=False) is not None:
+        src = TrainingWeatherSampler(
+            SamplerConfig(window_days=episode_days, source="historical"),
+            seasons=load_seasons(training_seasons()),
+        )
+        return src, "training-role seasons (new windows, ET0 draws and noise)"
+    src = TrainingWeatherSampler(SamplerConfig(window_days=episode_days, source="generated"))
+    return src, "weather generator, env seeds disjoint from training"
+
+
+def eval_weather(eval_set: str, episode_days: int):
+    """(weather source, description, first env seed) of an evaluation set."""
+    if eval_set == "validation":
+        return (*validation_weather(episode_days), VALIDATION_SEED)
+    if eval_set == "heldout":
+        return (*held_out_weather(episode_days), EVAL_SEED)
+    raise ValueError(f"eval set must be one of {EVAL_SETS}, got {eval_set!r}")
+
+
 def held_out_weather(episode_days: int):
     """(weather source, description): held-out seasons if the data is there, else generated."""
     from scmarl.weather.sampler import SamplerConfig, TrainingWeatherSampler
@@ -81,10 +118,8 @@ def held_out_weather(episode_days: int):
     return src, "weather generator (no data folder), env seeds disjoint from training"
 
 
-def make_eval_env(cfg, batch: int, seed: int):
-    """The training env settings of ``cfg`` (a TrainConfig) with held-out weather."""
-    import dataclasses
-
+def make_eval_env(cfg, batch: int, seed: int, eval_set: str = "heldout"):
+    """The training env settings of ``cfg`` (a TrainConfig) with an evaluation set's weather."""
     from torchrl.envs import TransformedEnv
 
     from scmarl.envs import IrrigationEnv, IrrigationEnvConfig, make_observation_scaling
@@ -94,7 +129,7 @@ def make_eval_env(cfg, batch: int, seed: int):
     if cfg.steps_per_day is not None:
         solver = dataclasses.replace(solver, steps_per_day=cfg.steps_per_day)
     env_cfg = IrrigationEnvConfig(episode_days=cfg.episode_days, solver=solver, **cfg.env_kwargs)
-    weather, _ = held_out_weather(cfg.episode_days)
+    weather, _, _ = eval_weather(eval_set, cfg.episode_days)
     base = IrrigationEnv(batch_size=batch, config=env_cfg, weather=weather, seed=seed)
     env = TransformedEnv(base)
     if cfg.observation_scaling:
@@ -140,20 +175,28 @@ def _baseline_actor(name: str, base, gen: torch.Generator):
     return act
 
 
-def evaluate(policy_name: str, cfg, n_episodes: int, batch: int, trained_policy=None) -> dict:
-    """Metrics of one policy on the held-out episodes (chunks seeded EVAL_SEED + k)."""
+def evaluate(
+    policy_name: str,
+    cfg,
+    n_episodes: int,
+    batch: int,
+    trained_policy=None,
+    eval_set: str = "heldout",
+) -> dict:
+    """Metrics of one policy on an evaluation set's episodes (chunks seeded seed0 + k)."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+    seed0 = eval_weather(eval_set, cfg.episode_days)[2]
     sums: dict[str, float] = {}
     n_done = 0
     k = 0
     while n_done < n_episodes:
         bsz = min(batch, n_episodes - n_done)
-        env = make_eval_env(cfg, bsz, EVAL_SEED + k)
+        env = make_eval_env(cfg, bsz, seed0 + k, eval_set)
         base = env.base_env
         cg, zones = base.coordinator_group, base.zone_groups
         lo, hi = base.field.band(base.dtype)
-        gen = torch.Generator().manual_seed(EVAL_SEED + 7 + k)
+        gen = torch.Generator().manual_seed(seed0 + 7 + k)
         actor = None if trained_policy is not None else _baseline_actor(policy_name, base, gen)
         td = env.reset()
         rewards = {g: torch.zeros(bsz, dtype=torch.float64) for g in (cg, *zones)}
@@ -197,13 +240,19 @@ def _job(kind: str, spec: dict) -> dict:
     from scmarl.training.trainer import load_trained_agents
 
     cfg = TrainConfig(**spec["config"])
+    sets = spec["eval_sets"]
     if kind == "baselines":
         out = {}
         for name in BASELINES:
-            t0 = time.perf_counter()
-            out[name] = evaluate(name, cfg, spec["eval_episodes"], spec["eval_batch"])
-            out[name]["eval_s"] = time.perf_counter() - t0
+            out[name] = {}
+            for es in sets:
+                t0 = time.perf_counter()
+                ev = evaluate(name, cfg, spec["eval_episodes"], spec["eval_batch"], eval_set=es)
+                out[name][es] = dict(ev, eval_s=time.perf_counter() - t0)
         return {"kind": "baselines", "results": out}
+    done_file = Path(cfg.out_dir) / str(cfg.run_name) / RESULT_FILE
+    if done_file.exists():  # finished and evaluated in an earlier invocation
+        return json.loads(done_file.read_text())
     t0 = time.perf_counter()
     result = train(cfg)
     wall = time.perf_counter() - t0
@@ -230,12 +279,15 @@ def _job(kind: str, spec: dict) -> dict:
         r["time/collect_s"] + r["time/advantage_s"] + r["time/update_s"] for r in steady
     ) / len(steady)
     trained = load_trained_agents(run_dir)
-    t1 = time.perf_counter()
-    ev = evaluate("trained", cfg, spec["eval_episodes"], spec["eval_batch"], trained.policy)
-    ev["eval_s"] = time.perf_counter() - t1
-    return {
+    evals = {}
+    for es in sets:
+        t1 = time.perf_counter()
+        ev = evaluate("trained", cfg, spec["eval_episodes"], spec["eval_batch"], trained.policy, es)
+        evals[es] = dict(ev, eval_s=time.perf_counter() - t1)
+    out = {
         "kind": "run",
         "algo": cfg.algo,
+        "profile": cfg.profile,
         "lr": cfg.lr,
         "reward_scale": cfg.reward_scale,
         "seed": cfg.seed,
@@ -247,8 +299,10 @@ def _job(kind: str, spec: dict) -> dict:
         "extrapolated_9800_h": s_per_update * math.ceil(9800 / cfg.num_envs) / 3600,
         "train_reward_first5": first,
         "train_reward_last5": final,
-        "eval": ev,
+        "eval": evals,
     }
+    done_file.write_text(json.dumps(out, indent=2))
+    return out
 
 
 # ----------------------------------------------------------------------------- report
@@ -256,49 +310,75 @@ def _fmt(x: float) -> str:
     return f"{x:.3g}" if abs(x) < 1e4 else f"{x:.3e}"
 
 
+def _run_label(r: dict) -> str:
+    if r.get("profile"):
+        return f"{r['algo']} {r['profile']}"
+    return f"{r['algo']} lr={r['lr']:g} rs={r['reward_scale']:g}"
+
+
+def _ci95(values: list[float]) -> float:
+    """Half-width of the 95 % t-interval of the mean (0 for one value)."""
+    n = len(values)
+    if n < 2:
+        return 0.0
+    from scipy import stats
+
+    mean = sum(values) / n
+    sd = (sum((v - mean) ** 2 for v in values) / (n - 1)) ** 0.5
+    return float(stats.t.ppf(0.975, n - 1) * sd / n**0.5)
+
+
 def markdown(res: dict) -> str:
     groups = res["groups"]
     cols = [f"R {g}" for g in groups] + ["R sum", "in band (true)", "in band (obs)", "irr mm"]
-    lines = [
-        f"Held-out evaluation: {res['eval_episodes']} episodes of {res['episode_days']} days, "
-        f"deterministic policies, noise on; weather: {res['weather']}; "
-        f"steps_per_day={res['steps_per_day']}, B={res['num_envs']}, "
-        f"{res['episodes']} training episodes.",
-        "",
-        "| policy | " + " | ".join(cols) + " |",
-        "|---|" + "---|" * len(cols),
-    ]
+    lines: list[str] = []
 
-    def row(name, ev):
-        vals = [ev[f"reward/{g}"] for g in groups] + [ev["reward/sum"]]
-        cells = [_fmt(v) for v in vals] + [
+    def row(name, ev, ci=None):
+        vals = [ev[f"reward/{g}"] for g in groups]
+        cells = [_fmt(v) for v in vals]
+        total = _fmt(ev["reward/sum"])
+        if ci is not None:
+            total += f" ± {_fmt(ci)}"
+        cells += [
+            total,
             f"{ev['band_frac_true']:.3f}",
             f"{ev['band_frac_obs']:.3f}",
             f"{ev['irrigation_mm']:.1f}",
         ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
 
-    for name in BASELINES:
-        if name in res["baselines"]:
-            row(name, res["baselines"][name])
-    for r in sorted(res["runs"], key=lambda r: (r["algo"], -r["lr"], r["seed"])):
-        row(f"{r['algo']} lr={r['lr']:g} rs={r['reward_scale']:g} s{r['seed']}", r["eval"])
-    for key, agg in res["aggregates"].items():
-        row(f"**{key} mean of {agg['n']}**", agg["eval"])
+    for es in res["eval_sets"]:
+        lines += [
+            f"### {es}: {res['eval_episodes']} episodes of {res['episode_days']} days, "
+            f"deterministic policies, noise on; weather: {res['weather'][es]}; "
+            f"{res['episodes']} training episodes, B={res['num_envs']}.",
+            "",
+            "| policy | " + " | ".join(cols) + " |",
+            "|---|" + "---|" * len(cols),
+        ]
+
+        for name in BASELINES:
+            if name in res["baselines"]:
+                row(name, res["baselines"][name][es])
+        for r in sorted(res["runs"], key=lambda r: (_run_label(r), r["seed"])):
+            row(f"{_run_label(r)} s{r['seed']}", r["eval"][es])
+        for key, agg in res["aggregates"].items():
+            row(f"**{key}: mean of {agg['n']} seeds (± 95 % CI)**", agg[es], agg["ci95"][es])
+        lines.append("")
     lines += [
-        "",
         "Training runs (raw episode rewards per agent, mean of the first / last 5 updates):",
         "",
-        "| run | wall s | s/update | 9,800-ep h | R first5 (sum) | R last5 (sum) "
+        "| run | wall s | s/update | 9,800-ep min | R first5 (sum) | R last5 (sum) "
         "| last5 per agent |",
         "|---|---|---|---|---|---|---|",
     ]
-    for r in sorted(res["runs"], key=lambda r: (r["algo"], -r["lr"], r["seed"])):
+    for r in sorted(res["runs"], key=lambda r: (_run_label(r), r["seed"])):
         f5, l5 = r["train_reward_first5"], r["train_reward_last5"]
         per = ", ".join(f"{g}={_fmt(v)}" for g, v in l5.items())
         lines.append(
-            f"| {r['algo']} lr={r['lr']:g} rs={r['reward_scale']:g} s{r['seed']} "
-            f"| {r['wall_s']:.0f} | {r['s_per_update']:.1f} | {r['extrapolated_9800_h']:.2f} "
+            f"| {_run_label(r)} s{r['seed']} "
+            f"| {r['wall_s']:.0f} | {r['s_per_update']:.2f} "
+            f"| {60 * r['extrapolated_9800_h']:.1f} "
             f"| {_fmt(sum(f5.values()))} | {_fmt(sum(l5.values()))} | {per} |"
         )
     return "\n".join(lines) + "\n"
@@ -309,7 +389,13 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=640)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--algos", nargs="+", default=["scmarl", "dmarl"])
-    p.add_argument("--envs", type=int, default=32, help="parallel fields B in training")
+    p.add_argument("--envs", type=int, default=None, help="parallel fields B in training")
+    p.add_argument(
+        "--profiles",
+        nargs="+",
+        default=None,
+        help="training profiles (scmarl.training.profiles); replaces the --lr grid",
+    )
     p.add_argument("--lr", type=float, nargs="+", default=[3e-4, 1e-5])
     p.add_argument(
         "--reward-scale", type=float, nargs="+", default=[1e-3, 1.0], help="zipped with --lr"
@@ -321,41 +407,58 @@ def main() -> None:
         default=None,
         help="per (lr, reward-scale) configuration: use only the first k seeds",
     )
-    p.add_argument("--steps-per-day", type=int, default=None, help="solver steps (default 48)")
+    p.add_argument("--steps-per-day", type=int, default=None, help="fixed solver steps")
     p.add_argument("--episode-days", type=int, default=30)
     p.add_argument("--eval-episodes", type=int, default=200)
     p.add_argument("--eval-batch", type=int, default=200, help="fields per evaluation batch")
+    p.add_argument("--eval-sets", nargs="+", default=list(EVAL_SETS), choices=EVAL_SETS)
     p.add_argument("--jobs", type=int, default=2, help="processes at once")
     p.add_argument("--runs-dir", default="/tmp/learning_runs")
     p.add_argument("--out", default="benchmarks/learning_results")
     p.add_argument("--no-baselines", action="store_true")
     args = p.parse_args()
     torch.set_num_threads(1)
-    if len(args.reward_scale) != len(args.lr):
-        p.error("--reward-scale needs one value per --lr")
-    max_seeds = args.max_seeds or [len(args.seeds)] * len(args.lr)
+    from scmarl.training import TrainConfig
 
     base_cfg = {
         "episodes": args.episodes,
         "episode_days": args.episode_days,
-        "num_envs": args.envs,
         "steps_per_day": args.steps_per_day,
         "logger": "none",
         "progress": False,
         "num_threads": 1,
         "out_dir": args.runs_dir,
     }
-    common = {"eval_episodes": args.eval_episodes, "eval_batch": args.eval_batch}
+    if args.envs is not None:
+        base_cfg["num_envs"] = args.envs
+    common = {
+        "eval_episodes": args.eval_episodes,
+        "eval_batch": args.eval_batch,
+        "eval_sets": args.eval_sets,
+    }
+    # Each configuration: (name, TrainConfig fields).
+    configs: list[tuple[str, dict, int]] = []
+    if args.profiles:
+        for prof in args.profiles:
+            fields = dataclasses.asdict(TrainConfig.from_profile(prof, **base_cfg))
+            configs.append((prof, fields, len(args.seeds)))
+    else:
+        if len(args.reward_scale) != len(args.lr):
+            p.error("--reward-scale needs one value per --lr")
+        max_seeds = args.max_seeds or [len(args.seeds)] * len(args.lr)
+        for lr, rs, k in zip(args.lr, args.reward_scale, max_seeds, strict=True):
+            fields = dataclasses.asdict(TrainConfig(**base_cfg, lr=lr, reward_scale=rs))
+            configs.append((f"lr{lr:g}_rs{rs:g}", fields, k))
     jobs = []
-    for lr, rs, k in zip(args.lr, args.reward_scale, max_seeds, strict=True):
+    for tag, fields, k in configs:
         for seed in args.seeds[:k]:
             for algo in args.algos:
-                spd = args.steps_per_day or 48
-                name = f"{algo}_lr{lr:g}_rs{rs:g}_e{args.episodes}_b{args.envs}_spd{spd}_s{seed}"
-                cfg = dict(base_cfg, algo=algo, lr=lr, reward_scale=rs, seed=seed, run_name=name)
+                spd = args.steps_per_day or "adaptive"
+                name = f"{algo}_{tag}_e{args.episodes}_b{fields['num_envs']}_spd{spd}_s{seed}"
+                cfg = dict(fields, algo=algo, seed=seed, run_name=name, seeds=None)
                 jobs.append(("run", dict(common, config=cfg)))
     if not args.no_baselines:
-        jobs.insert(0, ("baselines", dict(common, config=dict(base_cfg, algo="scmarl"))))
+        jobs.insert(0, ("baselines", dict(common, config=dict(configs[0][1], algo="scmarl"))))
 
     t0 = time.perf_counter()
     results = []
@@ -367,7 +470,7 @@ def main() -> None:
         for fut in cf.as_completed(futs):
             r = fut.result()
             results.append(r)
-            tag = futs[fut] or "baselines"
+            tag = futs[fut] if r["kind"] == "run" else "baselines"
             print(f"[{time.perf_counter() - t0:7.0f} s] done {tag}", flush=True)
 
     from scmarl.envs import IrrigationEnvConfig
@@ -375,37 +478,36 @@ def main() -> None:
     runs = [r for r in results if r["kind"] == "run"]
     base = next((r["results"] for r in results if r["kind"] == "baselines"), {})
     ev0 = runs[0]["eval"] if runs else next(iter(base.values()))
+    ev0 = ev0[args.eval_sets[0]]
     groups = [k.split("/", 1)[1] for k in ev0 if k.startswith("reward/") and k != "reward/sum"]
-    aggregates = {}
+    by_config: dict[str, list[dict]] = {}
     for r in runs:
-        key = f"{r['algo']} lr={r['lr']:g} rs={r['reward_scale']:g}"
-        aggregates.setdefault(key, []).append(r["eval"])
-    aggregates = {
-        k: {
-            "n": len(v),
-            "eval": {m: sum(e[m] for e in v) / len(v) for m in v[0]},
-            "std": {
-                m: (sum((e[m] - sum(x[m] for x in v) / len(v)) ** 2 for e in v) / len(v)) ** 0.5
-                for m in v[0]
-            },
-        }
-        for k, v in aggregates.items()
-        if len(v) > 1
-    }
-    _, weather_desc = held_out_weather(args.episode_days)
+        by_config.setdefault(_run_label(r), []).append(r["eval"])
+    aggregates = {}
+    for key, evs in by_config.items():
+        if len(evs) < 2:
+            continue
+        agg: dict = {"n": len(evs), "ci95": {}}
+        for es in args.eval_sets:
+            agg[es] = {m: sum(e[es][m] for e in evs) / len(evs) for m in evs[0][es]}
+            agg["ci95"][es] = _ci95([e[es]["reward/sum"] for e in evs])
+        aggregates[key] = agg
     res = {
         "benchmark": "learning",
         "episodes": args.episodes,
-        "num_envs": args.envs,
+        "num_envs": configs[0][1]["num_envs"],
         "episode_days": args.episode_days,
-        "steps_per_day": args.steps_per_day or 48,
+        "steps_per_day": args.steps_per_day or "adaptive",
         "eval_episodes": args.eval_episodes,
-        "eval_seed": EVAL_SEED,
-        "weather": weather_desc,
+        "eval_sets": args.eval_sets,
+        "eval_seed": {es: eval_weather(es, args.episode_days)[2] for es in args.eval_sets},
+        "weather": {es: eval_weather(es, args.episode_days)[1] for es in args.eval_sets},
         "env": {k: v for k, v in IrrigationEnvConfig().__dict__.items() if k != "solver"},
         "groups": groups,
         "total_wall_s": time.perf_counter() - t0,
         "cpu_count": os.cpu_count(),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "loadavg": os.getloadavg(),
         "baselines": base,
         "runs": runs,
         "aggregates": aggregates,

@@ -1,8 +1,10 @@
 """Time a short training run and report where the time goes; extrapolate to 9,800 episodes.
 
 Splits each update into collection (environment + policy inference, the latter measured with
-forward hooks on the joint policy), advantage (successor augmentation + GAE + episode metrics)
-and the PPO optimisation steps of the profile's schedule. The first update also pays the
+forward hooks on the joint policy), advantage (successor augmentation + GAE + episode metrics),
+the PPO optimisation steps of the profile's schedule and the rest (logging, checkpoints);
+``seconds_per_update`` is the trainer's wall time per update (its ``time/iteration_s``), with
+the CSV logger and checkpoints of a default ``scmarl train``. The first update also pays the
 collector / solver warm-up, so per-update figures are steady-state means over the updates after
 the first; the paper-run estimate adds the first update's excess once.
 
@@ -40,7 +42,7 @@ def main() -> None:
     p.add_argument("--profile", choices=PROFILE_NAMES, default=DEFAULT_PROFILE)
     p.add_argument("--algo", default="scmarl")
     p.add_argument("--envs", type=int, default=64, help="parallel fields B")
-    p.add_argument("--updates", type=int, default=2, help="timed PPO updates")
+    p.add_argument("--updates", type=int, default=4, help="timed PPO updates")
     p.add_argument("--steps-per-day", type=int, default=None, help="solver steps (default 48)")
     p.add_argument("--episode-days", type=int, default=None, help="default: the profile's (30)")
     p.add_argument("--epochs", type=int, default=None, help="minibatch-epochs schedule only")
@@ -65,7 +67,7 @@ def main() -> None:
         num_threads=args.threads,
         device=args.device,
         out_dir=tempfile.mkdtemp(prefix="bench_training_"),
-        logger="none",
+        logger="csv",
         progress=False,
         **overrides,
     )
@@ -111,7 +113,8 @@ def main() -> None:
         trainer.make_agents, trainer.episode_metrics = make_agents, episode_metrics
     h = result.history
     policy = [b - a for a, b in zip([0.0, *policy_marks], policy_marks, strict=False)]
-    totals = [sum(r[k] for k in TIME_KEYS) for r in h]
+    # Wall time per update as the trainer lives it (logging and checkpoints included).
+    totals = [r["time/iteration_s"] for r in h]
     steady = slice(1, None) if len(h) > 1 else slice(None)
 
     def mean(values) -> float:
@@ -146,6 +149,7 @@ def main() -> None:
         "policy_inference_s": mean(policy),
         "advantage_s": mean([r["time/advantage_s"] for r in h]),
         "ppo_s": mean([r["time/update_s"] for r in h]),
+        "other_s": mean([r["time/iteration_s"] - sum(r[k] for k in TIME_KEYS) for r in h]),
         "warmup_excess_s": warmup_excess,
         "updates_per_run": updates_per_run,
         "minutes_per_paper_run": (per_update * updates_per_run + warmup_excess) / 60,
@@ -167,6 +171,7 @@ def main() -> None:
         "policy_inference_s": policy_time[0],
         "advantage_s": sum(r["time/advantage_s"] for r in h),
         "ppo_update_s": sum(r["time/update_s"] for r in h),
+        "other_s": sum(r["time/iteration_s"] - sum(r[k] for k in TIME_KEYS) for r in h),
     }
     print(
         f"training benchmark: {cfg.algo}, profile {cfg.profile} ({cfg.schedule}), "

@@ -31,6 +31,8 @@ def _bench_solver(args: argparse.Namespace) -> int:
         baseline_columns=args.baseline_columns,
         compile=args.compile,
         progress=not args.json,
+        time_stepping=args.time_stepping,
+        backend=args.backend,
     )
     if args.json:
         print(json.dumps({"solver_benchmark": rows}, indent=2))
@@ -81,6 +83,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     solver.add_argument(
         "--compile", action="store_true", help="fuse the residual evaluation with torch.compile"
+    )
+    solver.add_argument(
+        "--time-stepping",
+        nargs="+",
+        default=["adaptive"],
+        choices=["adaptive", "fixed"],
+        help="time controls to time (default: adaptive, the solver's default)",
+    )
+    solver.add_argument(
+        "--backend",
+        default="auto",
+        choices=["auto", "torch", "numba"],
+        help="auto: the compiled integrator on the CPU, torch elsewhere",
     )
     solver.add_argument("--json", action="store_true", help="print one JSON object")
     solver.set_defaults(func=_bench_solver)

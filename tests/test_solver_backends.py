@@ -245,3 +245,19 @@ def test_numba_and_torch_jacobians_agree():
             )
         )
     torch.testing.assert_close(jac[1], jac[0], rtol=1e-8, atol=1e-10)
+
+
+def test_bench_solver_cli_json(capsys):
+    """`scmarl bench solver --json` keeps its layout (rows under solver_benchmark)."""
+    import json
+
+    from scmarl.cli import main
+
+    argv = ["bench", "solver", "--batch", "2", "--dtype", "float64", "--days", "1"]
+    argv += ["--baseline-columns", "1", "--time-stepping", "adaptive", "fixed", "--json"]
+    assert main(argv) == 0
+    rows = json.loads(capsys.readouterr().out)["solver_benchmark"]
+    assert [r["time_stepping"] for r in rows] == ["adaptive", "fixed"]
+    for r in rows:
+        assert {"batch", "dtype", "device", "zone_days_per_s", "ratio", "backend"} <= set(r)
+        assert r["batch"] == 2 and r["zone_days_per_s"] > 0 and r["ratio"] > 0

@@ -11,7 +11,14 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from scmarl.losses.ppo import make_group_losses, prepare_batch
 from scmarl.modules import make_agents
-from scmarl.training import TrainConfig, load_trained_agents, make_env, train
+from scmarl.training import (
+    DEFAULT_PROFILE,
+    TRAINING_PROFILES,
+    TrainConfig,
+    load_trained_agents,
+    make_env,
+    train,
+)
 from scmarl.training.cli import add_train_parser, config_from_args, parse_seeds
 
 
@@ -136,10 +143,7 @@ def test_cli_parser_and_config(tmp_path):
     assert args.func(args) == 0
     assert (tmp_path / "dmarl_seed0" / "checkpoints" / "last.pt").exists()
     default = config_from_args(parser.parse_args(["train"]))
-    assert (default.algo, default.episodes, default.num_envs, default.lr) == (
-        "scmarl",
-        9800,
-        64,
-        1e-5,
-    )
+    assert (default.algo, default.episodes, default.num_envs) == ("scmarl", 9800, 64)
+    assert default.profile == DEFAULT_PROFILE
+    assert default.lr == TRAINING_PROFILES[DEFAULT_PROFILE]["lr"]
     assert parse_seeds("0-9") == list(range(10)) and parse_seeds("1,4-5") == [1, 4, 5]

@@ -33,7 +33,11 @@ from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
 #: forward+backward pass for 3 columns is ≈ 5× cheaper (≈ 1.1 s instead of ≈ 5.3 s on a 2-core CPU).
 #: Much coarser steps make the model piecewise: where the solver halves a step (e.g. 5 → 6
 #: sub-steps at 4 steps/day for ≈ 25 mm on a dry column) θ_RZ jumps, which stalls L-BFGS-B's line
-#: search; at 12 steps/day no such jump was met in the tests and benchmark.
+#: search; at 12 steps/day no such jump was met in the tests and benchmark. For the same reason
+#: the MPC model uses fixed steps, not the solver's adaptive default: adaptive step decisions
+#: (doubling a step or not) are discrete in the amounts, so the model would not be smooth in
+#: them, which the forward-difference Jacobians of the SCP method and the line search of
+#: L-BFGS-B both need (docs/physics.md).
 DEFAULT_MPC_STEPS_PER_DAY = 12
 #: Canopy fraction f_c used when no canopy forecast is given (the solver's own default).
 DEFAULT_CANOPY_FRACTION = 1.0

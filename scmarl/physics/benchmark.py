@@ -9,8 +9,9 @@ usually run.
 Examples:
     >>> rows = run_solver_benchmark(batch_sizes=(2,), dtypes=("float64",), n_days=1,
     ...                             baseline_columns=1, devices=("cpu",), progress=False)
-    >>> sorted(rows[0])
-    ['baseline_zone_days_per_s', 'batch', 'device', 'dtype', 'ratio', 'seconds', 'zone_days_per_s']
+    >>> sorted(rows[0])  # doctest: +NORMALIZE_WHITESPACE
+    ['backend', 'baseline_zone_days_per_s', 'batch', 'device', 'dtype', 'ratio', 'seconds',
+     'time_stepping', 'zone_days_per_s']
 """
 
 from __future__ import annotations
@@ -25,7 +26,13 @@ from tqdm.auto import tqdm
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters
 from scmarl.physics.reference import simulate_column_lsoda
-from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
+from scmarl.physics.solver import (
+    DEFAULT_BACKEND,
+    DEFAULT_TIME_STEPPING,
+    DailyForcing,
+    RichardsSolver,
+    SolverConfig,
+)
 from scmarl.physics.uptake import StressParameters
 
 #: (rain mm, irrigation mm, ET0 mm, Kc) of the benchmark days, repeated as needed.
@@ -120,21 +127,33 @@ def run_solver_benchmark(
     baseline_columns: int = 3,
     compile: bool = False,
     progress: bool = True,
+    time_stepping: Sequence[str] = (DEFAULT_TIME_STEPPING,),
+    backend: str = DEFAULT_BACKEND,
 ) -> list[dict]:
     """Measure zone-days per second for every (device, dtype, batch) and the LSODA baseline.
 
+    Args:
+        time_stepping: the solver's time controls to time (``"adaptive"``, ``"fixed"``).
+        backend: the solver's backend (``"auto"``: compiled on the CPU, torch elsewhere).
+
     Returns:
-        One dict per configuration with keys ``batch, dtype, device, seconds, zone_days_per_s,
-        baseline_zone_days_per_s, ratio``.
+        One dict per configuration with keys ``batch, dtype, device, time_stepping, backend,
+        seconds, zone_days_per_s, baseline_zone_days_per_s, ratio``.
     """
     if devices is None:
         devices = ("cpu", "cuda") if torch.cuda.is_available() else ("cpu",)
     per_col_day = time_lsoda_baseline(baseline_columns, n_days)
     baseline_rate = 1.0 / per_col_day
-    config = SolverConfig(compile=compile)
-    combos = [(dev, dt, b) for dev in devices for dt in dtypes for b in batch_sizes]
+    combos = [
+        (ts, dev, dt, b)
+        for ts in time_stepping
+        for dev in devices
+        for dt in dtypes
+        for b in batch_sizes
+    ]
     rows = []
-    for dev, dt, b in tqdm(combos, desc="solver benchmark", disable=not progress):
+    for ts, dev, dt, b in tqdm(combos, desc="solver benchmark", disable=not progress):
+        config = SolverConfig(compile=compile, time_stepping=ts, backend=backend)
         seconds = time_torch_solver(b, getattr(torch, dt), dev, n_days, config)
         rate = b * n_days / seconds
         rows.append(
@@ -142,6 +161,8 @@ def run_solver_benchmark(
                 batch=b,
                 dtype=dt,
                 device=dev,
+                time_stepping=ts,
+                backend="numba" if config.uses_numba(dev) else "torch",
                 seconds=seconds,
                 zone_days_per_s=rate,
                 baseline_zone_days_per_s=baseline_rate,
@@ -153,11 +174,15 @@ def run_solver_benchmark(
 
 def format_table(rows: list[dict]) -> str:
     """A fixed-width text table of :func:`run_solver_benchmark` rows."""
-    head = f"{'device':<6} {'dtype':<8} {'batch':>6} {'zone-days/s':>12} {'LSODA':>8} {'ratio':>8}"
+    head = (
+        f"{'stepping':<9} {'backend':<7} {'device':<6} {'dtype':<8} {'batch':>6} "
+        f"{'zone-days/s':>12} {'LSODA':>8} {'ratio':>8}"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
-            f"{r['device']:<6} {r['dtype']:<8} {r['batch']:>6} {r['zone_days_per_s']:>12.1f} "
+            f"{r['time_stepping']:<9} {r['backend']:<7} {r['device']:<6} {r['dtype']:<8} "
+            f"{r['batch']:>6} {r['zone_days_per_s']:>12.1f} "
             f"{r['baseline_zone_days_per_s']:>8.1f} {r['ratio']:>8.1f}"
         )
     return "\n".join(lines)

@@ -45,12 +45,11 @@ CHEAP_MUALEM_MAX_P = 1.0e5
 LOG1P_AS_LOG_MIN_P = 1.0
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def _mualem(x, p, log1p_p, se, ks, n, m, l, derivatives):
-    """Mualem K and dK/dx at x = α|h| > 0 (the torch code's hydraulics._mualem, with fewer
-    transcendental functions and divisions: see CHEAP_MUALEM_MAX_P)."""
+    """Mualem K, dK/dx and dSe/dx at x = α|h| > 0 (the torch code's hydraulics._mualem, with
+    fewer transcendental functions and divisions: see CHEAP_MUALEM_MAX_P)."""
     inv_x = 1.0 / x
-    inv_1p = 1.0 / (1.0 + p)
     p_over_x = p * inv_x
     if p < CHEAP_MUALEM_MAX_P:
         f = 1.0 - p_over_x * se
@@ -59,12 +58,12 @@ def _mualem(x, p, log1p_p, se, ks, n, m, l, derivatives):
     se_l = math.sqrt(se) if l == 0.5 else math.exp(-l * m * log1p_p)
     k = ks * se_l * f * f
     if not derivatives:
-        return k, 0.0
+        return k, 0.0, 0.0
     # dSe/dx = −m n Se x^(n−1)/(1+p);  df/dx = dSe/dx / x;  d(Se^l)/dx = l Se^l (dSe/dx)/Se.
-    dlogse_dx = -m * n * p_over_x * inv_1p
+    dlogse_dx = -m * n * p_over_x / (1.0 + p)
     dse_dx = dlogse_dx * se
     dk_dx = ks * se_l * f * (l * f * dlogse_dx + 2.0 * dse_dx * inv_x)
-    return k, dk_dx
+    return k, dk_dx, dse_dx
 
 
 @numba.njit(**_JIT)
@@ -73,7 +72,8 @@ def saturation_band_values(ks, n, l, xb):
     m = 1.0 - 1.0 / n
     pb = math.exp(n * math.log(xb))
     log1p_pb = math.log1p(pb)
-    return _mualem(xb, pb, log1p_pb, math.exp(-m * log1p_pb), ks, n, m, l, True)
+    k, dk_dx, _ = _mualem(xb, pb, log1p_pb, math.exp(-m * log1p_pb), ks, n, m, l, True)
+    return k, dk_dx
 
 
 #: Per-column constants of :func:`_node_values`, computed once per column (``pc`` rows).
@@ -103,25 +103,23 @@ def column_constants(soil, stress, band, xb, pc):
     pc[_PC_MN] = m * n
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def _node_values(h, pc, tpw, jac):
     """Se, K, dθ/dh, dK/dh, θ, uptake, d(uptake)/dh at one node (mirrors _pointwise_core)."""
     alpha, n, ks, l, m = pc[_PC_ALPHA], pc[_PC_N], pc[_PC_KS], pc[_PC_L], pc[_PC_M]
     xb, inv_xb = pc[_PC_XB], pc[_PC_INV_XB]
     x = alpha * max(-h, 0.0)
-    dse_dx = 0.0
     if x > 0.0:
         p = math.exp(n * math.log(x))
         # log(1 + p) is as accurate as log1p(p) once p is not small, and about twice as fast.
         log1p_p = math.log(1.0 + p) if p >= LOG1P_AS_LOG_MIN_P else math.log1p(p)
         se = math.exp(-m * log1p_p)
-        k, dk_dx = _mualem(x, p, log1p_p, se, ks, n, m, l, jac)
-        if jac:
-            dse_dx = -pc[_PC_MN] * se * p / (x * (1.0 + p))
+        k, dk_dx, dse_dx = _mualem(x, p, log1p_p, se, ks, n, m, l, jac)
     else:
         se = 1.0
         k = ks
         dk_dx = 0.0
+        dse_dx = 0.0
     s = x * inv_xb
     in_band = s < 1.0
     kb, dkb = pc[_PC_KB], pc[_PC_DKB]

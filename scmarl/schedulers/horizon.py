@@ -6,9 +6,9 @@ The MPC schedulers need, every day, a decision sequence c_0..c_{H−1} over the 
 * start from the state estimate of the day (the EKF's heads);
 * on rollout day k the agents see the rolled-out θ profile and the *forecast* weather of lead k
   (ET0, Kc, rain; lead 0 included, so the whole horizon is forecast-driven);
-* their actions drive the Richards model (:class:`~scmarl.physics.solver.RichardsSolver` at
-  :data:`DEFAULT_ROLLOUT_STEPS_PER_DAY` steps per day) with the forecast weather and the season's
-  rooting depth and canopy, to the next day.
+* their actions drive the Richards model (:class:`~scmarl.physics.solver.RichardsSolver`, by
+  default with the adaptive stepping the agents are trained with) with the forecast weather and
+  the season's rooting depth and canopy, to the next day.
 
 :class:`AgentRollout` rolls a joint policy (SCMARL, DMARL or centralized; one field-wide c per
 day). :class:`DecentralizedRollout` rolls the decentralized hybrid agents of the LB-MA-MPC
@@ -38,9 +38,9 @@ from scmarl.schedulers.rl import RLScheduler
 
 #: Prediction horizon [days] (paper §6.3.4: 14).
 DEFAULT_HORIZON = 14
-#: Solver steps per day of the rollout model (the agents of ``benchmarks/bench_learning.py`` were
-#: trained at 12; θ_RZ differs from 48 steps/day by ~3e-4 over 14 days).
-DEFAULT_ROLLOUT_STEPS_PER_DAY = 12
+#: Fixed solver steps per day of the rollout model; ``None``: the solver's default, adaptive
+#: stepping on the 48-step grid (docs/physics.md), as the agents are trained.
+DEFAULT_ROLLOUT_STEPS_PER_DAY: int | None = None
 #: Rules that unify the decentralized agents' decisions into one field-wide decision.
 UNIFICATION_RULES = ("majority", "any", "all")
 #: Default unification rule (SPEC §6: the paper does not print its heuristic).
@@ -176,10 +176,11 @@ class HorizonPlan(NamedTuple):
 class _RolloutModel:
     """The Richards model of the field for rollouts (no gradient)."""
 
-    def __init__(self, field: Field, steps_per_day: int, device=None):
+    def __init__(self, field: Field, steps_per_day: int | None, device=None):
         self.field = field
         self.device = device
-        self.solver = RichardsSolver(field.grid, SolverConfig(steps_per_day=int(steps_per_day)))
+        spd = None if steps_per_day is None else int(steps_per_day)
+        self.solver = RichardsSolver(field.grid, SolverConfig(steps_per_day=spd))
         self.soil = field.soil_parameters(torch.float64, device)
         self.stress = field.stress_parameters(torch.float64, device)
 
@@ -235,7 +236,7 @@ class AgentRollout:
     Args:
         agents: the trained agents as an :class:`~scmarl.schedulers.rl.RLScheduler`.
         field: the field (its zones must be the agents').
-        steps_per_day: solver steps per day of the rollout model.
+        steps_per_day: fixed solver steps per day of the rollout model (``None``: adaptive).
         device: device of the rollout model's state.
     """
 
@@ -243,7 +244,7 @@ class AgentRollout:
         self,
         agents: RLScheduler,
         field: Field | None = None,
-        steps_per_day: int = DEFAULT_ROLLOUT_STEPS_PER_DAY,
+        steps_per_day: int | None = DEFAULT_ROLLOUT_STEPS_PER_DAY,
         device: torch.device | str | None = None,
     ):
         self.agents = agents
@@ -303,7 +304,7 @@ class DecentralizedRollout:
             ``"centralized"`` run on that zone; see :func:`load_decentralized_schedulers`).
         field: the field; every zone needs an agent.
         rule: unification rule of :func:`unify_decisions`.
-        steps_per_day: solver steps per day of the rollout model.
+        steps_per_day: fixed solver steps per day of the rollout model (``None``: adaptive).
         device: device of the rollout model's state.
     """
 
@@ -312,7 +313,7 @@ class DecentralizedRollout:
         zone_agents: Mapping[str, RLScheduler],
         field: Field | None = None,
         rule: str = DEFAULT_UNIFICATION,
-        steps_per_day: int = DEFAULT_ROLLOUT_STEPS_PER_DAY,
+        steps_per_day: int | None = DEFAULT_ROLLOUT_STEPS_PER_DAY,
         device: torch.device | str | None = None,
     ):
         self.field = field or Field.lethbridge()

@@ -65,7 +65,8 @@ class HorizonMPCConfig:
     Attributes:
         horizon: prediction (and control) horizon [days].
         model: zone model of the MPC, one of :data:`MPC_MODELS`.
-        rollout_steps_per_day: solver steps per day of the agents' rollout model.
+        rollout_steps_per_day: fixed solver steps per day of the agents' rollout model
+            (``None``: adaptive stepping, the solver's default).
         physics_steps_per_day: solver steps per day of the physics MPC's model (``None``: the
             physics model's default).
         solve_idle_days: also solve the MPC on days with c_0 = 0 (changes nothing applied).
@@ -73,7 +74,7 @@ class HorizonMPCConfig:
 
     horizon: int = DEFAULT_HORIZON
     model: str = DEFAULT_MPC_MODEL
-    rollout_steps_per_day: int = DEFAULT_ROLLOUT_STEPS_PER_DAY
+    rollout_steps_per_day: int | None = DEFAULT_ROLLOUT_STEPS_PER_DAY
     physics_steps_per_day: int | None = None
     solve_idle_days: bool = False
 
@@ -82,8 +83,8 @@ class HorizonMPCConfig:
             raise ValueError(f"model must be one of {MPC_MODELS}, got {self.model!r}")
         if int(self.horizon) < 1:
             raise ValueError(f"horizon must be >= 1, got {self.horizon}")
-        if int(self.rollout_steps_per_day) < 1:
-            raise ValueError("rollout_steps_per_day must be >= 1")
+        if self.rollout_steps_per_day is not None and int(self.rollout_steps_per_day) < 1:
+            raise ValueError("rollout_steps_per_day must be None or >= 1")
         if self.physics_steps_per_day is not None and int(self.physics_steps_per_day) < 1:
             raise ValueError("physics_steps_per_day must be None or >= 1")
 

@@ -7,9 +7,9 @@ overriding the one before.
 Examples::
 
     scmarl train                                  # SCMARL, Lethbridge, the default profile
-    scmarl train --profile fast --episodes 640    # the provisional faster-learning profile
+    scmarl train --profile paper                  # every hyperparameter of the paper
     scmarl train --profile legacy                 # minibatch 64 × 20 epochs (the old trainer)
-    scmarl train --schedule minibatch-epochs      # the paper profile, SB3-style optimisation
+    scmarl train --schedule minibatch-epochs      # the default profile, SB3-style optimisation
     scmarl train --lr 3e-4 --optimization-steps 10 --subsampling-fraction 0.5
     scmarl train --algo dmarl --episodes 640 --envs 64 --seed 3 --steps-per-day 12
     scmarl train --algo decentralized             # one hybrid agent per zone (LB-MA-MPC)

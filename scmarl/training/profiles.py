@@ -12,7 +12,7 @@ See ``docs/training.md`` for how each paper setting maps onto Tensorforce and th
 
 Examples:
     >>> sorted(TRAINING_PROFILES), DEFAULT_PROFILE
-    (['fast', 'legacy', 'paper'], 'paper')
+    (['fast', 'legacy', 'paper'], 'fast')
     >>> TRAINING_PROFILES["paper"]["schedule"], TRAINING_PROFILES["legacy"]["schedule"]
     ('tensorforce', 'minibatch-epochs')
 """
@@ -67,10 +67,11 @@ _PAPER: dict[str, Any] = {
 TRAINING_PROFILES: dict[str, dict[str, Any]] = {
     # The paper's own training (see ``_PAPER``).
     "paper": _PAPER,
-    # PROVISIONAL: meant to learn the most per minute of CPU; to be finalised by measurement.
-    # The paper's schedule with the settings this project found to learn faster: a larger
-    # learning rate, rewards scaled to order 1, normalised advantages, gradient clipping and a
-    # smooth-L1 critic loss.
+    # The paper's schedule (same cost per update) with the settings that learn more per episode
+    # here: a larger learning rate, rewards scaled to order 1, normalised advantages, gradient
+    # clipping and a smooth-L1 critic loss. At 9,800 episodes (3 seeds each) it beat "paper" on
+    # the validation episodes of every seed (benchmarks/README.md, "Training profiles"), so it
+    # is the default.
     "fast": {
         **_PAPER,
         "lr": 3e-4,
@@ -92,8 +93,9 @@ TRAINING_PROFILES: dict[str, dict[str, Any]] = {
         "critic_coeff": ppo_lib.DEFAULT_CRITIC_COEFF,
     },
 }
-#: The profile whose values are the ``TrainConfig`` defaults (and ``scmarl train``'s default).
-DEFAULT_PROFILE = "paper"
+#: The profile whose values are the ``TrainConfig`` defaults (and ``scmarl train``'s default):
+#: the one that learned best at the paper's budget on validation episodes (docs/training.md).
+DEFAULT_PROFILE = "fast"
 #: The valid profile names.
 PROFILE_NAMES = tuple(TRAINING_PROFILES)
 #: The ``TrainConfig`` fields every profile sets.

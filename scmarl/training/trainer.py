@@ -477,7 +477,7 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
         if checkpoint is not None:  # after the collector's own initial reset
             _set_rng_state(checkpoint["rng"], env, mb_gen)
         bar = tqdm(total=n_updates, initial=start, disable=not config.progress, desc=run_dir.name)
-        t_collect = time.perf_counter()
+        t_collect = t_last = time.perf_counter()
         for update, batch in enumerate(collector, start=start + 1):
             collect_s = time.perf_counter() - t_collect
             t0 = time.perf_counter()
@@ -521,8 +521,16 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
             for g, s in stats.items():
                 row.update({f"train/{g}/{k}": v for k, v in s.items()})
             row.update(
-                {"time/collect_s": collect_s, "time/advantage_s": t1 - t0, "time/update_s": t2 - t1}
+                {
+                    "time/collect_s": collect_s,
+                    "time/advantage_s": t1 - t0,
+                    "time/update_s": t2 - t1,
+                    # Wall time since the previous update's row: everything the loop does per
+                    # update, the previous update's logging and checkpoint included.
+                    "time/iteration_s": t2 - t_last,
+                }
             )
+            t_last = t2
             history.append(row)
             with open(run_dir / METRICS_FILE, "a") as f:
                 f.write(json.dumps(row) + "\n")
