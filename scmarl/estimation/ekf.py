@@ -8,12 +8,13 @@ Prediction::
 
     x̂(k+1|k) = F(x̂(k|k), u(k)),      P(k+1|k) = A P(k|k) Aᵀ + Q,    A = ∂F/∂x
 
-A comes from torch autograd through the solver's whole day (implicit-function-theorem
-re-attachment of every converged step, see :mod:`scmarl.physics.solver`): the M estimates are
-replicated N times into one ``[N·M, N]`` batch with ``requires_grad``, stepped once, and
-``Σ_k out[k, m, k]`` is back-propagated; because the solver's columns are independent, one
-backward pass gives every row (replica k carries row k). :func:`step_with_jacobian` can also
-advance extra, gradient-free columns (the actual field) in the same solver call.
+A is the solver's Jacobian of the whole day (``RichardsSolver.step(..., jacobian=True)``):
+the compiled CPU integrator propagates ∂h/∂x through every accepted step by the
+implicit-function theorem, the torch code differentiates the day with autograd; both are the
+derivative of the same discrete map. :func:`step_with_jacobian` can also advance extra
+columns without a Jacobian (the actual field) in the same solver call, and
+:meth:`ZoneEKF.columns` / :meth:`ZoneEKF.apply_prediction` let a caller share one call among
+many filters (the batched season runner).
 
 Update (one scalar observation per zone, C = ∂H/∂x by autograd)::
 
@@ -51,7 +52,14 @@ from scmarl.estimation.sensor import (
 )
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters
-from scmarl.physics.solver import DEFAULT_H_CRIT, DailyForcing, DayResult, RichardsSolver
+from scmarl.physics.solver import (
+    DEFAULT_H_CRIT,
+    ColumnGroup,
+    DailyForcing,
+    DayResult,
+    RichardsSolver,
+    step_column_groups,
+)
 from scmarl.physics.uptake import StressParameters
 
 #: Paper Appendix B: initial state covariance P(0|0) = 15.9·I (units not printed).
@@ -119,17 +127,6 @@ class EKFConfig:
         return replace(cls(), **kw)
 
 
-def _per_column(value, m: int, dtype, device) -> Tensor:
-    t = torch.as_tensor(value, dtype=dtype, device=device)
-    if t.dim() > 1 or (t.dim() == 1 and t.shape[0] not in (1, m)):
-        raise ValueError(f"a per-zone value must be a scalar or have shape [{m}]; got {t.shape}")
-    return t.expand(m)
-
-
-def _forcing_columns(forcing: DailyForcing, m: int, dtype, device) -> list[Tensor]:
-    return [_per_column(v, m, dtype, device) for v in forcing]
-
-
 def step_with_jacobian(
     solver: RichardsSolver,
     heads: Tensor,
@@ -138,7 +135,10 @@ def step_with_jacobian(
     forcing: DailyForcing,
     extra: tuple[Tensor, SoilParameters, StressParameters, DailyForcing] | None = None,
 ) -> tuple[Tensor, Tensor, DayResult | None]:
-    """One day F(x) and its Jacobian A = ∂F/∂x for independent columns, by autograd.
+    """One day F(x) and its Jacobian A = ∂F/∂x for independent columns.
+
+    The Jacobian comes from the solver (``RichardsSolver.step(..., jacobian=...)``: propagated
+    step by step in the compiled integrator, by autograd in the torch code).
 
     Args:
         solver: the model.
@@ -146,7 +146,7 @@ def step_with_jacobian(
         soil, stress: per-column parameters ``[M]``.
         forcing: per-column (or scalar) forcing of the M columns.
         extra: optional ``(heads [K, N], soil [K], stress [K], forcing)`` advanced in the same
-            solver call without gradients (e.g. the actual field); its :class:`DayResult` is
+            solver call without a Jacobian (e.g. the actual field); its :class:`DayResult` is
             returned.
 
     Returns:
@@ -162,49 +162,14 @@ def step_with_jacobian(
     """
     if heads.dim() != 2:
         raise ValueError(f"heads must be [M, N], got {tuple(heads.shape)}")
-    m, n = heads.shape
-    dt, dev = heads.dtype, heads.device
-    rep = n  # replica k carries row k of A
-
-    def cat_params(ps, extra_ps, k):
-        out = []
-        for i, p in enumerate(ps):
-            col = _per_column(p, m, dt, dev).repeat(rep)
-            if extra_ps is not None:
-                col = torch.cat([col, _per_column(extra_ps[i], k, dt, dev)])
-            out.append(col)
-        return out
-
-    k = 0 if extra is None else extra[0].shape[0]
-    x = heads.detach().unsqueeze(0).expand(rep, m, n).clone().requires_grad_(True)
-    flat = x.reshape(rep * m, n)
+    groups = [ColumnGroup(heads.detach(), soil, stress, forcing, jacobian=True)]
     if extra is not None:
-        flat = torch.cat([flat, extra[0].detach().to(dt)])
-    soil_b = SoilParameters(*cat_params(soil, None if extra is None else extra[1], k))
-    stress_b = StressParameters(*cat_params(stress, None if extra is None else extra[2], k))
-    cols = [v.repeat(rep) for v in _forcing_columns(forcing, m, dt, dev)]
-    if extra is not None:
-        extra_cols = _forcing_columns(extra[3], k, dt, dev)
-        cols = [torch.cat([c, e]) for c, e in zip(cols, extra_cols, strict=True)]
-    with torch.enable_grad():
-        out = solver.step(flat, soil_b, stress_b, DailyForcing(*cols))
-        main = out.heads[: rep * m].reshape(rep, m, n)
-        sel = torch.diagonal(main, dim1=0, dim2=2).sum()  # Σ_k main[k, :, k]
-        (g,) = torch.autograd.grad(sel, x)
-    a = g.permute(1, 0, 2).contiguous()
-    f_x = main[0].detach()
-    extra_out = None
-    if extra is not None:
-        sl = slice(rep * m, None)
-        b = out.balance
-        extra_out = DayResult(
-            out.heads[sl].detach(),
-            type(b)(*[t[sl].detach() for t in b]),
-            out.substeps[sl],
-        )
+        groups.append(ColumnGroup(extra[0].detach().to(heads.dtype), *extra[1:], jacobian=False))
+    outs = step_column_groups(solver, groups)
+    f_x, a = outs[0].heads, outs[0].jacobian
     if not (bool(torch.isfinite(a).all()) and bool(torch.isfinite(f_x).all())):
         raise RuntimeError("the solver Jacobian or prediction is not finite")
-    return f_x, a, extra_out
+    return f_x, a, outs[1] if extra is not None else None
 
 
 class ZoneEKF:
@@ -266,10 +231,22 @@ class ZoneEKF:
         f_x, a, extra_out = step_with_jacobian(
             self.solver, self.x, self.soil, self.stress, forcing, extra
         )
-        self.x = self._clip(f_x)
+        self.apply_prediction(f_x, a)
+        return extra_out
+
+    def columns(self, forcing: DailyForcing) -> ColumnGroup:
+        """The prediction's solver columns (with their Jacobian), for a solver call shared with
+        other columns (:func:`~scmarl.physics.solver.step_column_groups`); pass the result to
+        :meth:`apply_prediction`."""
+        return ColumnGroup(self.x, self.soil, self.stress, forcing, jacobian=True)
+
+    def apply_prediction(self, f_x: Tensor, a: Tensor) -> None:
+        """x ← F(x) (clipped), P ← A P Aᵀ + Q, from a day computed elsewhere."""
+        if not (bool(torch.isfinite(a).all()) and bool(torch.isfinite(f_x).all())):
+            raise RuntimeError("the solver Jacobian or prediction is not finite")
+        self.x = self._clip(f_x.detach())
         p = a @ self.P @ a.transpose(-1, -2) + self._q
         self.P = 0.5 * (p + p.transpose(-1, -2))
-        return extra_out
 
     def update(self, observation: Tensor) -> Tensor:
         """Update with one observation per zone ``[M]``; returns the innovation ``[M]``."""
@@ -319,28 +296,20 @@ class OpenLoopEstimator:
 
     def predict(self, forcing: DailyForcing, extra=None) -> DayResult | None:
         """Advance the model one day (and ``extra`` columns in the same call, if given)."""
-        m = self.x.shape[0]
-        if extra is None:
-            self.x = self.solver.step(self.x, self.soil, self.stress, forcing).heads
-            return None
-        k = extra[0].shape[0]
-        dt, dev = self.x.dtype, self.x.device
+        groups = [self.columns(forcing)]
+        if extra is not None:
+            groups.append(ColumnGroup(*extra))
+        outs = step_column_groups(self.solver, groups)
+        self.apply_prediction(outs[0].heads)
+        return outs[1] if extra is not None else None
 
-        def cat(a, b):
-            return [
-                torch.cat([_per_column(u, m, dt, dev), _per_column(v, k, dt, dev)])
-                for u, v in zip(a, b, strict=True)
-            ]
+    def columns(self, forcing: DailyForcing) -> ColumnGroup:
+        """The model's solver columns for a shared solver call (see :class:`ZoneEKF`)."""
+        return ColumnGroup(self.x, self.soil, self.stress, forcing, jacobian=False)
 
-        out = self.solver.step(
-            torch.cat([self.x, extra[0]]),
-            SoilParameters(*cat(self.soil, extra[1])),
-            StressParameters(*cat(self.stress, extra[2])),
-            DailyForcing(*cat(forcing, extra[3])),
-        )
-        self.x = out.heads[:m]
-        b = out.balance
-        return DayResult(out.heads[m:], type(b)(*[t[m:] for t in b]), out.substeps[m:])
+    def apply_prediction(self, f_x: Tensor, a: Tensor | None = None) -> None:
+        """x ← F(x) from a day computed elsewhere."""
+        self.x = f_x.detach()
 
     def update(self, observation: Tensor) -> Tensor:
         """No correction; returns zeros."""

@@ -7,6 +7,7 @@ One observation per zone per day: the plain mean of θ over the nodes in the top
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -19,6 +20,10 @@ from scmarl.physics.hydraulics import SoilParameters, water_content
 
 #: Sensor noise std on the observed top-25-cm mean θ [-] (paper §6.1.2).
 DEFAULT_SENSOR_NOISE_STD = 0.0008
+
+
+#: Rooting depths whose θ_RZ weights :func:`root_zone_moisture` keeps (one per season day).
+ROOT_ZONE_WEIGHT_CACHE_SIZE = 512
 
 
 def theta_profile(heads: Tensor, soil: SoilParameters) -> Tensor:
@@ -38,10 +43,20 @@ def root_zone_moisture(
         >>> [round(v, 4) for v in th.tolist()]
         [0.2282, 0.2282, 0.2576]
     """
-    zr = torch.as_tensor(root_depth, dtype=heads.dtype, device=heads.device)
-    zr = zr.expand(heads.shape[:-1])
-    w = grid.root_zone_weights(zr)
+    if isinstance(root_depth, int | float):
+        # One rooting depth for every zone (the season runner's case): the weights depend on
+        # it and the grid only, so they are computed once per depth.
+        w = _scalar_root_zone_weights(grid, float(root_depth), heads.dtype, heads.device)
+    else:
+        zr = torch.as_tensor(root_depth, dtype=heads.dtype, device=heads.device)
+        w = grid.root_zone_weights(zr.expand(heads.shape[:-1]))
     return (w * theta_profile(heads, soil)).sum(-1)
+
+
+@functools.lru_cache(maxsize=ROOT_ZONE_WEIGHT_CACHE_SIZE)
+def _scalar_root_zone_weights(grid: Grid, root_depth: float, dtype, device) -> Tensor:
+    """θ_RZ weights ``[N]`` of one rooting depth (cached; the tensor is never modified)."""
+    return grid.root_zone_weights(torch.tensor(root_depth, dtype=dtype, device=device))
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from datetime import date
 from pathlib import Path
@@ -100,6 +100,20 @@ def _checkpoint_algo(checkpoint: Path) -> str | None:
         return None
 
 
+def _run_schedulers(runs: Path, algos: list[str]) -> dict[str, list[Scheduler]]:
+    """One scheduler per finished run folder of each algorithm below ``runs``."""
+    out: dict[str, list[Scheduler]] = {}
+    for algo in algos:
+        if algo not in CHECKPOINT_SCHEDULERS:
+            known = ", ".join(sorted(CHECKPOINT_SCHEDULERS))
+            raise SystemExit(f"--algo {algo!r} is not a trained scheduler; available: {known}")
+        dirs = find_run_dirs(runs, algo)
+        if not dirs:
+            raise SystemExit(f"--runs {runs}: no finished {algo!r} run folder below it")
+        out[algo] = [CHECKPOINT_SCHEDULERS[algo](d) for d in dirs]
+    return out
+
+
 def _schedulers(names: list[str] | None, checkpoint: Path | None) -> dict[str, Scheduler]:
     available = sorted(RULE_SCHEDULERS)
     if checkpoint is not None:
@@ -144,8 +158,28 @@ def format_summary(per_scheduler: dict[str, list[dict]]) -> str:
     return "\n".join(lines)
 
 
+def find_run_dirs(root: str | Path, algo: str) -> list[Path]:
+    """Every finished training run folder of ``algo`` below ``root`` (itself included, two
+    levels down: ``scmarl train --seeds`` parents and ``scmarl sweep`` layouts), sorted.
+
+    A run folder holds ``config.json`` (with ``"algo": algo``) and ``checkpoints/last.pt``.
+    """
+    root = Path(root)
+    found = []
+    for cfg in [root / "config.json", *root.glob("*/config.json"), *root.glob("*/*/config.json")]:
+        run = cfg.parent
+        if not (run / "checkpoints" / "last.pt").exists():
+            continue
+        try:
+            if json.loads(cfg.read_text()).get("algo") == algo:
+                found.append(run)
+        except (OSError, ValueError):
+            continue
+    return sorted(set(found))
+
+
 def run_evaluation(
-    schedulers: dict[str, Scheduler],
+    schedulers: Mapping[str, Scheduler | Sequence[Scheduler]],
     *,
     weather=None,
     config: SeasonConfig | None = None,
@@ -153,11 +187,30 @@ def run_evaluation(
     out_dir: str | Path = DEFAULT_EVALUATE_OUT,
     device: str | None = None,
 ) -> dict[str, list[dict]]:
-    """Run every scheduler over ``seeds`` noise seeds, write the outputs, return the metrics."""
+    """Run every scheduler over ``seeds`` noise seeds, write the outputs, return the metrics.
+
+    A name may map to several schedulers (e.g. one per training seed); its results are every
+    scheduler × noise seed. Schedulers with ``spawn()`` (the built-in ones) are evaluated in
+    one batch (:meth:`SeasonRunner.run_batch`), the others season after season.
+    """
     runner = SeasonRunner(weather=weather, config=config, device=device)
-    results = {
-        name: [runner.run(s, seed=seed) for seed in range(seeds)] for name, s in schedulers.items()
-    }
+    results: dict[str, list] = {name: [] for name in schedulers}
+    items, owners, slots = [], [], {}
+    for name, scheds in schedulers.items():
+        group = list(scheds) if isinstance(scheds, Sequence) else [scheds]
+        for sched in group:
+            for seed in range(seeds):
+                slot = len(results[name])
+                results[name].append(None)
+                if hasattr(sched, "spawn"):
+                    items.append((sched.spawn(), seed))
+                    owners.append((name, slot))
+                else:
+                    slots[(name, slot)] = (sched, seed)
+    for (name, slot), res in zip(owners, runner.run_batch(items), strict=True):
+        results[name][slot] = res
+    for (name, slot), (sched, seed) in slots.items():
+        results[name][slot] = runner.run(sched, seed=seed)
     write_outputs(results, out_dir)
     return {k: [season_metrics(r) for r in v] for k, v in results.items()}
 
@@ -176,7 +229,22 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.days:
         config = replace(config, n_days=args.days)
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
-    schedulers = _schedulers(args.scheduler, checkpoint)
+    if args.runs is not None:
+        if args.checkpoint is not None:
+            raise SystemExit("give --runs DIR --algo A or --checkpoint DIR, not both")
+        if not args.algo:
+            raise SystemExit("--runs DIR needs --algo (e.g. --algo scmarl)")
+        rules = [n for n in (args.scheduler or RULE_SCHEDULERS) if n not in args.algo]
+        unknown = sorted(set(rules) - set(RULE_SCHEDULERS))
+        if unknown:
+            raise SystemExit(
+                f"with --runs, --scheduler takes rules ({', '.join(sorted(RULE_SCHEDULERS))}) "
+                f"and the --algo names; got {', '.join(unknown)}"
+            )
+        schedulers = {name: RULE_SCHEDULERS[name]() for name in rules}
+        schedulers.update(_run_schedulers(Path(args.runs), args.algo))
+    else:
+        schedulers = _schedulers(args.scheduler, checkpoint)
     src = weather.source or weather.station
     print(
         f"season: {weather.station} {weather.start.year} ({src}); schedulers: "
@@ -260,6 +328,15 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
         help="scheduler names (default: every available one)",
     )
     ev.add_argument("--checkpoint", default=None, help="training run folder for RL schedulers")
+    ev.add_argument(
+        "--runs",
+        default=None,
+        help="folder of training runs: every finished run of each --algo below it is "
+        "evaluated (with the --scheduler rules, default: all rules), all in one batch",
+    )
+    ev.add_argument(
+        "--algo", nargs="+", default=None, help="algorithms to pick up from --runs (e.g. scmarl)"
+    )
     src = ev.add_mutually_exclusive_group()
     src.add_argument("--weather", default=None, help="weather CSV (ACIS export or tidy)")
     src.add_argument(

@@ -131,6 +131,7 @@ def season_metrics(result) -> dict[str, Any]:
         "scheduler": result.scheduler,
         "estimator": result.estimator,
         "seed": result.seed,
+        "training_run": getattr(result, "training_run", None),
         "weather_source": result.weather_source,
         "zones": list(f.zone_names),
         "first_day": result.dates[0].isoformat(),

@@ -48,7 +48,14 @@ from scmarl.estimation.sensor import (
 from scmarl.evaluation.actual_field import ActualField, ActualFieldConfig
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters, pressure_head
-from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig, WaterBalance
+from scmarl.physics.solver import (
+    ColumnGroup,
+    DailyForcing,
+    RichardsSolver,
+    SolverConfig,
+    WaterBalance,
+    step_column_groups,
+)
 from scmarl.schedulers.base import Scheduler, SchedulerInput, scheduler_name
 from scmarl.weather.forecast import ForecastNoise, forecast_weather
 from scmarl.weather.generator import WeatherGenerator
@@ -219,6 +226,7 @@ class SeasonResult:
         seed: the seed.
         weather_source: where the weather came from.
         wall_s: wall-clock time of the run [s].
+        training_run: the training run folder of a trained scheduler (``None`` for rules).
     """
 
     scheduler: str
@@ -244,6 +252,7 @@ class SeasonResult:
     seed: int | None = None
     weather_source: str = ""
     wall_s: float = 0.0
+    training_run: str | None = None
 
     def __post_init__(self) -> None:
         t, m = len(self.dates), self.field.n_zones
@@ -343,9 +352,113 @@ class SeasonRunner:
         Raises:
             ValueError: a decision with a wrong shape or non-finite amounts.
         """
+        return self.run_batch(
+            [(scheduler, seed)],
+            initial_heads=initial_heads,
+            initial_estimate=initial_estimate,
+            progress=progress,
+        )[0]
+
+    def run_batch(
+        self,
+        items: Sequence[tuple[Scheduler, int]],
+        *,
+        initial_heads: Tensor | None = None,
+        initial_estimate: Tensor | None = None,
+        progress: bool | None = None,
+    ) -> list[SeasonResult]:
+        """K closed-loop seasons at once: ``items`` = (scheduler, noise seed) per season.
+
+        Each season is exactly what :meth:`run` gives for its scheduler and seed (its own noise
+        streams, estimator and records); they share the solver call of every day (the actual
+        fields and the estimators' predictions of all K seasons in one batch) and, where a
+        scheduler class offers ``decide_batch`` (trained agents), one policy call per group of
+        seasons with the same ``batch_key``.
+
+        Args:
+            items: (scheduler, seed) per season. A scheduler object may keep per-season state,
+                so each season needs its own object (``scheduler.spawn()`` makes one for the
+                built-in schedulers).
+            initial_heads, initial_estimate, progress: as in :meth:`run`, for every season.
+
+        Raises:
+            ValueError: the same scheduler object in two items, a bad decision.
+        """
+        if not items:
+            return []
+        ids = [id(sched) for sched, _ in items]
+        if len(set(ids)) != len(ids):
+            raise ValueError(
+                "run_batch needs one scheduler object per season (schedulers may keep "
+                "per-season state); give each item its own, e.g. scheduler.spawn()"
+            )
         cfg, f, dev = self.config, self.field, self.device
-        t_start = time.perf_counter()
         m = f.n_zones
+        seasons = [
+            self._start_season(sched, seed, initial_heads, initial_estimate)
+            for sched, seed in items
+        ]
+        sl = slice(self.i0, self.i1 + 1)
+        rain, et0, kc = self.rain_all[sl], self.et0_all[sl], self.kc_all[sl]
+        doy = torch.as_tensor(self.weather.day_of_year[sl])
+        zr_all = cfg.crop_schedule.rooting_depth(doy).cpu()
+        fc_all = cfg.crop_schedule.canopy(doy).cpu()
+        _, u_max = f.irrigation_bounds_mm(torch.float64, dev)
+        n_days = self.i1 - self.i0 + 1
+        show = cfg.progress if progress is None else progress
+        days = range(n_days)
+        if show:
+            from tqdm.auto import tqdm
+
+            label = seasons[0].name if len(seasons) == 1 else f"{len(seasons)} seasons"
+            days = tqdm(days, desc=f"season {label}", leave=False)
+        soil = f.soil_parameters(torch.float64, dev)
+        for t in days:
+            zr, fcan = float(zr_all[t]), float(fc_all[t])
+            states = [self._scheduler_input(ss, t, zr, fcan, soil) for ss in seasons]
+            decisions = _decide_all([ss.scheduler for ss in seasons], states)
+            groups, owners = [], []
+            for ss, dec in zip(seasons, decisions, strict=True):
+                c, u_presc, u = _enforce(dec, m, u_max)
+                ss.decision[t] = c
+                ss.rec["prescribed_mm"][t] = u_presc.cpu().numpy()
+                ss.rec["irrigation_mm"][t] = u.cpu().numpy()
+                true_day = DailyForcing(rain[t], u, et0[t], kc[t], zr, fcan)
+                if cfg.model_weather == "observed":
+                    model_day = DailyForcing(ss.rain_o[t], u, ss.et0_o[t], ss.kc_o[t], zr, fcan)
+                else:
+                    model_day = true_day
+                if ss.est is not None:
+                    groups.append(ss.est.columns(model_day))
+                    owners.append((ss, "est"))
+                groups.append(ColumnGroup(*ss.actual.columns(true_day)))
+                owners.append((ss, "actual"))
+            # One solver call for every season's estimator prediction and actual field.
+            for (ss, role), out in zip(
+                owners, step_column_groups(self.solver, groups), strict=True
+            ):
+                if role == "est":
+                    ss.est.apply_prediction(out.heads, out.jacobian)
+                    continue
+                ss.actual.commit(out)
+                for k in _BALANCE_FIELDS:
+                    ss.bal[k][t] = getattr(out.balance, k).cpu().numpy()
+                y = ss.sensor.observe(ss.actual.heads, ss.g_sensor)
+                ss.rec["sensor"][t] = y.cpu().numpy()
+                if ss.est is not None:
+                    ss.est.update(y)
+                x_now = ss.actual.heads if ss.est is None else ss.est.x
+                ss.rec["theta_rz_true"][t] = (
+                    root_zone_moisture(ss.actual.heads, soil, f.grid, zr).cpu().numpy()
+                )
+                ss.rec["theta_rz_est"][t] = (
+                    root_zone_moisture(x_now, soil, f.grid, zr).cpu().numpy()
+                )
+        return [self._result(ss, rain, et0, kc, zr_all) for ss in seasons]
+
+    def _start_season(self, scheduler, seed, initial_heads, initial_estimate) -> _Season:
+        """A season's noise streams, actual field, sensor, estimator and record arrays."""
+        cfg, f, dev = self.config, self.field, self.device
         seeds = np.random.SeedSequence(int(seed)).generate_state(4)
         g_model, g_sensor, g_weather, g_fc = (torch.Generator().manual_seed(int(s)) for s in seeds)
         if hasattr(scheduler, "reset"):
@@ -362,95 +475,78 @@ class SeasonRunner:
             est = OpenLoopEstimator(f, x0, self.solver, dev)
         else:
             est = None
-
         sl = slice(self.i0, self.i1 + 1)
-        rain, et0, kc = self.rain_all[sl], self.et0_all[sl], self.kc_all[sl]
-        rain_o, et0_o, kc_o = observe(rain, et0, kc, cfg.weather_noise, g_weather)
-        doy = torch.as_tensor(self.weather.day_of_year[sl])
-        zr_all = cfg.crop_schedule.rooting_depth(doy).cpu()
-        fc_all = cfg.crop_schedule.canopy(doy).cpu()
-        _, u_max = f.irrigation_bounds_mm(torch.float64, dev)
-        n_days = self.i1 - self.i0 + 1
-        rec = {k: np.zeros((n_days, m)) for k in _REC_ZONE}
-        bal = {k: np.zeros((n_days, m)) for k in _BALANCE_FIELDS}
-        decision = np.zeros(n_days, dtype=bool)
-        name = scheduler_name(scheduler)
-        show = cfg.progress if progress is None else progress
-        days = range(n_days)
-        if show:
-            from tqdm.auto import tqdm
+        rain_o, et0_o, kc_o = observe(
+            self.rain_all[sl], self.et0_all[sl], self.kc_all[sl], cfg.weather_noise, g_weather
+        )
+        n_days, m = self.i1 - self.i0 + 1, f.n_zones
+        return _Season(
+            scheduler=scheduler,
+            name=scheduler_name(scheduler),
+            seed=int(seed),
+            g_sensor=g_sensor,
+            g_fc=g_fc,
+            actual=actual,
+            sensor=sensor,
+            est=est,
+            rain_o=rain_o,
+            et0_o=et0_o,
+            kc_o=kc_o,
+            rec={k: np.zeros((n_days, m)) for k in _REC_ZONE},
+            bal={k: np.zeros((n_days, m)) for k in _BALANCE_FIELDS},
+            decision=np.zeros(n_days, dtype=bool),
+            t_start=time.perf_counter(),
+        )
 
-            days = tqdm(days, desc=f"season {name}", leave=False)
-        soil = f.soil_parameters(torch.float64, dev)
-        for t in days:
-            zr, fcan = float(zr_all[t]), float(fc_all[t])
-            x_seen = actual.heads if est is None else est.x
-            th_seen = root_zone_moisture(x_seen, soil, f.grid, zr)
-            rec["theta_rz_seen"][t] = th_seen.cpu().numpy()
-            rec["theta_rz_true_start"][t] = (
-                root_zone_moisture(actual.heads, soil, f.grid, zr).cpu().numpy()
+    def _scheduler_input(self, ss: _Season, t: int, zr: float, fcan: float, soil) -> SchedulerInput:
+        """What the scheduler of season ``ss`` sees on day ``t`` (and its records of it)."""
+        cfg, f = self.config, self.field
+        x_seen = ss.actual.heads if ss.est is None else ss.est.x
+        th_seen = root_zone_moisture(x_seen, soil, f.grid, zr)
+        ss.rec["theta_rz_seen"][t] = th_seen.cpu().numpy()
+        ss.rec["theta_rz_true_start"][t] = (
+            root_zone_moisture(ss.actual.heads, soil, f.grid, zr).cpu().numpy()
+        )
+        forecast = hz_zr = hz_fc = None
+        if cfg.forecast_horizon is not None:
+            i = self.i0 + t
+            hz = min(int(cfg.forecast_horizon), len(self.weather) - i)
+            doy_hz = torch.as_tensor(self.weather.day_of_year[i : i + hz])
+            hz_zr = cfg.crop_schedule.rooting_depth(doy_hz).to(torch.float64)
+            hz_fc = cfg.crop_schedule.canopy(doy_hz).to(torch.float64)
+            forecast = forecast_weather(
+                self.rain_all,
+                self.et0_all,
+                i,
+                hz,
+                kc=self.kc_all,
+                noise=cfg.forecast_noise,
+                generator=ss.g_fc,
             )
-            forecast = hz_zr = hz_fc = None
-            if cfg.forecast_horizon is not None:
-                i = self.i0 + t
-                hz = min(int(cfg.forecast_horizon), len(self.weather) - i)
-                doy_hz = torch.as_tensor(self.weather.day_of_year[i : i + hz])
-                hz_zr = cfg.crop_schedule.rooting_depth(doy_hz).to(torch.float64)
-                hz_fc = cfg.crop_schedule.canopy(doy_hz).to(torch.float64)
-                forecast = forecast_weather(
-                    self.rain_all,
-                    self.et0_all,
-                    i,
-                    hz,
-                    kc=self.kc_all,
-                    noise=cfg.forecast_noise,
-                    generator=g_fc,
-                )
-            state = SchedulerInput(
-                day=t,
-                date=self.dates[t],
-                heads=x_seen.clone(),
-                theta_rz=th_seen,
-                theta=theta_profile(x_seen, soil),
-                rain_mm=float(rain_o[t]),
-                et0_mm=float(et0_o[t]),
-                kc=float(kc_o[t]),
-                root_depth=zr,
-                field=f,
-                forecast=forecast,
-                canopy_fraction=fcan,
-                horizon_root_depth=hz_zr,
-                horizon_canopy=hz_fc,
-            )
-            c, u_presc, u = _enforce(scheduler.decide(state), m, u_max)
-            decision[t] = c
-            rec["prescribed_mm"][t] = u_presc.cpu().numpy()
-            rec["irrigation_mm"][t] = u.cpu().numpy()
-            true_day = DailyForcing(rain[t], u, et0[t], kc[t], zr, fcan)
-            if cfg.model_weather == "observed":
-                model_day = DailyForcing(rain_o[t], u, et0_o[t], kc_o[t], zr, fcan)
-            else:
-                model_day = true_day
-            if est is None:
-                out = actual.step(true_day)
-            else:
-                out = actual.commit(est.predict(model_day, extra=actual.columns(true_day)))
-            for k in _BALANCE_FIELDS:
-                bal[k][t] = getattr(out.balance, k).cpu().numpy()
-            y = sensor.observe(actual.heads, g_sensor)
-            rec["sensor"][t] = y.cpu().numpy()
-            if est is not None:
-                est.update(y)
-            x_now = actual.heads if est is None else est.x
-            rec["theta_rz_true"][t] = (
-                root_zone_moisture(actual.heads, soil, f.grid, zr).cpu().numpy()
-            )
-            rec["theta_rz_est"][t] = root_zone_moisture(x_now, soil, f.grid, zr).cpu().numpy()
-        return SeasonResult(
-            scheduler=name,
+        return SchedulerInput(
+            day=t,
+            date=self.dates[t],
+            heads=x_seen.clone(),
+            theta_rz=th_seen,
+            theta=theta_profile(x_seen, soil),
+            rain_mm=float(ss.rain_o[t]),
+            et0_mm=float(ss.et0_o[t]),
+            kc=float(ss.kc_o[t]),
+            root_depth=zr,
             field=f,
+            forecast=forecast,
+            canopy_fraction=fcan,
+            horizon_root_depth=hz_zr,
+            horizon_canopy=hz_fc,
+        )
+
+    def _result(self, ss: _Season, rain, et0, kc, zr_all) -> SeasonResult:
+        rec = ss.rec
+        return SeasonResult(
+            scheduler=ss.name,
+            field=self.field,
             dates=self.dates,
-            decision=decision,
+            decision=ss.decision,
             irrigation_mm=rec["irrigation_mm"],
             theta_rz_true=rec["theta_rz_true"],
             theta_rz_est=rec["theta_rz_est"],
@@ -461,15 +557,16 @@ class SeasonRunner:
             theta_rz_seen=rec["theta_rz_seen"],
             theta_rz_true_start=rec["theta_rz_true_start"],
             sensor=rec["sensor"],
-            rain_obs_mm=rain_o.cpu().numpy(),
-            et0_obs_mm=et0_o.cpu().numpy(),
-            kc_obs=kc_o.cpu().numpy(),
+            rain_obs_mm=ss.rain_o.cpu().numpy(),
+            et0_obs_mm=ss.et0_o.cpu().numpy(),
+            kc_obs=ss.kc_o.cpu().numpy(),
             root_depth=zr_all.cpu().numpy(),
-            balance=bal,
-            estimator=cfg.estimator,
-            seed=int(seed),
+            balance=ss.bal,
+            estimator=self.config.estimator,
+            seed=ss.seed,
             weather_source=str(self.weather.station or self.weather.source or ""),
-            wall_s=time.perf_counter() - t_start,
+            wall_s=time.perf_counter() - ss.t_start,
+            training_run=getattr(ss.scheduler, "run_dir", None),
         )
 
     def run_many(
@@ -478,11 +575,65 @@ class SeasonRunner:
         seeds: Sequence[int] = (0,),
         **kwargs,
     ) -> dict[str, list[SeasonResult]]:
-        """Every scheduler on every seed: ``{name: [result per seed]}``."""
+        """Every scheduler on every seed: ``{name: [result per seed]}``.
+
+        Schedulers with a ``spawn()`` method (the built-in ones) run all their seeds, and all
+        of them, in one batch (:meth:`run_batch`); others run seed after seed.
+        """
         out: dict[str, list[SeasonResult]] = {}
+        batch: list[tuple[Scheduler, int]] = []
+        owners: list[str] = []
         for s in schedulers() if callable(schedulers) else schedulers:
-            out[scheduler_name(s)] = [self.run(s, seed, **kwargs) for seed in seeds]
+            name = scheduler_name(s)
+            out[name] = []
+            if hasattr(s, "spawn"):
+                for seed in seeds:
+                    batch.append((s.spawn(), seed))
+                    owners.append(name)
+            else:
+                out[name] = [self.run(s, seed, **kwargs) for seed in seeds]
+        for name, res in zip(owners, self.run_batch(batch, **kwargs), strict=True):
+            out[name].append(res)
         return out
+
+
+@dataclass
+class _Season:
+    """The running state of one season of a batch."""
+
+    scheduler: Scheduler
+    name: str
+    seed: int
+    g_sensor: torch.Generator
+    g_fc: torch.Generator
+    actual: ActualField
+    sensor: SoilMoistureSensor
+    est: ZoneEKF | OpenLoopEstimator | None
+    rain_o: Tensor
+    et0_o: Tensor
+    kc_o: Tensor
+    rec: dict[str, np.ndarray]
+    bal: dict[str, np.ndarray]
+    decision: np.ndarray
+    t_start: float
+
+
+def _decide_all(schedulers: Sequence[Scheduler], states: Sequence[SchedulerInput]) -> list:
+    """Every season's decision; seasons whose schedulers share a class with ``decide_batch``
+    and the same ``batch_key`` are decided in one call."""
+    out: list = [None] * len(states)
+    groups: dict[tuple, list[int]] = {}
+    for i, sched in enumerate(schedulers):
+        key = getattr(sched, "batch_key", None)
+        if key is not None and hasattr(type(sched), "decide_batch"):
+            groups.setdefault((type(sched), key), []).append(i)
+        else:
+            out[i] = sched.decide(states[i])
+    for (cls, _), idx in groups.items():
+        decisions = cls.decide_batch([schedulers[i] for i in idx], [states[i] for i in idx])
+        for i, d in zip(idx, decisions, strict=True):
+            out[i] = d
+    return out
 
 
 _REC_ZONE = (

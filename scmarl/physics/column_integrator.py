@@ -484,9 +484,56 @@ def _explicit_rate(
 
 
 @numba.njit(**_JIT)
+def _tangent_step(
+    h_new, h_old, theta_old, ss_coef, dt, q_pot, mode, top_fixed, bot_head, pc, w, tp, vols, dz,
+    h_crit, wk, phi, work,
+):  # fmt: skip
+    """Φ ← (∂h_new/∂h_old)·Φ for one accepted step: −J⁻¹·D·Φ by the implicit-function theorem,
+    J = ∂F/∂h_new (the Newton Jacobian at the converged heads), D = ∂F/∂h_old (diagonal: h_old
+    enters only the storage term). Overwrites the work rows 0–10."""
+    nn = h_new.shape[0]
+    vol = vols[0]
+    top_h, bot_h = _dirichlet(mode, top_fixed, bot_head, h_crit)
+    # D: dθ/dh and dSe/dh at h_old (one evaluation with derivatives).
+    d = work[0]
+    span = pc[_PC_SPAN]
+    for j in range(nn):
+        _, _, dth, _, _, _, _ = _node_values(h_old[j], pc, 0.0, True)
+        dse = dth / span
+        d[j] = vol[j] / dt * (-dth + pc[_PC_SS] * dse * (h_new[j] - h_old[j]) - ss_coef[j])
+    if not math.isnan(top_h):
+        d[0] = 0.0
+    if not math.isnan(bot_h):
+        d[nn - 1] = 0.0
+    _evaluate(
+        h_new, h_old, theta_old, ss_coef, dt, q_pot, mode == _FLUX, top_h, bot_h, pc, w, tp,
+        vols, dz, True, wk[0], wk[1], wk[2], wk[3], wk[4], wk[5], wk[6], wk[7], wk[8], wk[9],
+        wk[10],
+    )  # fmt: skip
+    lower, diag, upper = wk[1], wk[2], wk[3]
+    # Thomas factorisation once, then one back-substitution per column of D·Φ.
+    cp, inv_den = work[1], work[2]
+    cp[0] = upper[0] / diag[0]
+    inv_den[0] = 1.0 / diag[0]
+    for i in range(1, nn):
+        den = diag[i] - lower[i] * cp[i - 1]
+        inv_den[i] = 1.0 / den
+        cp[i] = upper[i] * inv_den[i]
+    dp = work[3]
+    for col in range(nn):
+        dp[0] = d[0] * phi[0, col] * inv_den[0]
+        for i in range(1, nn):
+            dp[i] = (d[i] * phi[i, col] - lower[i] * dp[i - 1]) * inv_den[i]
+        phi[nn - 1, col] = -dp[nn - 1]
+        for i in range(nn - 2, -1, -1):
+            dp[i] = dp[i] - cp[i] * dp[i + 1]
+            phi[i, col] = -dp[i]
+
+
+@numba.njit(**_JIT)
 def integrate_day(
     h0, soil_all, stress_all, weights, tp_all, ep_all, supply_all, top_all, bottom_all,
-    band_all, vols, dz, cfg, icfg, acfg, rec_cap,
+    band_all, vols, dz, cfg, icfg, acfg, rec_cap, jac_flags,
 ):  # fmt: skip
     """Advance every column of ``h0`` [C, N] by one day.
 
@@ -506,10 +553,12 @@ def integrate_day(
             max_doublings, iter_high).
         acfg: adaptive settings (error_tol, grow_below, shrink_above) as fractions of the tol.
         rec_cap: steps recorded per column (0: no records).
+        jac_flags: [C] int, 1 where the day's Jacobian ∂h_end/∂h_start is wanted.
 
     Returns:
         (heads [C, N], sums [7, C], substeps [C], solves [C], status [C], n_records [C],
-        rec_dt [C, S], rec_share [C, S], rec_mode [C, S], rec_h [C, S, N])
+        rec_dt [C, S], rec_share [C, S], rec_mode [C, S], rec_h [C, S, N], jacobian [C, N, N]
+        (identity where not wanted))
     """
     c_n, nn = h0.shape
     xb = cfg[9]
@@ -536,6 +585,12 @@ def integrate_day(
     rec_mode = np.zeros((c_n, cap), dtype=np.int64)
     rec_h = np.zeros((c_n, cap, nn))
     wk = np.zeros((19, nn))
+    tw = np.zeros((4, nn))
+    want_jac = False
+    for c in range(c_n):
+        if jac_flags[c] != 0:
+            want_jac = True
+    jac = np.zeros((c_n if want_jac else 1, nn, nn))
     h = np.empty(nn)
     h_new = np.empty(nn)
     theta = np.empty(nn)
@@ -573,6 +628,11 @@ def integrate_day(
         t = 0
         level = 0
         top_mode = _FLUX
+        tangent = jac_flags[c] != 0
+        phi = jac[c if want_jac else 0]
+        for i in range(nn):
+            for j in range(nn):
+                phi[i, j] = 1.0 if i == j else 0.0
         if adaptive:
             q_pot0 = supply / input_end - ep
             _explicit_rate(
@@ -655,6 +715,11 @@ def integrate_day(
                 se[j] = se_n[j]
             for i in range(7):
                 sums[i, c] += fluxes[i]
+            if tangent:
+                _tangent_step(
+                    h_new, h_old, th_old, wk[16], dt, supply_rate - ep, new_mode, top_fixed,
+                    bot_head, pc, w, tp, vols, dz, cfg[1], wk, phi, tw,
+                )  # fmt: skip
             if rec_cap > 0:
                 r = substeps[c]
                 if r >= rec_cap:
@@ -678,7 +743,9 @@ def integrate_day(
                 )  # fmt: skip
         for j in range(nn):
             h_out[c, j] = h[j]
-    return h_out, sums, substeps, solves_out, status, n_rec, rec_dt, rec_share, rec_mode, rec_h
+    return (
+        h_out, sums, substeps, solves_out, status, n_rec, rec_dt, rec_share, rec_mode, rec_h, jac,
+    )  # fmt: skip
 
 
 def band_values(ks: np.ndarray, n: np.ndarray, l: np.ndarray, xb: float) -> np.ndarray:

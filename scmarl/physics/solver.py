@@ -43,6 +43,7 @@ the water balance is returned in mm per column-day.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -269,12 +270,15 @@ class DayResult(NamedTuple):
             unless it halved).
         newton_solves: linear (Newton) solves of each column, rejected steps included
             (``None`` where not counted).
+        jacobian: ``[*batch, N, N]`` ∂heads_end/∂heads when asked for (``step(...,
+            jacobian=...)``), else ``None``.
     """
 
     heads: Tensor
     balance: WaterBalance
     substeps: Tensor
     newton_solves: Tensor | None = None
+    jacobian: Tensor | None = None
 
 
 class _Columns(NamedTuple):
@@ -399,6 +403,7 @@ class RichardsSolver:
         *,
         top_head: Tensor | float | None = None,
         bottom_head: Tensor | float | None = None,
+        jacobian: bool | Tensor = False,
     ) -> DayResult:
         """Advance every column by one day.
 
@@ -410,6 +415,12 @@ class RichardsSolver:
             top_head: optional Dirichlet head at the surface [m] for the whole day (NaN entries
                 keep the flux boundary); rain, irrigation and evaporation are then ignored there.
             bottom_head: optional Dirichlet head at the bottom [m] (NaN keeps free drainage).
+            jacobian: also return the day's Jacobian ∂heads_end/∂heads (``DayResult.jacobian``,
+                ``[*batch, N, N]``): ``True`` for every column or a boolean mask broadcastable to
+                ``[*batch]`` (other columns get the identity). The compiled integrator
+                propagates it step by step (implicit-function theorem, the step sequence held
+                fixed); the torch backend differentiates the day with autograd. Both are the
+                derivative of the same discrete map (tested to agree).
 
         Returns:
             :class:`DayResult` with the new heads and the water balance in mm.
@@ -417,10 +428,20 @@ class RichardsSolver:
         Raises:
             ValueError: bad shapes, dtypes, devices, non-finite or out-of-range inputs.
             RuntimeError: a column still fails after ``max_halvings`` halvings.
+
+        Examples:
+            >>> from scmarl.field import Field
+            >>> f = Field.lethbridge()
+            >>> out = RichardsSolver(f.grid).step(
+            ...     f.initial_heads(), f.soil_parameters(), f.stress_parameters(),
+            ...     DailyForcing(0.0, 10.0, 5.0, 1.0), jacobian=True)
+            >>> out.jacobian.shape
+            torch.Size([3, 21, 21])
         """
         batch, cols, flat_h, dtype = self._prepare(
             heads, soil, stress, forcing, top_head, bottom_head
         )
+        jac_mask = self._jacobian_mask(jacobian, batch, flat_h.device)
         need_grad = torch.is_grad_enabled() and any(
             t is not None and t.requires_grad
             for t in (
@@ -435,20 +456,89 @@ class RichardsSolver:
                 cols.bottom_head,
             )
         )
+        jac = None
         with torch.no_grad():
             if self.config.uses_numba(flat_h.device):
-                integrate = self._integrate_numba
+                h_end, sums, substeps, solves, records, jac = self._integrate_numba(
+                    flat_h.detach(), _detach(cols), dtype, keep=need_grad, jac_mask=jac_mask
+                )
             else:
-                integrate = self._integrate
-            h_end, sums, substeps, solves, records = integrate(
-                flat_h.detach(), _detach(cols), dtype, keep=need_grad
-            )
+                h_end, sums, substeps, solves, records = self._integrate(
+                    flat_h.detach(), _detach(cols), dtype, keep=need_grad
+                )
         if need_grad:
             h_end, sums = self._reattach(flat_h, cols, records, dtype)
         n = self.grid.n_nodes
+        if jac_mask is not None and jac is None:
+            jac = self._autograd_jacobian(
+                heads, soil, stress, forcing, top_head, bottom_head, jac_mask
+            )
+        if jac is not None:
+            jac = jac.reshape(*batch, n, n)
         heads_out = h_end.transpose(0, 1).reshape(*batch, n)
         bal = WaterBalance(*[(s * _MM_PER_M).reshape(batch) for s in sums])
-        return DayResult(heads_out, bal, substeps.reshape(batch), solves.reshape(batch))
+        return DayResult(heads_out, bal, substeps.reshape(batch), solves.reshape(batch), jac)
+
+    @staticmethod
+    def _jacobian_mask(jacobian: bool | Tensor, batch: torch.Size, device) -> Tensor | None:
+        """The flat ``[C]`` boolean mask of the columns whose Jacobian is wanted (or None)."""
+        if isinstance(jacobian, Tensor):
+            if jacobian.dtype != torch.bool:
+                raise ValueError(f"jacobian must be a bool or a boolean mask, got {jacobian.dtype}")
+            try:
+                mask = jacobian.to(device).expand(batch).reshape(-1)
+            except RuntimeError:
+                raise ValueError(
+                    f"jacobian mask of shape {tuple(jacobian.shape)} does not broadcast to the "
+                    f"batch shape {tuple(batch)}"
+                ) from None
+            return mask if bool(mask.any()) else None
+        if not isinstance(jacobian, bool):
+            raise ValueError(f"jacobian must be a bool or a boolean mask, got {jacobian!r}")
+        if not jacobian:
+            return None
+        return torch.ones(math.prod(batch), dtype=torch.bool, device=device)
+
+    def _autograd_jacobian(self, heads, soil, stress, forcing, top_head, bottom_head, mask):
+        """∂heads_end/∂heads of the masked columns by autograd: every masked column is
+        replicated N times, replica k carries row k, one backward pass gives all rows."""
+        n = self.grid.n_nodes
+        batch = heads.shape[:-1]
+        flat = heads.detach().reshape(-1, n)
+        c = flat.shape[0]
+        idx = mask.nonzero().squeeze(1)
+        k = idx.numel()
+
+        def pick(v) -> Tensor | float:
+            if not isinstance(v, Tensor):
+                return v
+            return v.detach().expand(batch).reshape(-1)[idx].repeat(n)
+
+        def pick_opt(v):
+            if v is None:
+                return None
+            if not isinstance(v, Tensor):
+                return v
+            return pick(v)
+
+        x = flat[idx].unsqueeze(0).expand(n, k, n).clone().requires_grad_(True)
+        sub_soil = SoilParameters(*[pick(v) for v in soil])
+        sub_stress = StressParameters(*[pick(v) for v in stress])
+        sub_forcing = DailyForcing(*[pick(v) for v in forcing])
+        with torch.enable_grad():
+            out = self.step(
+                x.reshape(n * k, n),
+                sub_soil,
+                sub_stress,
+                sub_forcing,
+                top_head=pick_opt(top_head),
+                bottom_head=pick_opt(bottom_head),
+            )
+            main = out.heads.reshape(n, k, n)
+            (g,) = torch.autograd.grad(torch.diagonal(main, dim1=0, dim2=2).sum(), x)
+        jac = torch.eye(n, dtype=heads.dtype, device=heads.device).expand(c, n, n).clone()
+        jac[idx] = g.permute(1, 0, 2)
+        return jac
 
     def simulate(
         self,
@@ -737,7 +827,9 @@ class RichardsSolver:
         rate[-1] = torch.where(torch.isnan(bot_h), rate[-1], 0.0)
         return rate
 
-    def _integrate_numba(self, h0: Tensor, cols: _Columns, dtype, keep: bool):
+    def _integrate_numba(
+        self, h0: Tensor, cols: _Columns, dtype, keep: bool, jac_mask: Tensor | None = None
+    ):
         """The compiled CPU integrator (:mod:`scmarl.physics.column_integrator`)."""
         from scmarl.physics import column_integrator as ci
         from scmarl.physics.hydraulics import K_SATURATION_BAND
@@ -793,6 +885,11 @@ class RichardsSolver:
         )
         acfg = np.array([cfg.error_tol, ADAPTIVE_GROW_BELOW, ADAPTIVE_SHRINK_ABOVE])
         cap = RECORD_CAPACITY if keep else 0
+        flags = (
+            np.zeros(c, dtype=np.int64)
+            if jac_mask is None
+            else jac_mask.cpu().numpy().astype(np.int64)
+        )
         while True:
             out = ci.integrate_day(
                 h_in,
@@ -811,13 +908,14 @@ class RichardsSolver:
                 icfg,
                 acfg,
                 cap,
+                flags,
             )
             status = out[4]
             if keep and (status == ci.STATUS_RECORDS_FULL).any():
                 cap *= 4
                 continue
             break
-        h_end, sums, substeps, solves, status, n_rec, rec_dt, rec_share, rec_mode, rec_h = out
+        h_end, sums, substeps, solves, status, n_rec, rec_dt, rec_share, rec_mode, rec_h, jac = out
         bad = np.flatnonzero(status != ci.STATUS_OK)
         if bad.size:
             what = f"{cfg.max_halvings} step halvings"
@@ -841,7 +939,8 @@ class RichardsSolver:
                         torch.from_numpy(rec_h[pick, k].T.copy()).to(**to),
                     )
                 )
-        return h_t, sums_t, torch.from_numpy(substeps), torch.from_numpy(solves), records
+        jac_t = None if jac_mask is None else torch.from_numpy(jac).to(**to)
+        return h_t, sums_t, torch.from_numpy(substeps), torch.from_numpy(solves), records, jac_t
 
     def _solve_step(self, h_old, theta_old, se_old, guess, dt, supply_rate, mode, cols, dtype):
         """One implicit step with top-boundary switching.
@@ -1232,6 +1331,82 @@ def _detach(cols: _Columns) -> _Columns:
         d(cols.bottom_head),
         (d(cols.band[0]), d(cols.band[1])),
     )
+
+
+class ColumnGroup(NamedTuple):
+    """A group of columns for :func:`step_column_groups`: heads ``[m, N]``, per-column (or
+    scalar) soil, stress and forcing values, and whether its Jacobian is wanted."""
+
+    heads: Tensor
+    soil: SoilParameters
+    stress: StressParameters
+    forcing: DailyForcing
+    jacobian: bool = False
+
+
+def step_column_groups(solver: RichardsSolver, groups: Sequence[ColumnGroup]) -> list[DayResult]:
+    """Advance several groups of columns (e.g. many seasons' estimates and actual fields) in
+    ONE solver call; returns one :class:`DayResult` per group.
+
+    Every value of a group is a scalar or has one entry per column of that group; columns are
+    independent, so each result equals the group stepped alone.
+
+    Examples:
+        >>> from scmarl.field import Field
+        >>> f = Field.lethbridge()
+        >>> g = ColumnGroup(f.initial_heads(), f.soil_parameters(), f.stress_parameters(),
+        ...                 DailyForcing(0.0, 10.0, 5.0, 1.0), jacobian=True)
+        >>> a, b = step_column_groups(RichardsSolver(f.grid), [g, g._replace(jacobian=False)])
+        >>> bool(torch.equal(a.heads, b.heads)), a.jacobian.shape, b.jacobian
+        (True, torch.Size([3, 21, 21]), None)
+    """
+    if not groups:
+        return []
+    sizes = [int(g.heads.shape[0]) for g in groups]
+    ref = groups[0].heads
+    dtype, device = ref.dtype, ref.device
+
+    def column_values(value, m: int) -> Tensor:
+        t = torch.as_tensor(value, dtype=dtype, device=device)
+        if t.dim() > 1 or (t.dim() == 1 and t.shape[0] not in (1, m)):
+            raise ValueError(
+                f"a per-column value must be a scalar or have shape [{m}]; got {t.shape}"
+            )
+        return t.expand(m)
+
+    def cat(fields: Sequence, cls):
+        return cls(
+            *[
+                torch.cat([column_values(v, m) for v, m in zip(vals, sizes, strict=True)])
+                for vals in zip(*fields, strict=True)
+            ]
+        )
+
+    heads = torch.cat([g.heads for g in groups])
+    soil = cat([g.soil for g in groups], SoilParameters)
+    stress = cat([g.stress for g in groups], StressParameters)
+    forcing = cat([g.forcing for g in groups], DailyForcing)
+    mask = torch.cat(
+        [
+            torch.full((m,), bool(g.jacobian), dtype=torch.bool, device=device)
+            for g, m in zip(groups, sizes, strict=True)
+        ]
+    )
+    out = solver.step(heads, soil, stress, forcing, jacobian=mask)
+    results, start = [], 0
+    for g, m in zip(groups, sizes, strict=True):
+        sl = slice(start, start + m)
+        start += m
+        results.append(
+            DayResult(
+                out.heads[sl],
+                WaterBalance(*[t[sl] for t in out.balance]),
+                out.substeps[sl],
+                None if out.newton_solves is None else out.newton_solves[sl],
+                out.jacobian[sl] if (g.jacobian and out.jacobian is not None) else None,
+            )
+        )
+    return results
 
 
 def add_process_noise(

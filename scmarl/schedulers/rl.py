@@ -138,6 +138,7 @@ class RLScheduler:
     Args:
         trained: agents from :func:`scmarl.training.load_trained_agents`.
         name: label in outputs (default: the run's algorithm).
+        run_dir: the training run folder, recorded in the season results.
 
     Attributes:
         last_decision: c of the last :meth:`decide` call (``None`` before the first).
@@ -163,8 +164,9 @@ class RLScheduler:
         (torch.Size([3]), torch.Size([3]))
     """
 
-    def __init__(self, trained, *, name: str | None = None):
+    def __init__(self, trained, *, name: str | None = None, run_dir: str | None = None):
         self.trained = trained
+        self.run_dir = run_dir
         self.agents = trained.agents
         self.policy = trained.policy
         self.transform = trained.transform
@@ -204,7 +206,7 @@ class RLScheduler:
                 f"{run_dir} is a {trained.config.algo!r} run, not {algo!r}: use "
                 f"--scheduler {trained.config.algo} for it (or a {algo!r} run folder)"
             )
-        return cls(trained, name=name)
+        return cls(trained, name=name, run_dir=str(run_dir))
 
     # ------------------------------------------------------------------ batched core
     def observations(self, state: SchedulerInput) -> TensorDict:
@@ -258,6 +260,50 @@ class RLScheduler:
         )
         return self.act(obs)[1]
 
+    # ------------------------------------------------------------------ batches of seasons
+    def spawn(self) -> RLScheduler:
+        """A scheduler for another season of a batch: the same agents, its own ``last_*``."""
+        return RLScheduler(self.trained, name=self.name, run_dir=self.run_dir)
+
+    @property
+    def batch_key(self) -> int:
+        """Seasons whose schedulers share this key (the same loaded agents) are decided in one
+        policy call (:meth:`decide_batch`)."""
+        return id(self.policy)
+
+    @staticmethod
+    def decide_batch(
+        schedulers: Sequence[RLScheduler], states: Sequence[SchedulerInput]
+    ) -> list[Decision]:
+        """:meth:`decide` of every (scheduler, state) pair in one policy call (the schedulers
+        must share the same agents)."""
+        first = schedulers[0]
+        if any(s.policy is not first.policy for s in schedulers):
+            raise ValueError("decide_batch needs schedulers of the same trained agents")
+        theta = torch.stack([torch.as_tensor(st.theta) for st in states])
+        first._check_shape(theta.shape[1:])
+
+        def col(name: str) -> Tensor:
+            return torch.tensor([getattr(st, name) for st in states], dtype=ASSEMBLY_DTYPE)
+
+        obs = build_observations(
+            theta,
+            col("et0_mm"),
+            col("kc"),
+            col("rain_mm"),
+            coordinator_group=first.coordinator_group,
+            zone_groups=first.zone_groups,
+            dtype=first.observation_dtype,
+            device=first.device,
+        )
+        _, out = first.act(obs)
+        decisions = []
+        for i, (sched, st) in enumerate(zip(schedulers, states, strict=True)):
+            decisions.append(
+                sched._decision(out.decision[i], out.raw_amounts_mm[i], st, obs[i : i + 1])
+            )
+        return decisions
+
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
         """Forget the last decision (called by the runner at the start of a season)."""
@@ -267,9 +313,12 @@ class RLScheduler:
         """The day's c and u = c·a [mm], from the state estimate and the observed weather."""
         obs = self.observations(state)
         _, out = self.act(obs)
+        return self._decision(out.decision[0], out.raw_amounts_mm[0], state, obs)
+
+    def _decision(self, c_raw: Tensor, raw: Tensor, state: SchedulerInput, obs) -> Decision:
         out_device = state.theta_rz.device
-        c = bool(out.decision[0] == 1)
-        raw = out.raw_amounts_mm[0].to(out_device)
+        c = bool(c_raw == 1)
+        raw = raw.to(out_device)
         _, u_max = state.field.irrigation_bounds_mm(ASSEMBLY_DTYPE, out_device)
         u = torch.minimum(torch.clamp(raw, min=0.0), u_max) if c else torch.zeros_like(raw)
         self.last_decision, self.last_raw_amounts_mm, self.last_observation = c, raw, obs

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -18,8 +18,16 @@ SURPLUS_POLICIES = ("zero", "u_min")
 DEFAULT_SURPLUS_POLICY = "zero"
 
 
+class _Spawnable:
+    """Stateless rule schedulers: a season of a batch gets its own copy (``spawn()``)."""
+
+    def spawn(self):
+        """A copy of this scheduler for another season of a batch."""
+        return replace(self)
+
+
 @dataclass
-class TriggeredScheduler:
+class TriggeredScheduler(_Spawnable):
     """Management-allowable-depletion trigger (SPEC §6).
 
     The field is irrigated on a day when any zone's (estimated) θ_RZ is below its ν_lo. Each
@@ -64,7 +72,7 @@ class TriggeredScheduler:
 
 
 @dataclass
-class NeverIrrigate:
+class NeverIrrigate(_Spawnable):
     """Never irrigates (rain-fed reference).
 
     Examples:
@@ -79,7 +87,7 @@ class NeverIrrigate:
 
 
 @dataclass
-class AlwaysMax:
+class AlwaysMax(_Spawnable):
     """Irrigates every day with each zone's u_max (a stress test).
 
     Examples:
@@ -95,7 +103,7 @@ class AlwaysMax:
 
 
 @dataclass
-class FixedSchedule:
+class FixedSchedule(_Spawnable):
     """A fixed list of irrigation days and amounts, independent of the state.
 
     Attributes:
