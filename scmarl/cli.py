@@ -113,8 +113,10 @@ def build_parser() -> argparse.ArgumentParser:
     from scmarl.evaluation.compare import add_compare_parser
     from scmarl.surrogate.cli import add_surrogate_parser
     from scmarl.training.cli import add_train_parser
+    from scmarl.training.sweep_cli import add_sweep_parser
 
     add_train_parser(sub)
+    add_sweep_parser(sub)
     add_evaluate_parser(sub)
     add_surrogate_parser(sub)
     add_compare_parser(sub)

@@ -1,6 +1,7 @@
 """Training of the SCMARL agents (see :mod:`scmarl.training.trainer`)."""
 
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
+from scmarl.training.sweep import SweepResult, SweepRun, plan_sweep, run_sweep
 from scmarl.training.trainer import (
     SCHEDULES,
     TRAIN_ALGORITHMS,
@@ -21,6 +22,8 @@ __all__ = [
     "SCHEDULES",
     "TRAINING_PROFILES",
     "RunResult",
+    "SweepResult",
+    "SweepRun",
     "TrainConfig",
     "TRAIN_ALGORITHMS",
     "TrainedAgents",
@@ -28,6 +31,8 @@ __all__ = [
     "load_trained_agents",
     "training_field",
     "make_env",
+    "plan_sweep",
+    "run_sweep",
     "train",
     "train_run",
 ]

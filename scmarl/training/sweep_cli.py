@@ -1,0 +1,183 @@
+"""``scmarl sweep``: many training runs on Ray (the front of :mod:`scmarl.training.sweep`).
+
+Every ``--algo`` × combination of ``--set`` values is one configuration; every configuration ×
+seed is one run, trained in ``--out/{tag}/seed_{s}`` as ``scmarl train`` would, one Ray task of
+one CPU each. Settings: ``--profile`` < ``--config`` JSON < ``--set`` values (as in
+``scmarl train``). ``--set FIELD=V1,V2,...`` may repeat; values are read with the field's type
+(``none`` for optional fields, ``true``/``false``, ``hidden=64x64,128x128``). See
+``docs/sweep.md``.
+
+Examples::
+
+    scmarl sweep --algo scmarl dmarl --seeds 0-9 --out runs/sweep         # 20 runs, all CPUs
+    scmarl sweep --seeds 0-2 --set lr=1e-5,3e-4 --set hidden=64x64,128x128 --workers 4
+    scmarl sweep --profile paper --seeds 0-9 --out /shared/sweep --address auto   # a cluster
+    scmarl sweep --seeds 0-9 --set lr=1e-5,3e-4 --out runs/sweep --dry-run        # the plan
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from scmarl.training.cli import parse_seeds
+from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES
+from scmarl.training.trainer import LOGGERS, TRAIN_ALGORITHMS
+
+#: Default sweep folder.
+DEFAULT_OUT = "runs/sweep"
+#: Default algorithms and seeds.
+DEFAULT_ALGOS, DEFAULT_SEEDS = ("scmarl",), "0"
+#: Exit codes: a run failed; Ray is missing or the command line is wrong (argparse's).
+EXIT_FAILED_RUNS, EXIT_USAGE = 1, 2
+
+
+def _override(text: str) -> tuple[str, list]:
+    from scmarl.training.sweep import parse_override
+
+    try:
+        return parse_override(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from scmarl.training import sweep
+
+    if args.address is not None and args.workers is not None:
+        parser.error("--workers sizes a local Ray instance; a cluster (--address) has its own")
+    if args.workers is not None and args.workers < 1:
+        parser.error("--workers must be >= 1")
+    grid: dict[str, list] = {}
+    for name, values in args.set or []:
+        if name in grid:
+            parser.error(f"--set {name}=... given twice; list all values in one --set")
+        grid[name] = values
+    base: dict = {}
+    if args.config:
+        try:
+            base = json.loads(Path(args.config).read_text())
+        except (OSError, ValueError) as err:
+            parser.error(f"--config {args.config}: {err}")
+        if not isinstance(base, dict):
+            parser.error(f"{args.config} must hold a JSON object of TrainConfig fields")
+    try:
+        runs = sweep.plan_sweep(
+            args.out,
+            args.algo,
+            args.seeds,
+            grid,
+            profile=args.profile,
+            base=base,
+            logger=args.logger,
+        )
+    except ValueError as err:
+        parser.error(str(err))
+    if args.dry_run:
+        for run in runs:
+            try:
+                finished, updates = sweep.inspect_run(run)
+            except ValueError as err:
+                parser.error(str(err))
+            state = "finished" if finished else f"{updates}/{run.num_updates} updates"
+            print(f"{run.name}\t{state}")
+        return 0
+    meta = {
+        "profile": runs[0].config.profile,
+        "config_file": args.config,
+        "algos": list(args.algo),
+        "seeds": list(args.seeds),
+        "grid": {k: [sweep.format_value(v) for v in vs] for k, vs in grid.items()},
+        "workers": args.workers,
+    }
+    try:
+        result = sweep.run_sweep(
+            runs,
+            args.out,
+            workers=args.workers,
+            address=args.address,
+            progress=not args.no_progress,
+            meta=meta,
+        )
+    except ImportError:
+        print(f"scmarl sweep needs Ray: {sweep.RAY_EXTRA_HINT}", file=sys.stderr)
+        return EXIT_USAGE
+    except ValueError as err:  # a run folder of other settings: nothing was started
+        parser.error(str(err))
+    out = result.out_dir
+    print(f"summary: {out / sweep.SUMMARY_MD} ({sweep.SUMMARY_JSON})")
+    if result.figure is not None:
+        print(f"reward curves: {result.figure}")
+    if result.failed:
+        print(f"{len(result.failed)} of {len(runs)} runs failed:", file=sys.stderr)
+        for o in result.failed:
+            print(f"  {o.run.name}: {o.error} (run folder: {o.run.run_dir})", file=sys.stderr)
+        return EXIT_FAILED_RUNS
+    return 0
+
+
+def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``sweep`` on an ``argparse`` subparsers object (handler in ``func``)."""
+    p = subparsers.add_parser(
+        "sweep",
+        help="many training runs (algorithms × --set grid × seeds) in parallel on Ray",
+        description="Train every --algo × --set combination × seed as one Ray task of one CPU, "
+        "in OUT/{tag}/seed_{s}; skip finished runs, resume interrupted ones, and write "
+        "OUT/sweep.json, sweep.md and sweep_rewards.png (docs/sweep.md).",
+    )
+    p.add_argument(
+        "--algo",
+        nargs="+",
+        choices=TRAIN_ALGORITHMS,
+        default=list(DEFAULT_ALGOS),
+        metavar="ALGO",
+        help=f"algorithms: {', '.join(TRAIN_ALGORITHMS)} (default: scmarl)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=parse_seeds,
+        default=parse_seeds(DEFAULT_SEEDS),
+        help="seeds of every configuration, e.g. 0-9 or 0,3,7 (default 0)",
+    )
+    p.add_argument(
+        "--profile",
+        choices=PROFILE_NAMES,
+        default=None,
+        help=f"training profile (default: {DEFAULT_PROFILE}, or the --config file's profile)",
+    )
+    p.add_argument("--config", default=None, help="JSON file of TrainConfig fields")
+    p.add_argument(
+        "--set",
+        action="append",
+        type=_override,
+        metavar="FIELD=V1,V2",
+        help="TrainConfig field values to sweep (repeatable): lr=1e-5,3e-4, "
+        "max_grad_norm=none,1.0, normalize_advantage=true,false, hidden=64x64,128x128",
+    )
+    p.add_argument(
+        "--out",
+        default=DEFAULT_OUT,
+        help=f"sweep folder: runs in OUT/{{tag}}/seed_{{s}}, summary in OUT (default "
+        f"{DEFAULT_OUT}); on a cluster, a path every node can write",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="CPUs of the local Ray instance, one run each (default: the available CPUs, "
+        "at most one per run to train)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="join a running Ray cluster: auto or HOST:PORT (default: a local instance)",
+    )
+    p.add_argument("--logger", choices=LOGGERS, default=None, help="default: csv")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--dry-run", action="store_true", help="print the runs and their state; train nothing"
+    )
+    p.set_defaults(func=lambda args: _run(args, p))
+    return p
