@@ -3,19 +3,39 @@
 A :class:`Field` is pure configuration (floats, validated on construction). The solver and the
 environments take its per-zone tensors from :meth:`Field.soil_parameters`,
 :meth:`Field.stress_parameters` and :meth:`Field.initial_heads`.
+
+Besides :meth:`Field.lethbridge` (the paper's 3 zones) there are two ways to get larger fields:
+
+* :meth:`Field.synthetic` — ``m`` zones drawn from the Lethbridge soils with random variation
+  (see its docstring and ``docs/zones.md``): each zone takes one Lethbridge zone as template,
+  multiplies α, n − 1, Ks and θs by lognormal factors (log-std :data:`SYNTHETIC_ALPHA_LOG_STD`,
+  :data:`SYNTHETIC_N_LOG_STD`, :data:`SYNTHETIC_KS_LOG_STD`, :data:`SYNTHETIC_THETA_S_LOG_STD`,
+  the normal draws clipped to ±:data:`SYNTHETIC_TRUNCATION`) and derives its band the way the
+  preset's bands are defined (MAD 50 %, :func:`mad_band`).
+* :meth:`Field.from_csv` — one row per zone (:data:`CSV_REQUIRED_COLUMNS`, optionally
+  :data:`CSV_OPTIONAL_COLUMNS`); :meth:`Field.to_csv` writes that format.
 """
 
 from __future__ import annotations
 
+import csv
 import math
+import random
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import torch
 from torch import Tensor
 
 from scmarl.physics.grid import Grid
-from scmarl.physics.hydraulics import VanGenuchten, water_content
+from scmarl.physics.hydraulics import (
+    DEFAULT_MUALEM_L,
+    DEFAULT_SPECIFIC_STORAGE,
+    VanGenuchten,
+    water_content,
+)
 from scmarl.physics.uptake import DEFAULT_ANAEROBIC_HEAD, StressParameters
 
 #: Smallest irrigation depth on an irrigation day [mm/day] (group's MPC code, SPEC §3).
@@ -27,6 +47,67 @@ LETHBRIDGE_LATITUDE, LETHBRIDGE_LONGITUDE = 49.72, -112.80
 #: Initial uniform head of the Lethbridge zones [m]: the group's converged estimates lie near
 #: −1.0 m for MZ1/MZ2 and between −0.8 and −2.0 m for MZ3 (SPEC §3).
 LETHBRIDGE_INITIAL_HEAD = (-1.0, -1.0, -1.0)
+#: Management allowable depletion of the Lethbridge bands (paper §5: 50 %):
+#: ν_hi = θ_fc, ν_lo = θ_fc − MAD·(θ_fc − θ_wp).
+LETHBRIDGE_MAD = 0.5
+
+#: :meth:`Field.synthetic`: std of log(α multiplier) (α × exp(σ ε), ε ~ N(0, 1) clipped).
+SYNTHETIC_ALPHA_LOG_STD = 0.15
+#: :meth:`Field.synthetic`: std of log(multiplier of n − 1) (n − 1 is scaled so that n stays > 1).
+SYNTHETIC_N_LOG_STD = 0.05
+#: :meth:`Field.synthetic`: std of log(Ks multiplier) (conductivity varies most in a field).
+SYNTHETIC_KS_LOG_STD = 0.30
+#: :meth:`Field.synthetic`: std of log(θs multiplier).
+SYNTHETIC_THETA_S_LOG_STD = 0.03
+#: :meth:`Field.synthetic`: the normal draws ε are clipped to ±this, so every multiplier lies
+#: in [exp(−2σ), exp(2σ)] (α within ×0.74…1.35, n − 1 within ×0.90…1.11, Ks within
+#: ×0.55…1.82, θs within ×0.94…1.06).
+SYNTHETIC_TRUNCATION = 2.0
+#: :meth:`Field.synthetic`: zone names are this prefix and the 1-based index, zero-padded.
+SYNTHETIC_ZONE_PREFIX = "Z"
+
+#: :meth:`Field.from_csv`: columns every row must fill.
+CSV_REQUIRED_COLUMNS = (
+    "name",
+    "theta_r",
+    "theta_s",
+    "alpha",
+    "n",
+    "ks",
+    "nu_lo",
+    "nu_hi",
+    "theta_wp",
+)
+#: :meth:`Field.from_csv`: optional columns (an empty cell keeps the :class:`Zone` default).
+CSV_OPTIONAL_COLUMNS = ("area", "u_min_mm", "u_max_mm", "initial_head")
+#: CSV columns that hold van Genuchten parameters (the rest are :class:`Zone` fields).
+_CSV_SOIL_COLUMNS = ("theta_r", "theta_s", "alpha", "n", "ks")
+
+
+def mad_band(theta_fc: float, theta_wp: float, mad: float = LETHBRIDGE_MAD) -> tuple[float, float]:
+    """The target band of a soil from its field capacity and wilting point (paper §5).
+
+    ν_hi = θ_fc and ν_lo = θ_fc − MAD·(θ_fc − θ_wp), the definition behind the Lethbridge
+    preset's bands.
+
+    Args:
+        theta_fc: water content at field capacity.
+        theta_wp: water content at the wilting point (below ``theta_fc``).
+        mad: management allowable depletion, the fraction of the available water
+            θ_fc − θ_wp that may be used before irrigating, in (0, 1).
+
+    Returns:
+        ``(nu_lo, nu_hi)``.
+
+    Examples:
+        >>> [round(v, 6) for v in mad_band(0.28, 0.12)]  # MZ1 / MZ2 of the preset
+        [0.2, 0.28]
+    """
+    if not 0 < mad < 1:
+        raise ValueError(f"mad must lie in (0, 1), got {mad}")
+    if not theta_wp < theta_fc:
+        raise ValueError(f"theta_wp ({theta_wp}) must be below theta_fc ({theta_fc})")
+    return theta_fc - mad * (theta_fc - theta_wp), theta_fc
 
 
 @dataclass(frozen=True)
@@ -225,3 +306,249 @@ class Field:
             Zone("MZ3", mz3, nu_lo=0.23, nu_hi=0.30, theta_wp=0.16, initial_head=h0[2]),
         )
         return cls(zones=zones, grid=grid or Grid())
+
+    @classmethod
+    def synthetic(
+        cls,
+        m: int,
+        seed: int = 0,
+        *,
+        grid: Grid | None = None,
+        alpha_log_std: float = SYNTHETIC_ALPHA_LOG_STD,
+        n_log_std: float = SYNTHETIC_N_LOG_STD,
+        ks_log_std: float = SYNTHETIC_KS_LOG_STD,
+        theta_s_log_std: float = SYNTHETIC_THETA_S_LOG_STD,
+        mad: float = LETHBRIDGE_MAD,
+    ) -> Field:
+        """A heterogeneous field of ``m`` zones varied from the Lethbridge soils.
+
+        Zone i (named ``Z1 … Zm``, zero-padded) picks one of the three Lethbridge zones as its
+        template (uniformly at random) and perturbs its soil with lognormal multipliers:
+        α·exp(σ_α ε₁), n = 1 + (n₀ − 1)·exp(σ_n ε₂), Ks·exp(σ_Ks ε₃), θs·exp(σ_θs ε₄), with
+        ε ~ N(0, 1) clipped to ±:data:`SYNTHETIC_TRUNCATION` (θr, l, Ss are the template's).
+        Its band then follows the preset's definition (:func:`mad_band`, MAD 50 %): field
+        capacity and wilting point are the perturbed soil's water contents at the heads where
+        the template has them, θ_fc = θ(h₀(ν_hi)), θ_wp = θ(h₀(θ_wp)), and ν_hi = θ_fc,
+        ν_lo = θ_fc − MAD·(θ_fc − θ_wp). With all stds 0 the zones are the templates
+        themselves. Irrigation bounds, area and initial head are the template's; every zone is
+        validated by :class:`Zone`. Deterministic for a seed (Python's ``random.Random``).
+
+        Args:
+            m: number of zones (>= 1).
+            seed: seed of the draws.
+            grid: the node grid (default :class:`~scmarl.physics.grid.Grid`).
+            alpha_log_std: σ_α, std of log of the α multiplier.
+            n_log_std: σ_n, std of log of the (n − 1) multiplier.
+            ks_log_std: σ_Ks, std of log of the Ks multiplier.
+            theta_s_log_std: σ_θs, std of log of the θs multiplier.
+            mad: management allowable depletion of the bands.
+
+        Examples:
+            >>> f = Field.synthetic(24, seed=0)
+            >>> f.n_zones, f.zone_names[:3]
+            (24, ('Z01', 'Z02', 'Z03'))
+            >>> Field.synthetic(24, seed=0) == f, Field.synthetic(24, seed=1) == f
+            (True, False)
+            >>> same = Field.synthetic(10, 0, alpha_log_std=0, n_log_std=0, ks_log_std=0,
+            ...                        theta_s_log_std=0)  # no variation: the templates' bands
+            >>> sorted({(round(z.nu_lo, 6), round(z.nu_hi, 6)) for z in same.zones})
+            [(0.2, 0.28), (0.23, 0.3)]
+        """
+        if int(m) != m or m < 1:
+            raise ValueError(f"m must be a positive integer, got {m}")
+        stds = {
+            "alpha_log_std": alpha_log_std,
+            "n_log_std": n_log_std,
+            "ks_log_std": ks_log_std,
+            "theta_s_log_std": theta_s_log_std,
+        }
+        for name, v in stds.items():
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        grid = grid or Grid()
+        templates = cls.lethbridge(grid).zones
+        rng = random.Random(int(seed))
+        width = len(str(int(m)))
+
+        def factor(std: float) -> float:
+            eps = max(-SYNTHETIC_TRUNCATION, min(SYNTHETIC_TRUNCATION, rng.gauss(0.0, 1.0)))
+            return math.exp(std * eps)
+
+        zones = []
+        for i in range(int(m)):
+            t = templates[rng.randrange(len(templates))]
+            s0 = t.soil
+            soil = replace(
+                s0,
+                alpha=s0.alpha * factor(alpha_log_std),
+                n=1.0 + (s0.n - 1.0) * factor(n_log_std),
+                ks=s0.ks * factor(ks_log_std),
+                theta_s=s0.theta_s * factor(theta_s_log_std),
+            )
+            theta_fc, theta_wp = soil.theta(s0.head(t.nu_hi)), soil.theta(s0.head(t.theta_wp))
+            nu_lo, nu_hi = mad_band(theta_fc, theta_wp, mad)
+            name = f"{SYNTHETIC_ZONE_PREFIX}{i + 1:0{width}d}"
+            zones.append(
+                replace(t, name=name, soil=soil, nu_lo=nu_lo, nu_hi=nu_hi, theta_wp=theta_wp)
+            )
+        return cls(zones=tuple(zones), grid=grid)
+
+    @classmethod
+    def from_csv(cls, path: str | Path, grid: Grid | None = None) -> Field:
+        """Read a field from a CSV file, one row per zone.
+
+        Columns (a header row, any order): :data:`CSV_REQUIRED_COLUMNS` = ``name, theta_r,
+        theta_s, alpha, n, ks, nu_lo, nu_hi, theta_wp`` (α in 1/m, Ks in m/day) and optionally
+        :data:`CSV_OPTIONAL_COLUMNS` = ``area, u_min_mm, u_max_mm, initial_head`` (an empty
+        cell keeps the :class:`Zone` default; ``initial_head`` is one uniform head [m]).
+
+        Args:
+            path: the CSV file.
+            grid: the node grid (default :class:`~scmarl.physics.grid.Grid`).
+
+        Raises:
+            ValueError: naming the file, the line and the column: a missing or unknown column,
+                an empty or non-numeric value, a duplicate zone name, or a soil / band that
+                :class:`Zone` rejects.
+
+        Examples:
+            >>> import tempfile, os
+            >>> path = os.path.join(tempfile.mkdtemp(), "field.csv")
+            >>> Field.lethbridge().to_csv(path)
+            >>> Field.from_csv(path) == Field.lethbridge()
+            True
+        """
+        path = Path(path)
+        with open(path, newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                raise ValueError(
+                    f"{path}: empty file; expected a header row with the columns "
+                    f"{', '.join(CSV_REQUIRED_COLUMNS)}"
+                )
+            header = [h.strip() for h in header]
+            known = CSV_REQUIRED_COLUMNS + CSV_OPTIONAL_COLUMNS
+            where = f"{path}, line {reader.line_num}"
+            missing = [c for c in CSV_REQUIRED_COLUMNS if c not in header]
+            if missing:
+                raise ValueError(f"{where}: missing column(s) {', '.join(map(repr, missing))}")
+            unknown = [c for c in header if c not in known]
+            if unknown:
+                raise ValueError(
+                    f"{where}: unknown column(s) {', '.join(map(repr, unknown))}; valid: "
+                    f"{', '.join(known)}"
+                )
+            dupes = sorted({c for c in header if header.count(c) > 1})
+            if dupes:
+                raise ValueError(f"{where}: duplicate column(s) {', '.join(map(repr, dupes))}")
+            zones, first_line = [], {}
+            for row in reader:
+                if not any(cell.strip() for cell in row):
+                    continue  # blank line
+                line = reader.line_num
+                zone = _zone_from_row(row, header, f"{path}, line {line}")
+                if zone.name in first_line:
+                    raise ValueError(
+                        f"{path}, line {line}, column 'name': duplicate zone name {zone.name!r} "
+                        f"(first on line {first_line[zone.name]})"
+                    )
+                first_line[zone.name] = line
+                zones.append(zone)
+        if not zones:
+            raise ValueError(f"{path}: no zone rows after the header")
+        return cls(zones=tuple(zones), grid=grid or Grid())
+
+    def to_csv(self, path: str | Path) -> None:
+        """Write the zones in the format of :meth:`from_csv` (every column).
+
+        Raises:
+            ValueError: a zone that the format cannot hold (a per-node initial head, or a
+                non-default ``l``, ``ss`` or ``anaerobic_head``).
+
+        Examples:
+            >>> import tempfile, os
+            >>> path = os.path.join(tempfile.mkdtemp(), "field.csv")
+            >>> Field.synthetic(3, seed=2).to_csv(path)
+            >>> open(path).readline().strip()
+            'name,theta_r,theta_s,alpha,n,ks,nu_lo,nu_hi,theta_wp,area,u_min_mm,u_max_mm,initial_head'
+        """
+        rows = []
+        for z in self.zones:
+            s = z.soil
+            if not isinstance(z.initial_head, int | float):
+                raise ValueError(f"zone {z.name!r}: a per-node initial head has no CSV column")
+            defaults = (
+                s.l == DEFAULT_MUALEM_L,
+                s.ss == DEFAULT_SPECIFIC_STORAGE,
+                z.anaerobic_head == DEFAULT_ANAEROBIC_HEAD,
+            )
+            if not all(defaults):
+                raise ValueError(f"zone {z.name!r}: l, ss and anaerobic_head have no CSV column")
+            values = {c: getattr(s, c) for c in _CSV_SOIL_COLUMNS}
+            values.update(
+                {c: getattr(z, c) for c in ("name", "nu_lo", "nu_hi", "theta_wp", "area")},
+                u_min_mm=z.u_min_mm,
+                u_max_mm=z.u_max_mm,
+                initial_head=z.initial_head,
+            )
+            rows.append(values)
+        with open(path, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=CSV_REQUIRED_COLUMNS + CSV_OPTIONAL_COLUMNS)
+            writer.writeheader()
+            for values in rows:
+                writer.writerow(
+                    {k: v if isinstance(v, str) else repr(v) for k, v in values.items()}
+                )
+
+
+#: Column blamed for a :class:`Zone` error whose message starts with this word.
+_ZONE_ERROR_COLUMNS = {"band": "nu_lo/nu_hi", "irrigation": "u_min_mm/u_max_mm"}
+
+
+def _blamed_column(message: str) -> str | None:
+    """The CSV column a soil / zone validation message is about (``None``: unknown)."""
+    soil = re.search(r"soil parameter (\w+)", message)
+    if soil:
+        return soil.group(1)
+    zone = re.match(r"zone .*?: (\w+)", message)
+    if zone:
+        word = zone.group(1)
+        if word in CSV_REQUIRED_COLUMNS + CSV_OPTIONAL_COLUMNS:
+            return word
+        return _ZONE_ERROR_COLUMNS.get(word)
+    return None
+
+
+def _zone_from_row(row: list[str], header: list[str], where: str) -> Zone:
+    """One :class:`Zone` from a CSV row; ``ValueError`` naming ``where`` and the column."""
+    if len(row) > len(header):
+        raise ValueError(f"{where}: {len(row)} values but {len(header)} columns")
+    cells = {h: (row[i].strip() if i < len(row) else "") for i, h in enumerate(header)}
+    name = cells["name"]
+    if not name:
+        raise ValueError(f"{where}, column 'name': empty zone name")
+    numbers = {}
+    for col, text in cells.items():
+        if col == "name":
+            continue
+        if not text:
+            if col in CSV_REQUIRED_COLUMNS:
+                raise ValueError(f"{where}, column {col!r}: empty value (zone {name!r})")
+            continue
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(
+                f"{where}, column {col!r}: {text!r} is not a number (zone {name!r})"
+            ) from None
+        if not math.isfinite(value):
+            raise ValueError(f"{where}, column {col!r}: {text!r} is not finite (zone {name!r})")
+        numbers[col] = value
+    try:
+        soil = VanGenuchten(**{c: numbers.pop(c) for c in _CSV_SOIL_COLUMNS})
+        return Zone(name, soil, **numbers)
+    except ValueError as err:
+        col = _blamed_column(str(err))
+        at = f"{where}, column {col!r}" if col else where
+        raise ValueError(f"{at}: invalid zone {name!r}: {err}") from err

@@ -4,7 +4,9 @@ Gymnasium view (registered as ``scmarl/Irrigation-v0`` on import)."""
 from scmarl.envs.gym_view import GYM_ENV_ID, IrrigationGymEnv, register_gym_env
 from scmarl.envs.irrigation import (
     BALANCE_KEYS,
+    DEFAULT_STACKED_ZONE_GROUP,
     DIAGNOSTICS_KEY,
+    ZONE_LAYOUTS,
     IrrigationEnv,
     IrrigationEnvConfig,
 )
@@ -24,7 +26,9 @@ register_gym_env()
 __all__ = [
     "AUGMENTED_KEY",
     "BALANCE_KEYS",
+    "DEFAULT_STACKED_ZONE_GROUP",
     "DIAGNOSTICS_KEY",
+    "ZONE_LAYOUTS",
     "GYM_ENV_ID",
     "DecisionAugmentation",
     "FixedWeatherSource",

@@ -36,11 +36,10 @@ def _action_td(env: IrrigationEnv, td):
     td = td.clone()
     b = env.batch_size[0]
     td[env.coordinator_group, "action"] = torch.ones(b, 1, dtype=torch.int64, device=env.device)
-    for g in env.zone_groups:
-        td[g, "action"] = torch.full(
-            (b, 1, 1), BENCH_AMOUNT_M, dtype=env.observation_dtype, device=env.device
-        )
-    return td
+    amounts = torch.full(
+        (b, env.n_zones), BENCH_AMOUNT_M, dtype=env.observation_dtype, device=env.device
+    )
+    return env.set_zone_actions(td, amounts)
 
 
 def run_env_benchmark(

@@ -111,9 +111,7 @@ class IrrigationGymEnv(gymnasium.Env):
             raise ValueError(f"amounts must have {env.n_zones} values, got {amounts.shape}")
         td = self._td.clone()
         td[env.coordinator_group, "action"] = torch.tensor([[c]], dtype=torch.int64)
-        odt = env.observation_dtype
-        for i, g in enumerate(env.zone_groups):
-            td[g, "action"] = torch.tensor([[[amounts[i]]]], dtype=odt)
+        env.set_zone_actions(td, torch.tensor(amounts, dtype=env.observation_dtype).unsqueeze(0))
         td = env.step(td)
         nxt = td["next"]
         cfg = env.config
@@ -127,8 +125,13 @@ class IrrigationGymEnv(gymnasium.Env):
             - cfg.beta_ca * cfg.r_c * c
         )
         info = {
+            # One float per group; the stacked zone group (zone_layout="stacked") gives a list.
             "group_rewards": {
-                g: float(nxt[g, "reward"].reshape(-1)[0])
+                g: (
+                    nxt[g, "reward"].reshape(-1).tolist()
+                    if env.group_size(g) > 1
+                    else float(nxt[g, "reward"].reshape(-1)[0])
+                )
                 for g in (env.coordinator_group, *env.zone_groups)
             },
             "diagnostics": {k: v[0].cpu().numpy() for k, v in diag.items()},

@@ -16,6 +16,18 @@ Groups (sub-tensordicts; names from :class:`IrrigationEnvConfig`):
 * ``done`` / ``terminated`` / ``truncated``: at the root ``[B, 1]`` and in every group
   ``[B, 1, 1]`` (shaped like the group's reward, so plain GAE works). Episodes end by truncation
   after ``episode_days`` days; nothing terminates.
+
+Zone layouts (``IrrigationEnvConfig.zone_layout`` or the ``zone_layout`` argument):
+
+* ``"groups"`` (default): one group per zone, as above.
+* ``"stacked"``: the M zones form ONE group (``stacked_group``, default ``"zones"``) with an agent
+  dimension, as in TorchRL's multi-agent examples: batch ``[B, M]``, ``observation``
+  ``[B, M, 21 + 3]`` (row i = the features of ``zone_i`` in the groups layout, same order),
+  ``action`` ``[B, M, 1]`` (``Bounded`` with a per-agent high u_max,i), ``reward`` and
+  ``done`` / ``terminated`` / ``truncated`` ``[B, M, 1]``. The coordinator group, the root flags,
+  the diagnostics and every number (physics, noise draws, rewards) are the same as in the
+  groups layout for the same seed and actions. :meth:`IrrigationEnv.zone_values` and
+  :meth:`IrrigationEnv.set_zone_actions` read / write per-zone entries in either layout.
 * ``diagnostics`` (root, not seen by the agents), in the physics dtype: ``theta_rz`` ``[B, M]``
   (the θ_RZ the rewards used), ``theta_rz_true`` (noise-free), ``irrigation_mm`` (applied u_i),
   ``rain_mm``, ``et0_mm``, ``kc`` (true forcing of the day), the water balance ``infiltration``,
@@ -38,6 +50,7 @@ solver's mass balance needs); observations, actions and rewards are in ``observa
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -80,6 +93,12 @@ DEFAULT_ACTION_TOLERANCE = 1e-6
 #: Default group names.
 DEFAULT_COORDINATOR_GROUP = "coordinator"
 DEFAULT_ZONE_GROUP_PREFIX = "zone_"
+#: Zone layouts: one group per zone, or every zone in one group with an agent dimension.
+ZONE_LAYOUTS = ("groups", "stacked")
+#: The default zone layout (one group per zone, the paper's field of 3 zones).
+DEFAULT_ZONE_LAYOUT = "groups"
+#: Default name of the one zone group of the ``"stacked"`` layout.
+DEFAULT_STACKED_ZONE_GROUP = "zones"
 #: Which successor θ_RZ the rewards use: ``"observed"`` (with output noise, paper) or ``"true"``.
 REWARD_THETA_CHOICES = ("observed", "true")
 #: Weather features appended to every observation, in this order.
@@ -118,7 +137,11 @@ class IrrigationEnvConfig:
         action_tolerance: amounts this far outside [0, u_max] are clamped even when
             ``clip_actions`` is false [m/day].
         coordinator_group: name of the coordinator's group.
-        zone_groups: names of the zone groups (default ``zone_1 … zone_M``).
+        zone_groups: names of the zone groups of the ``"groups"`` layout (default
+            ``zone_1 … zone_M``); must stay ``None`` with the ``"stacked"`` layout.
+        zone_layout: ``"groups"`` (one group per zone) or ``"stacked"`` (one group of M agents);
+            see the module docstring.
+        stacked_group: name of the one zone group of the ``"stacked"`` layout.
         solver: numerical settings of the Richards solver.
     """
 
@@ -141,6 +164,8 @@ class IrrigationEnvConfig:
     action_tolerance: float = DEFAULT_ACTION_TOLERANCE
     coordinator_group: str = DEFAULT_COORDINATOR_GROUP
     zone_groups: tuple[str, ...] | None = None
+    zone_layout: str = DEFAULT_ZONE_LAYOUT
+    stacked_group: str = DEFAULT_STACKED_ZONE_GROUP
     solver: SolverConfig = field(default_factory=SolverConfig)
 
     def __post_init__(self) -> None:
@@ -169,14 +194,38 @@ class IrrigationEnvConfig:
             raise ValueError(
                 f"reward_theta must be one of {REWARD_THETA_CHOICES}, got {self.reward_theta!r}"
             )
+        if self.zone_layout not in ZONE_LAYOUTS:
+            raise ValueError(f"zone_layout must be one of {ZONE_LAYOUTS}, got {self.zone_layout!r}")
         if self.zone_groups is not None:
+            if self.zone_layout == "stacked":
+                raise ValueError(
+                    "zone_groups names the per-zone groups of the 'groups' layout; with "
+                    "zone_layout='stacked' name the one zone group with stacked_group"
+                )
             object.__setattr__(self, "zone_groups", tuple(self.zone_groups))
             names = (self.coordinator_group, *self.zone_groups)
             if len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
                 raise ValueError(f"group names must be distinct non-empty strings, got {names}")
+        if self.zone_layout == "stacked":
+            names = (self.coordinator_group, self.stacked_group)
+            if len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
+                raise ValueError(f"group names must be distinct non-empty strings, got {names}")
 
     def zone_group_names(self, n_zones: int) -> tuple[str, ...]:
-        """The zone group names for a field of ``n_zones`` zones."""
+        """The zone group names for a field of ``n_zones`` zones (one name when stacked)."""
+        if self.zone_layout == "stacked":
+            return (self.stacked_group,)
+        return self.zone_agent_names(n_zones)
+
+    def zone_agent_names(self, n_zones: int) -> tuple[str, ...]:
+        """One name per zone: the groups of the ``"groups"`` layout, the agents of ``"stacked"``.
+
+        Examples:
+            >>> IrrigationEnvConfig(zone_layout="stacked").zone_agent_names(2)
+            ('zone_1', 'zone_2')
+            >>> IrrigationEnvConfig(zone_layout="stacked").zone_group_names(2)
+            ('zones',)
+        """
         if self.zone_groups is None:
             names = tuple(f"{DEFAULT_ZONE_GROUP_PREFIX}{i + 1}" for i in range(n_zones))
             if self.coordinator_group in names:
@@ -190,7 +239,7 @@ class IrrigationEnvConfig:
 
 
 class IrrigationEnv(EnvBase):
-    """B fields of M management zones, one coordinator group and M zone groups (SPEC §5).
+    """B fields of M management zones: a coordinator group and M zone groups, or one stacked.
 
     See the module docstring for the keys, shapes and noise. The environment is stateful
     (heads, weather windows and day counters live in the env) and batch-locked.
@@ -206,6 +255,7 @@ class IrrigationEnv(EnvBase):
         dtype: floating dtype of the physics and diagnostics (float64 by default).
         observation_dtype: dtype of observations, actions and rewards (float32 by default).
         seed: seed of the env's own ``torch.Generator`` (default: drawn from torch's global RNG).
+        zone_layout: ``"groups"`` or ``"stacked"``; overrides ``config.zone_layout`` when given.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -219,6 +269,17 @@ class IrrigationEnv(EnvBase):
         (torch.Size([2, 3, 1, 66]), torch.Size([2, 3, 1, 24]))
         >>> td["next", "zone_1", "reward"].shape, bool(td["next", "truncated"][:, -1].all())
         (torch.Size([2, 3, 1, 1]), True)
+
+        The stacked layout: one zone group with an agent dimension.
+
+        >>> env = IrrigationEnv(batch_size=2, weather=src, seed=0, zone_layout="stacked",
+        ...                     config=IrrigationEnvConfig(episode_days=3))
+        >>> check_env_specs(env, seed=0)
+        >>> td = env.rollout(3)
+        >>> env.zone_groups, td["zones", "observation"].shape, td["zones", "action"].shape
+        (('zones',), torch.Size([2, 3, 3, 24]), torch.Size([2, 3, 3, 1]))
+        >>> td["next", "zones", "reward"].shape, td["next", "zones", "done"].shape
+        (torch.Size([2, 3, 3, 1]), torch.Size([2, 3, 3, 1]))
     """
 
     batch_locked = True
@@ -233,6 +294,7 @@ class IrrigationEnv(EnvBase):
         dtype: torch.dtype = torch.float64,
         observation_dtype: torch.dtype = torch.float32,
         seed: int | None = None,
+        zone_layout: str | None = None,
     ):
         bs = (batch_size,) if isinstance(batch_size, int) else tuple(batch_size)
         if len(bs) != 1 or int(bs[0]) != bs[0] or bs[0] < 1:
@@ -241,11 +303,17 @@ class IrrigationEnv(EnvBase):
             raise ValueError("dtype and observation_dtype must be floating dtypes")
         super().__init__(device=device, batch_size=torch.Size(bs))
         self.field = field or Field.lethbridge()
-        self.config = config or IrrigationEnvConfig()
+        config = config or IrrigationEnvConfig()
+        if zone_layout is not None and zone_layout != config.zone_layout:
+            config = dataclasses.replace(config, zone_layout=zone_layout)
+        self.config = config
         self.dtype, self.observation_dtype = dtype, observation_dtype
         cfg = self.config
         self.coordinator_group = cfg.coordinator_group
+        self.zone_layout = cfg.zone_layout
         self.zone_groups = cfg.zone_group_names(self.field.n_zones)
+        self.zone_agents = cfg.zone_agent_names(self.field.n_zones)
+        self._group_sizes = {g: len(agents) for g, agents in self.group_map.items()}
         if weather is None:
             weather = TrainingWeatherSampler(
                 SamplerConfig(window_days=cfg.episode_days), dtype=dtype
@@ -284,9 +352,78 @@ class IrrigationEnv(EnvBase):
         return self.field.grid.n_nodes
 
     @property
+    def stacked(self) -> bool:
+        """Whether the zones form one group with an agent dimension (``"stacked"`` layout)."""
+        return self.zone_layout == "stacked"
+
+    @property
     def group_map(self) -> dict[str, list[str]]:
-        """Group name → agent names (one agent per group)."""
-        return {g: [g] for g in (self.coordinator_group, *self.zone_groups)}
+        """Group name → agent names (one agent per group, or the M zones of the stacked group)."""
+        out = {self.coordinator_group: [self.coordinator_group]}
+        if self.stacked:
+            out[self.zone_groups[0]] = list(self.zone_agents)
+        else:
+            out.update({g: [g] for g in self.zone_groups})
+        return out
+
+    def group_size(self, group: str) -> int:
+        """Agents in ``group`` (its agent dimension): M for the stacked zone group, else 1.
+
+        Examples:
+            >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0,
+            ...                     zone_layout="stacked")
+            >>> env.group_size("zones"), env.group_size("coordinator")
+            (3, 1)
+        """
+        sizes = self._group_sizes
+        if group not in sizes:
+            raise KeyError(f"unknown group {group!r}; the env has {tuple(sizes)}")
+        return sizes[group]
+
+    def zone_values(self, tensordict: TensorDictBase, key: str) -> Tensor:
+        """A per-zone entry of every zone group, stacked: ``[*batch, M, *feature]``.
+
+        Reads ``(zone_i, key)`` ``[*batch, 1, *feature]`` of each group and concatenates them
+        along the agent dimension (groups layout), or returns ``(zones, key)`` (stacked), so
+        callers need not know the layout. For successor entries pass ``tensordict["next"]``.
+
+        Args:
+            tensordict: a tensordict of this env (any batch shape) holding the zone groups.
+            key: the entry inside each zone group, e.g. ``"observation"`` or ``"reward"``.
+
+        Examples:
+            >>> env = IrrigationEnv(batch_size=2, seed=0,
+            ...                     config=IrrigationEnvConfig(episode_days=2))
+            >>> env.zone_values(env.reset(), "observation").shape
+            torch.Size([2, 3, 24])
+        """
+        dim = tensordict.batch_dims
+        if self.stacked:
+            return tensordict.get((self.zone_groups[0], key))
+        return torch.cat([tensordict.get((g, key)) for g in self.zone_groups], dim)
+
+    def set_zone_actions(self, tensordict: TensorDictBase, amounts: Tensor) -> TensorDictBase:
+        """Write the zone amounts ``[*batch, M]`` [m/day] into the layout's action keys.
+
+        Examples:
+            >>> env = IrrigationEnv(batch_size=2, seed=0, zone_layout="stacked",
+            ...                     config=IrrigationEnvConfig(episode_days=2))
+            >>> td = env.set_zone_actions(env.reset(), torch.full((2, 3), 0.01))
+            >>> td["zones", "action"].shape
+            torch.Size([2, 3, 1])
+        """
+        amounts = torch.as_tensor(amounts, device=self.device).to(self.observation_dtype)
+        if amounts.shape[-1] != self.n_zones:
+            raise ValueError(
+                f"amounts must be [*batch, {self.n_zones}] (one per zone), got "
+                f"{tuple(amounts.shape)}"
+            )
+        if self.stacked:
+            tensordict.set((self.zone_groups[0], "action"), amounts.unsqueeze(-1).clone())
+        else:
+            for i, g in enumerate(self.zone_groups):
+                tensordict.set((g, "action"), amounts[..., i : i + 1, None].clone())
+        return tensordict
 
     def _make_specs(self) -> None:
         """Declare every spec (unbatched; EnvBase adds the batch dimension)."""
@@ -294,16 +431,14 @@ class IrrigationEnv(EnvBase):
         odt, dev = self.observation_dtype, self.device
         groups = (self.coordinator_group, *self.zone_groups)
 
-        def group(**specs) -> Composite:
-            return Composite(specs, shape=(1,), device=dev)
+        def group(g: str, **specs) -> Composite:
+            return Composite(specs, shape=(self.group_size(g),), device=dev)
 
-        obs = {
-            self.coordinator_group: group(
-                observation=Unbounded((1, m * n + w), dtype=odt, device=dev)
-            )
-        }
+        cg = self.coordinator_group
+        obs = {cg: group(cg, observation=Unbounded((1, m * n + w), dtype=odt, device=dev))}
         for g in self.zone_groups:
-            obs[g] = group(observation=Unbounded((1, n + w), dtype=odt, device=dev))
+            k = self.group_size(g)
+            obs[g] = group(g, observation=Unbounded((k, n + w), dtype=odt, device=dev))
         pdt = self.dtype
         diag = {k: Unbounded((m,), dtype=pdt, device=dev) for k in BALANCE_KEYS}
         for k in ("theta_rz", "theta_rz_true", "irrigation_mm", "rain_mm", "et0_mm", "kc"):
@@ -312,17 +447,23 @@ class IrrigationEnv(EnvBase):
         obs[DIAGNOSTICS_KEY] = Composite(diag, device=dev)
         self.full_observation_spec_unbatched = Composite(obs, device=dev)
 
-        act = {
-            self.coordinator_group: group(
-                action=Categorical(2, shape=(1,), dtype=torch.int64, device=dev)
+        act = {cg: group(cg, action=Categorical(2, shape=(1,), dtype=torch.int64, device=dev))}
+        high = self._u_max_m.to(odt)
+        if self.stacked:
+            (g,) = self.zone_groups
+            h = high.reshape(m, 1)
+            act[g] = group(
+                g, action=Bounded(torch.zeros_like(h), h, shape=(m, 1), dtype=odt, device=dev)
             )
-        }
-        for i, g in enumerate(self.zone_groups):
-            high = self._u_max_m[i].to(odt)
-            act[g] = group(action=Bounded(0.0, high, shape=(1, 1), dtype=odt, device=dev))
+        else:
+            for i, g in enumerate(self.zone_groups):
+                act[g] = group(g, action=Bounded(0.0, high[i], shape=(1, 1), dtype=odt, device=dev))
         self.full_action_spec_unbatched = Composite(act, device=dev)
 
-        rew = {g: group(reward=Unbounded((1, 1), dtype=odt, device=dev)) for g in groups}
+        rew = {
+            g: group(g, reward=Unbounded((self.group_size(g), 1), dtype=odt, device=dev))
+            for g in groups
+        }
         self.full_reward_spec_unbatched = Composite(rew, device=dev)
 
         def flags(shape) -> dict:
@@ -333,7 +474,7 @@ class IrrigationEnv(EnvBase):
 
         done = flags((1,))
         for g in groups:
-            done[g] = group(**flags((1, 1)))
+            done[g] = group(g, **flags((self.group_size(g), 1)))
         self.full_done_spec_unbatched = Composite(done, device=dev)
         self.full_state_spec_unbatched = Composite(device=dev)
 
@@ -422,6 +563,11 @@ class IrrigationEnv(EnvBase):
                 .to(odt)
             }
         }
+        if self.stacked:
+            m = self.n_zones
+            zone = torch.cat([self._theta_obs, wx.unsqueeze(1).expand(b, m, wx.shape[-1])], -1)
+            out[self.zone_groups[0]] = {"observation": zone.to(odt)}
+            return out
         for i, g in enumerate(self.zone_groups):
             out[g] = {
                 "observation": torch.cat([self._theta_obs[:, i], wx], -1).unsqueeze(1).to(odt)
@@ -433,11 +579,13 @@ class IrrigationEnv(EnvBase):
         tr = truncated.reshape(-1, 1)
         false = torch.zeros_like(tr)
         out = {"done": tr.clone(), "terminated": false.clone(), "truncated": tr.clone()}
+        b = tr.shape[0]
         for g in (self.coordinator_group, *self.zone_groups):
+            shape = (b, self.group_size(g), 1)
             out[g] = {
-                "done": tr.unsqueeze(-1).clone(),
-                "terminated": false.unsqueeze(-1).clone(),
-                "truncated": tr.unsqueeze(-1).clone(),
+                "done": tr.unsqueeze(-1).expand(shape).clone(),
+                "terminated": false.unsqueeze(-1).expand(shape).clone(),
+                "truncated": tr.unsqueeze(-1).expand(shape).clone(),
             }
         return out
 
@@ -518,6 +666,8 @@ class IrrigationEnv(EnvBase):
             raise ValueError(
                 f"the coordinator decision c must be 0 or 1, got {c.flatten().tolist()[:8]}"
             )
+        if self.stacked:
+            return c.squeeze(-1).to(self.dtype), self._read_stacked_amounts(tensordict)
         amounts = []
         tol, cfg = self.config.action_tolerance, self.config
         for i, g in enumerate(self.zone_groups):
@@ -541,6 +691,31 @@ class IrrigationEnv(EnvBase):
                 )
             amounts.append(torch.clamp(a, min=0.0).minimum(hi))
         return c.squeeze(-1).to(self.dtype), torch.stack(amounts, -1)
+
+    def _read_stacked_amounts(self, tensordict: TensorDictBase) -> Tensor:
+        """Validated zone amounts ``[B, M]`` [m/day] of the stacked group (physics dtype)."""
+        (g,) = self.zone_groups
+        b, m = self.batch_size[0], self.n_zones
+        tol, cfg = self.config.action_tolerance, self.config
+        a = tensordict.get((g, "action"), None)
+        if a is None:
+            raise KeyError(f"missing the zone action {(g, 'action')!r}")
+        if a.numel() != b * m:
+            raise ValueError(f"{(g, 'action')} must be [B, {m}, 1], got {tuple(a.shape)}")
+        a = a.reshape(b, m)
+        if a.is_floating_point() and not bool(torch.isfinite(a).all()):
+            raise ValueError(f"{(g, 'action')} holds NaN/inf: {a.flatten().tolist()[:8]}")
+        a = a.to(self.dtype)
+        hi = self._u_max_m  # [M]
+        out = (a < -tol) | (a > hi + tol)
+        if bool(out.any()) and not cfg.clip_actions:
+            zones = sorted(set(out.nonzero()[:, 1].tolist()))
+            raise ValueError(
+                f"{(g, 'action')} must lie in [0, u_max] m/day per zone (u_max = "
+                f"{hi[zones].tolist()[:8]} for zones {zones[:8]}); got {a[out].tolist()[:8]}. "
+                "Pass IrrigationEnvConfig(clip_actions=True) to clamp."
+            )
+        return torch.clamp(a, min=0.0).minimum(hi)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         cfg = self.config
@@ -582,8 +757,11 @@ class IrrigationEnv(EnvBase):
 
         out = self._observations()
         out[self.coordinator_group]["reward"] = r_coord.reshape(-1, 1, 1).to(odt)
-        for i, g in enumerate(self.zone_groups):
-            out[g]["reward"] = r_zone[:, i].reshape(-1, 1, 1).to(odt)
+        if self.stacked:
+            out[self.zone_groups[0]]["reward"] = r_zone.unsqueeze(-1).to(odt)
+        else:
+            for i, g in enumerate(self.zone_groups):
+                out[g]["reward"] = r_zone[:, i].reshape(-1, 1, 1).to(odt)
         m = self.n_zones
         diag = {key: val for key, val in zip(BALANCE_KEYS, result.balance, strict=True)}
         diag.update(
@@ -603,8 +781,8 @@ class IrrigationEnv(EnvBase):
         return self._pack(out)
 
     def _pack(self, out: dict) -> TensorDictBase:
-        """Root tensordict ``[B]`` with group sub-tensordicts ``[B, 1]``."""
+        """Root tensordict ``[B]`` with group sub-tensordicts ``[B, n_agents]``."""
         b = self.batch_size[0]
         for g in (self.coordinator_group, *self.zone_groups):
-            out[g] = TensorDict(out[g], batch_size=(b, 1), device=self.device)
+            out[g] = TensorDict(out[g], batch_size=(b, self.group_size(g)), device=self.device)
         return TensorDict(out, batch_size=self.batch_size, device=self.device)

@@ -28,6 +28,9 @@ c⁺ should be drawn with); then run per-group GAE with zone critics reading
 DMARL is the same pipeline with ``augment=False``: zone actors and critics read
 ``(zone, "observation")``.
 
+Both work for the ``"stacked"`` zone layout (one zone group ``[B, M]``): c is appended to every
+zone's row, ``(zones, "observation_aug")`` ``[B, M, 25]``.
+
 Observation scaling
 -------------------
 :func:`make_observation_scaling` maps every group's observation to [−2, 2] by min–max with the
@@ -103,6 +106,14 @@ class DecisionAugmentation(Transform):
         >>> out = aug(td)
         >>> out["zone_1", "observation_aug"].shape, out["zone_1", "observation_aug"][:, 0, -1]
         (torch.Size([2, 1, 25]), tensor([1., 0.]))
+
+        The stacked layout (one zone group ``[B, M]``): c goes to every zone's row.
+
+        >>> zones = TensorDict({"observation": torch.zeros(2, 3, 24)}, [2, 3])
+        >>> td = TensorDict({"coordinator": coord, "zones": zones}, [2])
+        >>> DecisionAugmentation(["zones"])(td)["zones", "observation_aug"][..., -1]
+        tensor([[1., 1., 1.],
+                [0., 0., 0.]])
     """
 
     def __init__(
@@ -153,8 +164,10 @@ class DecisionAugmentation(Transform):
             obs = td.get((z, self.observation_key), None)
             if obs is None:
                 raise KeyError(f"DecisionAugmentation: {(z, self.observation_key)!r} not found")
+            # c is [*B, 1] (the coordinator's one agent); broadcast it over the zone group's
+            # agents: [*B, 1, 1] per zone group, [*B, M, 1] for the stacked group.
             value = lo + (hi - lo) * c.to(obs.dtype)
-            value = value.reshape(*obs.shape[:-1], 1)
+            value = value.reshape(*obs.shape[:-2], 1, 1).expand(*obs.shape[:-1], 1)
             td.set((z, self.out_key), torch.cat([obs, value], -1))
         return td
 
@@ -314,7 +327,19 @@ class ScalingBounds:
 def observation_bounds(
     env: IrrigationEnv, bounds: ScalingBounds | None = None
 ) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
-    """Per-group (low, high) feature bounds ``[F]`` of the raw observations."""
+    """Per-group (low, high) feature bounds of the raw observations.
+
+    Each is ``[F]``, except for the stacked zone group (``zone_layout="stacked"``): ``[M, F]``,
+    row i holding zone i's bounds (the same numbers as group ``zone_i`` of the groups layout).
+
+    Examples:
+        >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
+        >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0,
+        ...                     zone_layout="stacked")
+        >>> lo, hi = observation_bounds(env)["zones"]
+        >>> lo.shape, float(lo[2, 0]), float(hi[2, 0])
+        (torch.Size([3, 24]), 0.1, 0.39)
+    """
     bounds = bounds or ScalingBounds()
     n = env.n_nodes
     soil = env.field.soil_parameters(torch.float64)
@@ -325,7 +350,11 @@ def observation_bounds(
         return torch.tensor([lo, hi], dtype=torch.float64).expand(n, 2)
 
     zone = [torch.cat([theta(i), weather]) for i in range(env.n_zones)]
-    out = {g: (z[:, 0], z[:, 1]) for g, z in zip(env.zone_groups, zone, strict=True)}
+    if getattr(env, "stacked", False):
+        rows = torch.stack(zone)  # [M, F, 2]
+        out = {env.zone_groups[0]: (rows[..., 0], rows[..., 1])}
+    else:
+        out = {g: (z[:, 0], z[:, 1]) for g, z in zip(env.zone_groups, zone, strict=True)}
     coord = torch.cat([*(theta(i) for i in range(env.n_zones)), weather])
     out[env.coordinator_group] = (coord[:, 0], coord[:, 1])
     return out

@@ -25,6 +25,16 @@ The pipeline for one collected batch ``[B, T]``:
    transitions, then per group optional gradient-norm clipping and one optimiser step; both
    return the same per-group statistics (loss terms, entropy, KL, clip fraction).
 
+The stacked zone layout (``IrrigationEnv(zone_layout="stacked")``): the M zones are ONE group,
+so ONE ``ClipPPOLoss`` + ``GAE`` (keys nested under it, tensors ``[*B, M, 1]``) replaces the M
+per-zone losses. It keeps the per-zone semantics of the groups layout: advantages are
+normalised per zone (the agent dimension is excluded from the statistics), the loss that is
+back-propagated is the sum over the zones of their (per-zone mean) losses, as the groups
+layout sums its groups' losses, and with per-zone parameters each zone's gradient is clipped
+on its own norm (``GroupLoss.per_agent_clip``). With per-zone parameters one stacked update is
+therefore the same computation as M per-zone updates, in a few vmapped calls. The statistics
+are reported per zone (means over the zones).
+
 Paper settings (§5.2) are the defaults of the loss: lr 1e-5, γ 0.99, λ 0.97, clip 0.25, entropy
 coefficient 0.01; the named training profiles of :mod:`scmarl.training.profiles` combine them
 with a schedule and Tensorforce's other defaults.
@@ -82,11 +92,42 @@ DEFAULT_REWARD_SCALE = 1.0
 TRAIN_REWARD_KEY = "reward_train"
 #: Key of the centralized agent's reward.
 CENTRAL_REWARD_KEY = "central_reward"
+#: Agent dimension of a stacked group's advantage ``[*N, M, 1]`` (kept out of its normalisation).
+AGENT_DIM = -2
+#: Added to a gradient norm before dividing by it when clipping (as ``clip_grad_norm_`` does).
+CLIP_EPS = 1e-6
 #: How c⁺ of the SCMARL successor zone states is drawn.
 NEXT_DECISION_CHOICES = {
     "mode": ExplorationType.DETERMINISTIC,
     "sample": ExplorationType.RANDOM,
 }
+
+
+class StackedClipPPOLoss(ClipPPOLoss):
+    """``ClipPPOLoss`` of a group with an agent dimension (the stacked zone group).
+
+    Construct it with ``normalize_advantage_exclude_dims=(AGENT_DIM,)`` so that each agent's
+    advantages are standardised on their own. ``ClipPPOLoss`` skips the standardisation of a
+    one-sample batch; this class does the same for one sample *per agent* (which
+    ``ClipPPOLoss`` would turn into NaN), exactly as each agent's own group loss would.
+    Relies on torchrl 0.14's ``_maybe_normalize_advantage`` hook (the pinned version).
+
+    Examples:
+        >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
+        >>> from scmarl.modules import make_agents
+        >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0,
+        ...                     zone_layout="stacked")
+        >>> losses = make_group_losses(make_agents(env, "dmarl"))
+        >>> loss = losses["zones"].loss
+        >>> type(loss).__name__, loss.normalize_advantage_exclude_dims
+        ('StackedClipPPOLoss', (-2,))
+    """
+
+    def _maybe_normalize_advantage(self, advantage, tensordict, *, update_norm):
+        per_agent = advantage.numel() // max(1, advantage.shape[AGENT_DIM])
+        if self.normalize_advantage and self.advantage_norm is None and per_agent <= 1:
+            return advantage
+        return super()._maybe_normalize_advantage(advantage, tensordict, update_norm=update_norm)
 
 
 @dataclass
@@ -101,6 +142,10 @@ class GroupLoss:
         action_key: nested key of the group's action.
         log_prob_key: nested key of the collected log-probability.
         clip_epsilon: the PPO clipping parameter (for the clip fraction).
+        n_agents: agents in the data group (M for the stacked zone group, else 1); the
+            back-propagated loss is ``n_agents`` × the loss module's (per-agent mean) loss.
+        per_agent_clip: clip each agent's gradient on its own norm (the stacked group with
+            per-zone parameters, whose every parameter has a leading agent dimension).
     """
 
     group: str
@@ -110,6 +155,8 @@ class GroupLoss:
     action_key: tuple
     log_prob_key: tuple
     clip_epsilon: float
+    n_agents: int = 1
+    per_agent_clip: bool = False
 
 
 def make_group_losses(
@@ -145,10 +192,17 @@ def make_group_losses(
         >>> losses = make_group_losses(make_agents(env, "dmarl"))
         >>> sorted(losses), losses["zone_1"].loss.tensor_keys.advantage
         (['coordinator', 'zone_1', 'zone_2', 'zone_3'], ('zone_1', 'advantage'))
+        >>> stacked = IrrigationEnv(batch_size=2, config=IrrigationEnvConfig(episode_days=2),
+        ...                         seed=0, zone_layout="stacked")
+        >>> losses = make_group_losses(make_agents(stacked, "scmarl"))
+        >>> sorted(losses), losses["zones"].n_agents, losses["zones"].per_agent_clip
+        (['coordinator', 'zones'], 3, True)
     """
     out = {}
     for group in agents.groups:
         dg = agents.data_groups[group]
+        n_agents = int(agents.group_sizes.get(group, 1))
+        stacked = agents.stacked and dg in agents.zone_groups
         if agents.algo == "centralized":
             action, reward = (dg, JOINT_ACTION_KEY), (dg, TRAIN_REWARD_KEY)
             log_prob = (dg, JOINT_ACTION_KEY + "_log_prob")
@@ -163,7 +217,8 @@ def make_group_losses(
             "done": (dg, "done"),
             "terminated": (dg, "terminated"),
         }
-        loss = ClipPPOLoss(
+        loss_class = StackedClipPPOLoss if stacked else ClipPPOLoss
+        loss = loss_class(
             actor_network=agents.actors[group],
             critic_network=agents.critics[group],
             clip_epsilon=clip_epsilon,
@@ -171,12 +226,58 @@ def make_group_losses(
             critic_coeff=critic_coeff,
             loss_critic_type=critic_loss,
             normalize_advantage=normalize_advantage,
+            # Stacked: normalise each zone's advantages on their own, as its group would.
+            normalize_advantage_exclude_dims=(AGENT_DIM,) if stacked else (),
         )
         loss.set_keys(action=action, sample_log_prob=log_prob, **keys)
         gae = GAE(gamma=gamma, lmbda=lmbda, value_network=agents.critics[group], average_gae=False)
         gae.set_keys(**keys)
-        out[group] = GroupLoss(group, dg, loss, gae, action, log_prob, clip_epsilon)
+        per_agent = stacked and not agents.share_zone_params
+        if per_agent:
+            bad = [tuple(p.shape) for p in loss.parameters() if p.shape[:1] != (n_agents,)]
+            if bad:
+                raise ValueError(
+                    f"group {group!r}: per-zone parameters need a leading agent dimension of "
+                    f"{n_agents}; got shapes {bad[:4]}"
+                )
+        out[group] = GroupLoss(
+            group, dg, loss, gae, action, log_prob, clip_epsilon, n_agents, per_agent
+        )
     return out
+
+
+def clip_grad_norm_per_agent(
+    parameters: list[torch.Tensor], max_norm: float | None, n_agents: int
+) -> torch.Tensor:
+    """Clip each agent's gradient on its own norm; returns the norms before clipping ``[M]``.
+
+    Every parameter carries a leading agent dimension (``MultiAgentMLP`` with per-agent weights);
+    agent i's norm is taken over slice i of every gradient, exactly the norm
+    ``torch.nn.utils.clip_grad_norm_`` would take over that agent's own network.
+
+    Args:
+        parameters: the parameters, each ``[n_agents, ...]``.
+        max_norm: the largest norm kept per agent (``None``: only measure).
+        n_agents: the size of the leading agent dimension.
+
+    Examples:
+        >>> p = torch.nn.Parameter(torch.zeros(2, 3))
+        >>> p.grad = torch.tensor([[3.0, 4.0, 0.0], [0.3, 0.4, 0.0]])
+        >>> clip_grad_norm_per_agent([p], 1.0, 2).tolist()
+        [5.0, 0.5]
+        >>> [round(float(v), 4) for v in p.grad.norm(dim=1)]
+        [1.0, 0.5]
+    """
+    grads = [p.grad for p in parameters if p.grad is not None]
+    if not grads:
+        return torch.zeros(n_agents)
+    sq = sum(g.detach().reshape(n_agents, -1).pow(2).sum(1) for g in grads)
+    norms = sq.sqrt()
+    if max_norm is not None:
+        coef = (max_norm / (norms + CLIP_EPS)).clamp(max=1.0)
+        for g in grads:
+            g.mul_(coef.reshape(n_agents, *(1,) * (g.dim() - 1)).to(g.dtype))
+    return norms
 
 
 def make_optimisers(
@@ -282,14 +383,18 @@ def _optimise(
         outs = {g: gl.loss(data[g][idx]) for g, gl in losses.items()}
         for opt in optimisers.values():
             opt.zero_grad(set_to_none=True)
+        # A stacked group's loss module averages over its agents; × n_agents gives the sum of
+        # the per-zone losses, i.e. each zone the gradient its own group would get.
         total = sum(
-            out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-            for out in outs.values()
+            losses[g].n_agents * (out["loss_objective"] + out["loss_critic"] + out["loss_entropy"])
+            for g, out in outs.items()
         )
         total.backward()
         for g, out in outs.items():
-            ps = params[g]
-            if max_grad_norm is not None:
+            ps, gl = params[g], losses[g]
+            if gl.per_agent_clip:
+                norm = clip_grad_norm_per_agent(ps, max_grad_norm, gl.n_agents).mean()
+            elif max_grad_norm is not None:
                 norm = torch.nn.utils.clip_grad_norm_(ps, max_grad_norm)
             else:
                 norm = torch.nn.utils.get_total_norm([p.grad for p in ps if p.grad is not None])
@@ -333,7 +438,9 @@ def ppo_update(
     Returns:
         Group → mean over minibatches of ``loss_objective``, ``loss_critic``, ``loss_entropy``,
         ``entropy``, ``kl_approx``, ``grad_norm``, plus ``kl`` and ``clip_fraction`` of the
-        final policy against the collecting one on the whole batch.
+        final policy against the collecting one on the whole batch. For a stacked group each
+        is the mean over its agents (``grad_norm``: of the per-agent norms before clipping,
+        when its agents have their own parameters).
     """
     if epochs < 1 or minibatch_size < 1:
         raise ValueError("epochs and minibatch_size must be >= 1")
@@ -392,7 +499,10 @@ def ppo_update_subsampled(
 
 
 def evaluate_losses(batch: TensorDictBase, losses: Mapping[str, GroupLoss]) -> dict[str, float]:
-    """Each group's total PPO loss on the whole (prepared) batch, without gradients."""
+    """Each group's total PPO loss on the whole (prepared) batch, without gradients.
+
+    For a stacked group it is the mean over its agents (the loss module's value).
+    """
     flat = batch.reshape(-1)
     out = {}
     with torch.no_grad():

@@ -26,6 +26,18 @@ the density integrates to 1 on ``[0, u_max]``.
   ``(coordinator, "joint_action")`` and split into the env's action keys by a
   :class:`SplitHybridAction` module.
 * Critics: :func:`make_critic` — a ``ValueOperator`` writing ``(group, "state_value")``.
+
+The stacked zone layout
+-----------------------
+With ``IrrigationEnv(zone_layout="stacked")`` the M zones are ONE group with an agent dimension
+(``[*B, M, F]``). :func:`make_zone_actor` and :func:`make_critic` then build torchrl
+``MultiAgentMLP`` networks (``centralized=False``: zone i reads only its own row;
+``share_params=False`` by default: per-zone weights, evaluated for all zones in one vmapped
+call; ``share_params=True``: one network for every zone). The actor is the same squashed Gaussian
+as a per-zone actor, bounded to each zone's own u_max (a ``TanhNormal`` with a per-agent ``high``
+``[M, 1]``); the critic writes ``(zones, "state_value")`` ``[*B, M, 1]``, one value per zone.
+:func:`make_agents` builds them for ``"scmarl"`` and ``"dmarl"``; the centralized agent needs the
+groups layout.
 """
 
 from __future__ import annotations
@@ -39,7 +51,7 @@ from tensordict.nn.distributions import NormalParamExtractor
 from torch import Tensor, nn
 from torch import distributions as D
 from torchrl.envs import EnvBase
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, MultiAgentMLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from scmarl.envs.transforms import AUGMENTED_KEY, OBSERVATION_KEY
 
@@ -57,6 +69,8 @@ JOINT_ACTION_KEY = "joint_action"
 DEFAULT_SCALE_LB = 1e-4
 #: Initial Gaussian scale (pre-squash) of the zone policies.
 DEFAULT_INIT_SCALE = 1.0
+#: Stacked zone layout: one network per zone (``False``) or one shared by all zones (``True``).
+DEFAULT_SHARE_ZONE_PARAMS = False
 
 
 def _unwrap(env: EnvBase):
@@ -87,6 +101,51 @@ def observation_size(env: EnvBase, group: str, augmented: bool = False) -> int:
 def zone_u_max(env: EnvBase, group: str) -> float:
     """The zone's upper action bound u_max [m/day] from its action spec."""
     return float(env.full_action_spec[group, "action"].space.high.flatten()[0])
+
+
+def is_stacked_group(env: EnvBase, group: str) -> bool:
+    """Whether ``group`` is the stacked zone group of the env (``zone_layout="stacked"``).
+
+    Examples:
+        >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
+        >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0,
+        ...                     zone_layout="stacked")
+        >>> is_stacked_group(env, "zones"), is_stacked_group(env, "coordinator")
+        (True, False)
+    """
+    base = _unwrap(env)
+    return bool(getattr(base, "stacked", False)) and group in base.zone_groups
+
+
+def stacked_u_max(env: EnvBase, group: str) -> Tensor:
+    """Per-zone upper action bounds ``[M, 1]`` [m/day] of a stacked zone group's action spec.
+
+    Examples:
+        >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
+        >>> env = IrrigationEnv(batch_size=4, config=IrrigationEnvConfig(episode_days=2), seed=0,
+        ...                     zone_layout="stacked")
+        >>> stacked_u_max(env, "zones").shape
+        torch.Size([3, 1])
+    """
+    high = env.full_action_spec[group, "action"].space.high
+    return high[(0,) * len(env.batch_size)].clone()
+
+
+def _multi_agent_mlp(
+    n_in: int, n_out: int, n_agents: int, share_params: bool, hidden, activation, device
+) -> MultiAgentMLP:
+    """Per-agent MLP on ``[*B, n_agents, n_in]`` (each agent its own row: not centralized)."""
+    return MultiAgentMLP(
+        n_agent_inputs=n_in,
+        n_agent_outputs=n_out,
+        n_agents=n_agents,
+        centralized=False,
+        share_params=share_params,
+        device=device,
+        depth=len(hidden),
+        num_cells=list(hidden),
+        activation_class=activation,
+    )
 
 
 def make_coordinator_actor(
@@ -154,23 +213,30 @@ def make_zone_actor(
     hidden: Sequence[int] = DEFAULT_HIDDEN,
     activation: type[nn.Module] = DEFAULT_ACTIVATION,
     init_scale: float = DEFAULT_INIT_SCALE,
+    share_params: bool = DEFAULT_SHARE_ZONE_PARAMS,
     device: torch.device | str | None = None,
 ) -> ProbabilisticActor:
     """A zone's Gaussian policy squashed into ``[0, u_max]`` (see the module docstring).
 
+    For the stacked zone group of a ``zone_layout="stacked"`` env it is one policy for all M
+    zones: a ``MultiAgentMLP`` (per-zone parameters unless ``share_params``) and a ``TanhNormal``
+    bounded to each zone's own u_max.
+
     Args:
         env: the irrigation env (or a TransformedEnv of it): observation size and u_max.
-        group: the zone group name, e.g. ``"zone_1"``.
+        group: the zone group name, e.g. ``"zone_1"`` (or ``"zones"`` when stacked).
         augmented: read ``(group, "observation_aug")`` = [observation, c] (SCMARL); false reads
             ``(group, "observation")`` (DMARL).
         hidden: hidden layer sizes.
         activation: hidden activation class.
         init_scale: initial std of the pre-squash Gaussian.
+        share_params: stacked group only: one network for every zone instead of one per zone.
         device: device of the parameters (default: the env's).
 
     Returns:
         A ``ProbabilisticActor`` with a ``TanhNormal(low=0, high=u_max)`` writing
-        ``(group, "action")`` ``[*B, 1, 1]`` in m/day and ``(group, "action_log_prob")``.
+        ``(group, "action")`` ``[*B, 1, 1]`` (``[*B, M, 1]`` when stacked) in m/day and
+        ``(group, "action_log_prob")`` ``[*B, 1]`` (``[*B, M]``).
 
     Examples:
         >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
@@ -179,22 +245,33 @@ def make_zone_actor(
         >>> a = actor(env.reset())["zone_1", "action"]
         >>> a.shape, bool(((a >= 0) & (a <= zone_u_max(env, "zone_1"))).all())
         (torch.Size([3, 1, 1]), True)
+        >>> env = IrrigationEnv(batch_size=3, config=IrrigationEnvConfig(episode_days=2), seed=0,
+        ...                     zone_layout="stacked")
+        >>> td = make_zone_actor(env, "zones", augmented=False)(env.reset())
+        >>> td["zones", "action"].shape, td["zones", "action_log_prob"].shape
+        (torch.Size([3, 3, 1]), torch.Size([3, 3]))
     """
     device = device if device is not None else env.device
     key = AUGMENTED_KEY if augmented else OBSERVATION_KEY
-    head = _gaussian_head(
-        observation_size(env, group, augmented), 1, hidden, activation, device, init_scale
-    )
+    n_in = observation_size(env, group, augmented)
+    if is_stacked_group(env, group):
+        high = stacked_u_max(env, group).to(device)
+        mlp = _multi_agent_mlp(n_in, 2, high.shape[0], share_params, hidden, activation, device)
+        scale_mapping = f"biased_softplus_{init_scale}_{DEFAULT_SCALE_LB}"
+        head = nn.Sequential(mlp, NormalParamExtractor(scale_mapping=scale_mapping))
+        low = torch.zeros_like(high)
+    else:
+        head = _gaussian_head(n_in, 1, hidden, activation, device, init_scale)
+        low, high = 0.0, zone_u_max(env, group)
     module = TensorDictModule(
         head, in_keys=[(group, key)], out_keys=[(group, "loc"), (group, "scale")]
     )
-    u_max = zone_u_max(env, group)
     return ProbabilisticActor(
         module,
         in_keys={"loc": (group, "loc"), "scale": (group, "scale")},
         out_keys=[(group, "action")],
         distribution_class=TanhNormal,
-        distribution_kwargs={"low": 0.0, "high": u_max, "tanh_loc": False},
+        distribution_kwargs={"low": low, "high": high, "tanh_loc": False},
         return_log_prob=True,
         log_prob_key=(group, "action_log_prob"),
     )
@@ -207,9 +284,13 @@ def make_critic(
     augmented: bool = False,
     hidden: Sequence[int] = DEFAULT_HIDDEN,
     activation: type[nn.Module] = DEFAULT_ACTIVATION,
+    share_params: bool = DEFAULT_SHARE_ZONE_PARAMS,
     device: torch.device | str | None = None,
 ) -> ValueOperator:
     """A group's state-value critic ``V(s)`` writing ``(group, "state_value")`` ``[*B, 1, 1]``.
+
+    For the stacked zone group it is a per-agent critic, a ``MultiAgentMLP``
+    (``centralized=False``) writing one value per zone, ``[*B, M, 1]``.
 
     Args:
         env: the irrigation env (or a TransformedEnv of it).
@@ -217,6 +298,7 @@ def make_critic(
         augmented: read ``(group, "observation_aug")`` (SCMARL zone critics).
         hidden: hidden layer sizes.
         activation: hidden activation class.
+        share_params: stacked group only: one network for every zone instead of one per zone.
         device: device of the parameters (default: the env's).
 
     Examples:
@@ -225,10 +307,19 @@ def make_critic(
         >>> critic = make_critic(env, "coordinator")
         >>> critic(env.reset())["coordinator", "state_value"].shape
         torch.Size([2, 1, 1])
+        >>> env = IrrigationEnv(batch_size=2, config=IrrigationEnvConfig(episode_days=2), seed=0,
+        ...                     zone_layout="stacked")
+        >>> make_critic(env, "zones")(env.reset())["zones", "state_value"].shape
+        torch.Size([2, 3, 1])
     """
     device = device if device is not None else env.device
     key = AUGMENTED_KEY if augmented else OBSERVATION_KEY
-    net = _mlp(observation_size(env, group, augmented), 1, hidden, activation, device)
+    n_in = observation_size(env, group, augmented)
+    if is_stacked_group(env, group):
+        m = int(env.full_observation_spec[group, OBSERVATION_KEY].shape[-2])
+        net = _multi_agent_mlp(n_in, 1, m, share_params, hidden, activation, device)
+    else:
+        net = _mlp(n_in, 1, hidden, activation, device)
     return ValueOperator(net, in_keys=[(group, key)], out_keys=[(group, VALUE_KEY)])
 
 
@@ -333,6 +424,8 @@ def make_centralized_actor(
         torch.Size([2, 1, 4])
     """
     base = _unwrap(env)
+    if getattr(base, "stacked", False):
+        raise ValueError(_STACKED_UNSUPPORTED.format(algo="centralized"))
     cg, zones = base.coordinator_group, base.zone_groups
     device = device if device is not None else env.device
     net = _HybridParams(
@@ -365,6 +458,12 @@ def make_centralized_policy(env: EnvBase, actor: ProbabilisticActor) -> TensorDi
 ALGORITHMS = ("scmarl", "dmarl", "centralized")
 #: Name of the centralized baseline's (only) learning group in metrics and losses.
 CENTRALIZED_GROUP = "centralized"
+#: Algorithms that support the ``"stacked"`` zone layout.
+STACKED_ALGORITHMS = ("scmarl", "dmarl")
+_STACKED_UNSUPPORTED = (
+    "algorithm {algo!r} needs one group per zone (zone_layout='groups'); the stacked zone layout "
+    f"supports {STACKED_ALGORITHMS}"
+)
 
 
 class Agents(nn.Module):
@@ -379,7 +478,11 @@ class Agents(nn.Module):
             stores its data in the coordinator's group).
         augmentation: the policy's ``DecisionAugmentation`` (SCMARL), else ``None``.
         coordinator_group: the env's coordinator group.
-        zone_groups: the env's zone groups.
+        zone_groups: the env's zone groups (one name, e.g. ``("zones",)``, when stacked).
+        zone_layout: the env's zone layout, ``"groups"`` or ``"stacked"``.
+        group_sizes: learning group → agents in its data group (M for the stacked zone group,
+            else 1).
+        share_zone_params: stacked layout: whether all zones share one actor and one critic.
     """
 
     def __init__(
@@ -391,6 +494,10 @@ class Agents(nn.Module):
         data_groups: dict,
         coordinator_group: str,
         zone_groups: Sequence[str],
+        *,
+        zone_layout: str = "groups",
+        group_sizes: dict | None = None,
+        share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS,
     ):
         super().__init__()
         self.algo = algo
@@ -401,6 +508,14 @@ class Agents(nn.Module):
         self.augmentation = getattr(policy, "augmentation", None)
         self.coordinator_group = coordinator_group
         self.zone_groups = tuple(zone_groups)
+        self.zone_layout = zone_layout
+        self.group_sizes = {g: 1 for g in actors} | dict(group_sizes or {})
+        self.share_zone_params = bool(share_zone_params)
+
+    @property
+    def stacked(self) -> bool:
+        """Whether the zones are one stacked group (``zone_layout="stacked"``)."""
+        return self.zone_layout == "stacked"
 
     @property
     def groups(self) -> tuple[str, ...]:
@@ -415,6 +530,7 @@ def make_agents(
     hidden: Sequence[int] = DEFAULT_HIDDEN,
     activation: type[nn.Module] = DEFAULT_ACTIVATION,
     init_scale: float = DEFAULT_INIT_SCALE,
+    share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS,
     device: torch.device | str | None = None,
 ) -> Agents:
     """Build the actors, critics and joint policy of ``algo`` for ``env``.
@@ -423,6 +539,20 @@ def make_agents(
       ``(zone, "observation_aug")`` = [observation, c] (paper §4.1).
     * ``"dmarl"``: the same without c in the zones' inputs (paper's ablation).
     * ``"centralized"``: one hybrid agent (c and M amounts) on the coordinator observation.
+
+    With a ``zone_layout="stacked"`` env, ``"scmarl"`` and ``"dmarl"`` get one stacked zone
+    actor and one per-agent zone critic (``MultiAgentMLP``, see the module docstring);
+    ``"centralized"`` raises ``ValueError``.
+
+    Args:
+        env: the irrigation env (or a TransformedEnv of it).
+        algo: one of :data:`ALGORITHMS`.
+        hidden: hidden layer sizes of every network.
+        activation: hidden activation class.
+        init_scale: initial std of the zones' pre-squash Gaussians.
+        share_zone_params: stacked layout only: one actor and one critic network for all zones
+            (``False``: per-zone parameters).
+        device: device of the parameters (default: the env's).
 
     Examples:
         >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
@@ -435,10 +565,20 @@ def make_agents(
         torch.Size([2, 1, 25])
         >>> make_agents(env, "centralized").groups
         ('centralized',)
+        >>> stacked = IrrigationEnv(batch_size=2, config=IrrigationEnvConfig(episode_days=2),
+        ...                         seed=0, zone_layout="stacked")
+        >>> agents = make_agents(stacked, "scmarl")
+        >>> agents.groups, agents.group_sizes["zones"]
+        (('coordinator', 'zones'), 3)
+        >>> agents.policy(stacked.reset())["zones", "observation_aug"].shape
+        torch.Size([2, 3, 25])
     """
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r}; choose one of {ALGORITHMS}")
     base = _unwrap(env)
+    stacked = bool(getattr(base, "stacked", False))
+    if stacked and algo not in STACKED_ALGORITHMS:
+        raise ValueError(_STACKED_UNSUPPORTED.format(algo=algo))
     cg, zones = base.coordinator_group, base.zone_groups
     kw = {"hidden": hidden, "activation": activation, "device": device}
     if algo == "centralized":
@@ -459,9 +599,21 @@ def make_agents(
     augment = algo == "scmarl"
     actors = {cg: make_coordinator_actor(env, **kw)}
     critics = {cg: make_critic(env, cg, **kw)}
+    share = {"share_params": share_zone_params}
     for z in zones:
-        actors[z] = make_zone_actor(env, z, augmented=augment, init_scale=init_scale, **kw)
-        critics[z] = make_critic(env, z, augmented=augment, **kw)
+        actors[z] = make_zone_actor(env, z, augmented=augment, init_scale=init_scale, **share, **kw)
+        critics[z] = make_critic(env, z, augmented=augment, **share, **kw)
     zone_actors = {z: actors[z] for z in zones}
     policy = make_scmarl_policy(actors[cg], zone_actors, coordinator_group=cg, augment=augment)
-    return Agents(algo, policy, actors, critics, {g: g for g in actors}, cg, zones)
+    return Agents(
+        algo,
+        policy,
+        actors,
+        critics,
+        {g: g for g in actors},
+        cg,
+        zones,
+        zone_layout=getattr(base, "zone_layout", "groups"),
+        group_sizes={z: base.group_size(z) for z in zones} if stacked else None,
+        share_zone_params=share_zone_params,
+    )

@@ -13,6 +13,13 @@ The whole algorithm reads top to bottom in :func:`train_run`:
    ``"minibatch-epochs"``, ``epochs`` over minibatches of ``minibatch_size``) → log
    ``train/{group}/...`` → checkpoint every ``checkpoint_every`` updates.
 
+Fields and zone layouts: the training field is the Lethbridge preset unless ``field_zones``
+(``Field.synthetic(field_zones, field_seed)``) or ``field_csv`` (``Field.from_csv``) says
+otherwise; ``zone_layout="stacked"`` trains the M zones as ONE group with ``MultiAgentMLP``
+actors / critics and one ``ClipPPOLoss`` (SCMARL and DMARL; see ``docs/zones.md``), so the PPO
+cost per update hardly grows with M. Metrics keep the ``train/{group}/...`` names (the stacked
+group's are means over its zones).
+
 Defaults: the fields a training profile sets (:data:`~scmarl.training.profiles.PROFILE_FIELDS`)
 default to the values of :data:`~scmarl.training.profiles.DEFAULT_PROFILE`;
 :meth:`TrainConfig.from_profile` starts from another profile and records its name.
@@ -49,9 +56,11 @@ from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
 from scmarl.envs import IrrigationEnv, IrrigationEnvConfig, make_observation_scaling
+from scmarl.envs.irrigation import DEFAULT_ZONE_LAYOUT, ZONE_LAYOUTS
 from scmarl.field import Field
 from scmarl.losses import ppo as ppo_lib
 from scmarl.modules import ALGORITHMS, CENTRALIZED_GROUP, Agents, make_agents
+from scmarl.modules.agents import DEFAULT_SHARE_ZONE_PARAMS, STACKED_ALGORITHMS
 from scmarl.physics.solver import SolverConfig
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 
@@ -82,6 +91,18 @@ ZONE_SEED_STRIDE = 1000
 ZONE_RUN_DIR = "zone_{name}"
 #: Summary figure of a multi-seed run.
 SEEDS_FIGURE_FILE = "reward_curves_mean_std.png"
+#: Seed of :meth:`~scmarl.field.Field.synthetic` fields by default.
+DEFAULT_FIELD_SEED = 0
+#: Config fields a resumed run must share with its checkpoint (older checkpoints lack the
+#: field options: their defaults then apply).
+_RESUME_MUST_MATCH = ("algo", "num_envs", "episode_days", "seed")
+_RESUME_FIELD_DEFAULTS = {
+    "zone_layout": DEFAULT_ZONE_LAYOUT,
+    "share_zone_params": DEFAULT_SHARE_ZONE_PARAMS,
+    "field_zones": None,
+    "field_seed": DEFAULT_FIELD_SEED,
+    "field_csv": None,
+}
 
 
 @dataclass
@@ -153,8 +174,18 @@ class TrainConfig:
     compile_solver: bool = False
     """Fuse the solver residual with torch.compile (long runs; ~30–60 s compile)."""
     zone: str | None = None
-    """Train on this zone of the Lethbridge field alone (a one-zone field; ``None``: every zone).
+    """Train on this zone of the training field alone (a one-zone field; ``None``: every zone).
     Set per zone by ``"decentralized"`` runs."""
+    field_zones: int | None = None
+    """Training field: ``None`` Lethbridge, an int m ``Field.synthetic(m, field_seed)``."""
+    field_seed: int = DEFAULT_FIELD_SEED
+    """Seed of the synthetic field of ``field_zones`` zones."""
+    field_csv: str | None = None
+    """Training field read from this CSV file (``Field.from_csv``; excludes ``field_zones``)."""
+    zone_layout: str = DEFAULT_ZONE_LAYOUT
+    """``"groups"`` (one group per zone) or ``"stacked"`` (one zone group, MultiAgentMLP nets)."""
+    share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS
+    """``"stacked"`` only: one actor and one critic shared by all zones (else one per zone)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Further :class:`~scmarl.envs.IrrigationEnvConfig` fields (rewards, noise, ...)."""
     out_dir: str = "runs"
@@ -179,8 +210,25 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.algo not in TRAIN_ALGORITHMS:
             raise ValueError(f"algo must be one of {TRAIN_ALGORITHMS}, got {self.algo!r}")
-        if self.zone is not None:
-            training_field(self.zone)  # raises on an unknown zone name
+        if self.zone_layout not in ZONE_LAYOUTS:
+            raise ValueError(f"zone_layout must be one of {ZONE_LAYOUTS}, got {self.zone_layout!r}")
+        if self.zone_layout == "stacked" and self.algo not in STACKED_ALGORITHMS:
+            raise ValueError(
+                f"zone_layout='stacked' supports algo {STACKED_ALGORITHMS}, not {self.algo!r} "
+                "(use zone_layout='groups')"
+            )
+        if "zone_layout" in self.env_kwargs:
+            raise ValueError("set the zone layout with TrainConfig.zone_layout, not env_kwargs")
+        if self.field_zones is not None and (
+            int(self.field_zones) != self.field_zones or self.field_zones < 1
+        ):
+            raise ValueError(f"field_zones must be a positive integer, got {self.field_zones!r}")
+        if self.field_zones is not None and self.field_csv is not None:
+            raise ValueError("give field_zones (a synthetic field) or field_csv, not both")
+        if int(self.field_seed) != self.field_seed:
+            raise ValueError(f"field_seed must be an integer, got {self.field_seed!r}")
+        if self.zone is not None or self.field_zones is not None or self.field_csv is not None:
+            self.make_field()  # raises on an unknown zone name or a bad CSV file
         if self.logger not in LOGGERS:
             raise ValueError(f"logger must be one of {LOGGERS}, got {self.logger!r}")
         if self.schedule not in SCHEDULES:
@@ -243,6 +291,20 @@ class TrainConfig:
         """PPO updates of the run: ``ceil(episodes / num_envs)``."""
         return math.ceil(self.episodes / self.num_envs)
 
+    def make_field(self) -> Field:
+        """The training field of this config (see :func:`training_field`).
+
+        Examples:
+            >>> TrainConfig(field_zones=24, field_seed=1).make_field().n_zones
+            24
+        """
+        return training_field(
+            self.zone,
+            field_zones=self.field_zones,
+            field_seed=self.field_seed,
+            field_csv=self.field_csv,
+        )
+
 
 @dataclass
 class RunResult:
@@ -262,19 +324,42 @@ class RunResult:
 
 
 # ----------------------------------------------------------------------------- building blocks
-def training_field(zone: str | None = None) -> Field:
-    """The Lethbridge field, or its zone ``zone`` alone as a one-zone field.
+def training_field(
+    zone: str | None = None,
+    *,
+    field_zones: int | None = None,
+    field_seed: int = DEFAULT_FIELD_SEED,
+    field_csv: str | Path | None = None,
+) -> Field:
+    """The training field, or its zone ``zone`` alone as a one-zone field.
+
+    Args:
+        zone: keep only this zone (``None``: every zone).
+        field_zones: ``None`` for the Lethbridge field, else the number of zones of
+            ``Field.synthetic(field_zones, field_seed)``.
+        field_seed: seed of the synthetic field.
+        field_csv: read the field from this CSV file instead (``Field.from_csv``).
 
     Examples:
         >>> training_field("MZ3").zone_names
         ('MZ3',)
+        >>> training_field(field_zones=24).n_zones
+        24
     """
-    f = Field.lethbridge()
+    if field_zones is not None and field_csv is not None:
+        raise ValueError("give field_zones (a synthetic field) or field_csv, not both")
+    if field_csv is not None:
+        f = Field.from_csv(field_csv)
+    elif field_zones is not None:
+        f = Field.synthetic(int(field_zones), int(field_seed))
+    else:
+        f = Field.lethbridge()
     if zone is None:
         return f
     names = f.zone_names
     if zone not in names:
-        raise ValueError(f"unknown zone {zone!r}; the Lethbridge field has zones {names}")
+        shown = names if len(names) <= 8 else (*names[:8], "...")
+        raise ValueError(f"unknown zone {zone!r}; the training field has zones {shown}")
     return f.with_zones([f.zones[names.index(zone)]])
 
 
@@ -284,10 +369,13 @@ def make_env(config: TrainConfig, batch_size: int | None = None) -> TransformedE
     if config.steps_per_day is not None:
         solver = dataclasses.replace(solver, steps_per_day=config.steps_per_day)
     env_cfg = IrrigationEnvConfig(
-        episode_days=config.episode_days, solver=solver, **config.env_kwargs
+        episode_days=config.episode_days,
+        solver=solver,
+        zone_layout=config.zone_layout,
+        **config.env_kwargs,
     )
     base = IrrigationEnv(
-        field=training_field(config.zone),
+        field=config.make_field(),
         batch_size=batch_size or config.num_envs,
         config=env_cfg,
         device=config.device,
@@ -300,7 +388,13 @@ def make_env(config: TrainConfig, batch_size: int | None = None) -> TransformedE
 
 
 def episode_metrics(batch, agents: Agents, base: IrrigationEnv) -> dict[str, float]:
-    """Per-group episode statistics of a batch ``[B, T]`` of whole episodes (raw rewards)."""
+    """Per-group episode statistics of a batch ``[B, T]`` of whole episodes (raw rewards).
+
+    ``train/{group}/episode_reward`` is the mean over fields of the summed episode reward; for
+    the stacked zone group the mean over fields and zones, and its ``band_violation_frac``,
+    ``irrigation_mm`` and ``prescribed_mm`` are means over the zones as well (per zone per
+    episode). ``train/field/...`` are field totals (irrigation) and means (violations).
+    """
     out: dict[str, float] = {}
     cg = agents.coordinator_group
     diag = batch.get(("next", "diagnostics"))
@@ -314,11 +408,18 @@ def episode_metrics(batch, agents: Agents, base: IrrigationEnv) -> dict[str, flo
         r = batch.get(("next", g, "reward")).sum(1)
         out[f"train/{g}/episode_reward"] = float(r.mean())
     out[f"train/{cg}/irrigation_decisions"] = float(c.sum(1).mean())
-    for i, z in enumerate(agents.zone_groups):
-        out[f"train/{z}/band_violation_frac"] = float(outside[..., i].mean())
-        out[f"train/{z}/irrigation_mm"] = float(irr[:, i].mean())
-        amount = batch.get((z, "action")).to(torch.float64).sum(1) * 1000.0
+    if agents.stacked:
+        (z,) = agents.zone_groups
+        out[f"train/{z}/band_violation_frac"] = float(outside.mean())
+        out[f"train/{z}/irrigation_mm"] = float(irr.mean())
+        amount = batch.get((z, "action")).to(torch.float64).sum(1) * 1000.0  # [B, M, 1]
         out[f"train/{z}/prescribed_mm"] = float(amount.mean())
+    else:
+        for i, z in enumerate(agents.zone_groups):
+            out[f"train/{z}/band_violation_frac"] = float(outside[..., i].mean())
+            out[f"train/{z}/irrigation_mm"] = float(irr[:, i].mean())
+            amount = batch.get((z, "action")).to(torch.float64).sum(1) * 1000.0
+            out[f"train/{z}/prescribed_mm"] = float(amount.mean())
     out["train/field/band_violation_frac"] = float(outside.mean())
     out["train/field/irrigation_mm"] = float(irr.sum(-1).mean())
     if agents.algo == "centralized":
@@ -428,7 +529,12 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     env = make_env(config)
     base: IrrigationEnv = env.base_env
     agents = make_agents(
-        env, config.algo, hidden=config.hidden, init_scale=config.init_scale, device=config.device
+        env,
+        config.algo,
+        hidden=config.hidden,
+        init_scale=config.init_scale,
+        share_zone_params=config.share_zone_params,
+        device=config.device,
     )
     losses = ppo_lib.make_group_losses(
         agents,
@@ -447,8 +553,8 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     start, history, checkpoint = 0, [], None
     if config.resume and ckpt_path.exists():
         checkpoint = torch.load(ckpt_path, weights_only=False)
-        saved = checkpoint["config"]
-        for name in ("algo", "num_envs", "episode_days", "seed"):
+        saved = {**_RESUME_FIELD_DEFAULTS, **checkpoint["config"]}
+        for name in (*_RESUME_MUST_MATCH, *_RESUME_FIELD_DEFAULTS):
             if saved[name] != getattr(config, name):
                 raise ValueError(
                     f"cannot resume {ckpt_path}: {name}={saved[name]!r} there, "
@@ -603,7 +709,7 @@ def _train_seed(config: TrainConfig, run_dir: Path) -> RunResult:
         raise ValueError('algo="decentralized" trains every zone; leave zone unset')
     run_dir = Path(run_dir)
     runs = []
-    for i, name in enumerate(training_field().zone_names):
+    for i, name in enumerate(config.make_field().zone_names):
         seed = config.seed + i * ZONE_SEED_STRIDE
         cfg = dataclasses.replace(config, algo=DECENTRALIZED_ZONE_ALGO, zone=name, seed=seed)
         runs.append(train_run(cfg, run_dir / ZONE_RUN_DIR.format(name=name)))
@@ -653,7 +759,12 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
     config = TrainConfig.from_dict(data)
     env = make_env(config, batch_size=1)
     agents = make_agents(
-        env, config.algo, hidden=config.hidden, init_scale=config.init_scale, device=config.device
+        env,
+        config.algo,
+        hidden=config.hidden,
+        init_scale=config.init_scale,
+        share_zone_params=config.share_zone_params,
+        device=config.device,
     )
     ckpt = torch.load(ckpt_file, map_location=config.device, weights_only=False)
     agents.load_state_dict(ckpt["agents"])
@@ -679,11 +790,12 @@ def load_decentralized_agents(
     cfg_file = run_dir / CONFIG_FILE
     if not cfg_file.exists():
         raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE}")
-    algo = json.loads(cfg_file.read_text()).get("algo")
+    data = json.loads(cfg_file.read_text())
+    algo = data.get("algo")
     if algo != "decentralized":
         raise ValueError(f"{run_dir} is a {algo!r} run, not a decentralized one")
     out = {}
-    for name in training_field().zone_names:
+    for name in TrainConfig.from_dict(data).make_field().zone_names:
         trained = load_trained_agents(run_dir / ZONE_RUN_DIR.format(name=name), device=device)
         out[name] = trained
     return out
