@@ -130,7 +130,14 @@ def make_eval_env(cfg, batch: int, seed: int, eval_set: str = "heldout"):
         solver = dataclasses.replace(solver, steps_per_day=cfg.steps_per_day)
     env_cfg = IrrigationEnvConfig(episode_days=cfg.episode_days, solver=solver, **cfg.env_kwargs)
     weather, _, _ = eval_weather(eval_set, cfg.episode_days)
-    base = IrrigationEnv(batch_size=batch, config=env_cfg, weather=weather, seed=seed)
+    base = IrrigationEnv(
+        field=cfg.make_field(),
+        batch_size=batch,
+        config=env_cfg,
+        weather=weather,
+        seed=seed,
+        zone_layout=cfg.zone_layout,
+    )
     env = TransformedEnv(base)
     if cfg.observation_scaling:
         env.append_transform(make_observation_scaling(base))
@@ -139,7 +146,7 @@ def make_eval_env(cfg, batch: int, seed: int, eval_set: str = "heldout"):
 
 def _baseline_actor(name: str, base, gen: torch.Generator):
     """fn(td, prev_diag) -> writes (coordinator, action) and (zone_i, action)."""
-    cg, zones = base.coordinator_group, base.zone_groups
+    cg = base.coordinator_group
     b, m = base.batch_size[0], base.n_zones
     odt = base.observation_dtype
     u_max_m = base._u_max_m.to(odt)  # [M] m/day
@@ -168,9 +175,7 @@ def _baseline_actor(name: str, base, gen: torch.Generator):
             c = trig.long().unsqueeze(-1)
             a = torch.minimum((u / 1000.0).to(odt), u_max_m)
         td.set((cg, "action"), c)
-        for i, z in enumerate(zones):
-            td.set((z, "action"), a[:, i].reshape(b, 1, 1))
-        return td
+        return base.set_zone_actions(td, a)
 
     return act
 
@@ -199,7 +204,9 @@ def evaluate(
         gen = torch.Generator().manual_seed(seed0 + 7 + k)
         actor = None if trained_policy is not None else _baseline_actor(policy_name, base, gen)
         td = env.reset()
-        rewards = {g: torch.zeros(bsz, dtype=torch.float64) for g in (cg, *zones)}
+        # Zone rewards per zone whatever the layout (the stacked group holds all M zones).
+        zone_names = list(base.zone_agents) if base.stacked else list(zones)
+        rewards = {g: torch.zeros(bsz, dtype=torch.float64) for g in (cg, *zone_names)}
         in_true = torch.zeros(bsz, base.n_zones, dtype=torch.float64)
         in_obs = torch.zeros_like(in_true)
         irr = torch.zeros_like(in_true)
@@ -212,8 +219,10 @@ def evaluate(
                     td = actor(td, diag)
                 td = env.step(td)
                 nxt = td.get("next")
-                for g in rewards:
-                    rewards[g] += nxt.get((g, "reward")).reshape(bsz).to(torch.float64)
+                rewards[cg] += nxt.get((cg, "reward")).reshape(bsz).to(torch.float64)
+                zr = base.zone_values(nxt, "reward").reshape(bsz, -1).to(torch.float64)
+                for i, z in enumerate(zone_names):
+                    rewards[z] += zr[:, i]
                 d = nxt.get("diagnostics")
                 tt, to = d.get("theta_rz_true"), d.get("theta_rz")
                 in_true += ((tt >= lo) & (tt <= hi)).to(torch.float64)
@@ -328,13 +337,22 @@ def _ci95(values: list[float]) -> float:
     return float(stats.t.ppf(0.975, n - 1) * sd / n**0.5)
 
 
+#: Above this many zones the tables show the zones' summed reward instead of one column each.
+MAX_ZONE_COLUMNS = 4
+
+
 def markdown(res: dict) -> str:
     groups = res["groups"]
-    cols = [f"R {g}" for g in groups] + ["R sum", "in band (true)", "in band (obs)", "irr mm"]
+    coord, zones = groups[0], groups[1:]
+    wide = len(zones) > MAX_ZONE_COLUMNS
+    shown = [coord, f"{len(zones)} zones"] if wide else groups
+    cols = [f"R {g}" for g in shown] + ["R sum", "in band (true)", "in band (obs)", "irr mm"]
     lines: list[str] = []
 
     def row(name, ev, ci=None):
         vals = [ev[f"reward/{g}"] for g in groups]
+        if wide:
+            vals = [vals[0], sum(vals[1:])]
         cells = [_fmt(v) for v in vals]
         total = _fmt(ev["reward/sum"])
         if ci is not None:
@@ -416,6 +434,12 @@ def main() -> None:
     p.add_argument("--runs-dir", default="/tmp/learning_runs")
     p.add_argument("--out", default="benchmarks/learning_results")
     p.add_argument("--no-baselines", action="store_true")
+    p.add_argument(
+        "--config",
+        default=None,
+        help="JSON file of TrainConfig fields applied to every run (e.g. field_zones, "
+        "zone_layout); the profile and the flags above come first",
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     from scmarl.training import TrainConfig
@@ -431,6 +455,8 @@ def main() -> None:
     }
     if args.envs is not None:
         base_cfg["num_envs"] = args.envs
+    if args.config is not None:
+        base_cfg.update(json.loads(Path(args.config).read_text()))
     common = {
         "eval_episodes": args.eval_episodes,
         "eval_batch": args.eval_batch,

@@ -1,10 +1,12 @@
 """``scmarl compare``: inputs, stored seasons, the comparison tables."""
 
 import json
+from pathlib import Path
 
 import pytest
 
 from scmarl.evaluation import compare as cmp
+from scmarl.evaluation.metrics import season_metrics
 from scmarl.evaluation.season import SeasonConfig
 
 SHORT = SeasonConfig(n_days=2, forecast_horizon=3, progress=False)
@@ -87,13 +89,41 @@ def test_stored_seasons_are_reused(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("a stored season was recomputed")
 
-    monkeypatch.setattr(cmp, "_run_one", boom)
+    monkeypatch.setattr(cmp, "_store", boom)
     again = cmp.run_comparison(["never"], ctx, seeds=1, config=SHORT, out_dir=out, progress=False)
     assert (again["never"][0].theta_rz_true == first["never"][0].theta_rz_true).all()
     with pytest.raises(AssertionError, match="recomputed"):
         cmp.run_comparison(
             ["never"], ctx, seeds=1, config=SHORT, out_dir=out, progress=False, resume=False
         )
+
+
+def test_many_training_runs_per_algorithm(tmp_path, tiny_runs, monkeypatch):
+    """runs/scmarl/seed_k layouts: one season per training run × noise seed, in one batch."""
+    runs = tmp_path / "runs"
+    (runs / "scmarl").mkdir(parents=True)
+    for i in range(2):
+        (runs / "scmarl" / f"seed_{i}").symlink_to(tiny_runs["scmarl"])
+    ctx = cmp.CompareContext(runs_dir=runs)
+    assert [p.name for p in ctx.training_runs("scmarl")] == ["seed_0", "seed_1"]
+    assert cmp.missing_inputs(["scmarl"], ctx) == []
+    out = tmp_path / "out"
+    names = ["triggered", "scmarl"]
+    res = cmp.run_comparison(names, ctx, seeds=2, config=SHORT, out_dir=out, progress=False)
+    assert len(res["scmarl"]) == 4 and len(res["triggered"]) == 2
+    assert [r.seed for r in res["scmarl"]] == [0, 1, 0, 1]
+    assert [Path(r.training_run).name for r in res["scmarl"]] == ["seed_0"] * 2 + ["seed_1"] * 2
+    stored = sorted(p.name for p in (out / "seasons").glob("scmarl*.pkl"))
+    assert stored == [f"scmarl_run{i}_seed{s}.pkl" for i in range(2) for s in range(2)]
+    doc = cmp.comparison_tables({n: [season_metrics(r) for r in v] for n, v in res.items()})
+    assert doc["schedulers"]["scmarl"]["training_runs"] == 2
+
+    def boom(*a, **k):
+        raise AssertionError("a stored season was recomputed")
+
+    monkeypatch.setattr(cmp, "_store", boom)
+    again = cmp.run_comparison(names, ctx, seeds=2, config=SHORT, out_dir=out, progress=False)
+    assert (again["scmarl"][3].theta_rz_true == res["scmarl"][3].theta_rz_true).all()
 
 
 def test_compare_command(tmp_path, capsys):

@@ -14,7 +14,10 @@ LB-MA-MPC, SCMARL + MPC, SCMARL + physics MPC, centralized) through the season-l
   table pair (``season_table1.png``, ``season_table4.png``).
 
 Trained inputs come from one folder (``--runs``): ``scmarl/``, ``dmarl/``, ``centralized/`` and
-``decentralized/`` training runs and ``surrogate/model.pt``. What a requested scheduler needs and
+``decentralized/`` training runs and ``surrogate/model.pt``. Each of those may be one run folder
+or hold several (``scmarl/seed_0`` … as ``scmarl train --seeds`` and ``scmarl sweep`` write
+them): every scheduler built on trained agents is then evaluated on each training run × noise
+seed, and the tables average over all of them. What a requested scheduler needs and
 is missing is trained first, with a message and progress bars (``--train-episodes`` and
 ``--train-config`` set the training budget; ``--no-train`` stops with the command to run
 instead). Every finished season is stored in ``seasons/`` of the output folder as it ends, and
@@ -115,6 +118,7 @@ class CompareContext:
     unification: str = "majority"
     physics_steps_per_day: int | None = None
     device: str | None = None
+    chosen_runs: tuple[tuple[str, str], ...] = ()
 
     @property
     def surrogate_file(self) -> Path:
@@ -123,7 +127,24 @@ class CompareContext:
         return self.surrogate_path or self.runs_dir / SURROGATE_DIR / MODEL_FILE
 
     def run(self, algo: str) -> Path:
-        return self.runs_dir / algo
+        """The run folder of ``algo`` the schedulers are built from: the one chosen with
+        :meth:`with_run`, else ``runs_dir/algo``."""
+        return Path(dict(self.chosen_runs).get(algo, self.runs_dir / algo))
+
+    def training_runs(self, algo: str) -> list[Path]:
+        """Every trained run folder of ``algo``: ``runs_dir/algo`` itself if it is one (the
+        layout ``scmarl train --name ALGO`` writes), else the trained run folders below it
+        (``scmarl train --seeds`` and ``scmarl sweep`` layouts, e.g. ``ALGO/seed_3``)."""
+        root = self.runs_dir / algo
+        if _run_is_trained(root, algo):
+            return [root]
+        below = [*root.glob("*"), *root.glob("*/*")] if root.is_dir() else []
+        return sorted(p for p in below if p.is_dir() and _run_is_trained(p, algo))
+
+    def with_run(self, algo: str, path: Path) -> CompareContext:
+        """This context with ``algo``'s schedulers built from the run folder ``path``."""
+        chosen = dict(self.chosen_runs) | {algo: str(path)}
+        return replace(self, chosen_runs=tuple(sorted(chosen.items())))
 
 
 def _rl(ctx: CompareContext, algo: str):
@@ -231,6 +252,21 @@ COMPARE_SCHEDULERS: dict[str, SchedulerSpec] = {
 }
 
 
+#: The training runs that make a scheduler's training seeds, by scheduler (its first need).
+def _training_algo(name: str) -> str | None:
+    needs = [n for n in COMPARE_SCHEDULERS[name].needs if n != "surrogate"]
+    return needs[0] if needs else None
+
+
+def scheduler_runs(name: str, ctx: CompareContext) -> list[Path | None]:
+    """The training runs one scheduler is evaluated on: one per trained run of its agents'
+    algorithm (``[None]`` for the rules)."""
+    algo = _training_algo(name)
+    if algo is None:
+        return [None]
+    return list(ctx.training_runs(algo))
+
+
 def build_scheduler(name: str, ctx: CompareContext):
     """The scheduler ``name`` of :data:`COMPARE_SCHEDULERS`, labelled ``name``."""
     if name not in COMPARE_SCHEDULERS:
@@ -267,7 +303,7 @@ def missing_inputs(names: Sequence[str], ctx: CompareContext) -> list[str]:
         if need == "surrogate":
             if not ctx.surrogate_file.exists():
                 out.append(need)
-        elif not _run_is_trained(ctx.run(need), need):
+        elif not ctx.training_runs(need):
             out.append(need)
     return out
 
@@ -334,9 +370,37 @@ def ensure_inputs(
 _WORKER_CACHE: dict[str, Any] = {}
 
 
-def _season_path(out_dir: Path, name: str, seed: int) -> Path:
+def _season_path(out_dir: Path, name: str, seed: int, run: int | None = None) -> Path:
+    """Where a finished season is stored (``run``: index of the training run, for schedulers
+    evaluated on several)."""
     safe = name.replace("+", "_plus_").replace("/", "_")
-    return out_dir / SEASONS_DIR / f"{safe}_seed{seed}.pkl"
+    tag = "" if run is None else f"_run{run}"
+    return out_dir / SEASONS_DIR / f"{safe}{tag}_seed{seed}.pkl"
+
+
+def _store(result: SeasonResult, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(result, fh)
+    os.replace(tmp, path)
+
+
+def _scheduler_for(name: str, run: Path | None, ctx: CompareContext):
+    """The scheduler ``name`` built from the training run ``run`` (cached per process)."""
+    algo = _training_algo(name)
+    sub = ctx if run is None or algo is None else ctx.with_run(algo, run)
+    key = json.dumps([name, str(sub)])
+    if key not in _WORKER_CACHE:
+        _WORKER_CACHE[key] = build_scheduler(name, sub)
+    return _WORKER_CACHE[key]
+
+
+def _runner(runner_args: dict[str, Any]) -> SeasonRunner:
+    key = "runner:" + json.dumps(runner_args, default=str)
+    if key not in _WORKER_CACHE:
+        _WORKER_CACHE[key] = SeasonRunner(**runner_args)
+    return _WORKER_CACHE[key]
 
 
 def _run_one(
@@ -346,25 +410,18 @@ def _run_one(
     runner_args: dict[str, Any],
     out_dir: str,
     threads: int | None,
+    run: str | None = None,
+    run_index: int | None = None,
 ) -> tuple[str, int, str]:
     """Worker: one scheduler on one seed, stored under ``out_dir/seasons``."""
     import torch
 
     if threads is not None:
         torch.set_num_threads(threads)
-    key = json.dumps([name, str(ctx)])
-    if key not in _WORKER_CACHE:
-        _WORKER_CACHE[key] = build_scheduler(name, ctx)
-    runner_key = "runner:" + json.dumps(runner_args, default=str)
-    if runner_key not in _WORKER_CACHE:
-        _WORKER_CACHE[runner_key] = SeasonRunner(**runner_args)
-    result = _WORKER_CACHE[runner_key].run(_WORKER_CACHE[key], seed=seed, progress=False)
-    path = _season_path(Path(out_dir), name, seed)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "wb") as fh:
-        pickle.dump(result, fh)
-    os.replace(tmp, path)
+    sched = _scheduler_for(name, None if run is None else Path(run), ctx)
+    result = _runner(runner_args).run(sched, seed=seed, progress=False)
+    path = _season_path(Path(out_dir), name, seed, run_index)
+    _store(result, path)
     return name, seed, str(path)
 
 
@@ -381,7 +438,13 @@ def run_comparison(
     resume: bool = True,
     progress: bool = True,
 ) -> dict[str, list[SeasonResult]]:
-    """Every scheduler on seeds ``0..seeds−1``; finished seasons are stored and reused.
+    """Every scheduler on every training run of its agents and seeds ``0..seeds−1``; finished
+    seasons are stored and reused.
+
+    A scheduler built on trained agents is evaluated once per trained run of its algorithm
+    (:meth:`CompareContext.training_runs`: one run folder, or one per training seed below
+    it). In this process (``jobs == 1``) the seasons of the rules and of the agents alone run
+    in one batch (:meth:`SeasonRunner.run_batch`); the MPC schedulers run season by season.
 
     Args:
         names: scheduler names of :data:`COMPARE_SCHEDULERS` (their inputs must exist: see
@@ -397,7 +460,7 @@ def run_comparison(
         progress: show a progress bar over the seasons.
 
     Returns:
-        name → one :class:`SeasonResult` per seed.
+        name → one :class:`SeasonResult` per (training run, seed), runs first.
     """
     for n in names:
         if n not in COMPARE_SCHEDULERS:
@@ -411,38 +474,64 @@ def run_comparison(
         config = replace(config, forecast_horizon=ctx.horizon)
     config = replace(config, progress=False)
     runner_args = {"weather": weather, "config": config, "device": None}
-    todo = [
-        (n, s)
-        for n in names
-        for s in range(seeds)
-        if not (resume and _season_path(out, n, s).exists())
-    ]
+    # (name, run folder, run index for the file name, seed); one run keeps the old names.
+    plan = []
+    for n in names:
+        runs = scheduler_runs(n, ctx)
+        for i, run in enumerate(runs):
+            for s in range(seeds):
+                plan.append((n, run, None if len(runs) == 1 else i, s))
+    todo = [p for p in plan if not (resume and _season_path(out, p[0], p[3], p[2]).exists())]
     from tqdm.auto import tqdm
 
     bar = tqdm(total=len(todo), desc="seasons", disable=not progress or not todo)
     if jobs == 1 or len(todo) <= 1:
-        for n, s in todo:
+        if threads is not None:
+            import torch
+
+            torch.set_num_threads(threads)
+        batch, one_by_one = [], []
+        for item in todo:
+            sched = _scheduler_for(item[0], item[1], ctx)
+            (batch if hasattr(sched, "spawn") else one_by_one).append((item, sched))
+        if batch:
+            bar.set_postfix_str(f"{len(batch)} seasons in one batch")
+            results = _runner(runner_args).run_batch([(s.spawn(), it[3]) for it, s in batch])
+            for (it, _), res in zip(batch, results, strict=True):
+                _store(res, _season_path(out, it[0], it[3], it[2]))
+            bar.update(len(batch))
+        for (n, run, idx, s), _ in one_by_one:
             bar.set_postfix_str(f"{n} seed {s}")
-            _run_one(n, s, ctx, runner_args, str(out), threads)
+            r = None if run is None else str(run)
+            _run_one(n, s, ctx, runner_args, str(out), threads, r, idx)
             bar.update(1)
     else:
         import multiprocessing as mp
 
         with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
             futures = [
-                pool.submit(_run_one, n, s, ctx, runner_args, str(out), threads) for n, s in todo
+                pool.submit(
+                    _run_one,
+                    n,
+                    s,
+                    ctx,
+                    runner_args,
+                    str(out),
+                    threads,
+                    None if run is None else str(run),
+                    idx,
+                )
+                for n, run, idx, s in todo
             ]
             for fut in as_completed(futures):
                 n, s, _ = fut.result()
                 bar.set_postfix_str(f"{n} seed {s}")
                 bar.update(1)
     bar.close()
-    results: dict[str, list[SeasonResult]] = {}
-    for n in names:
-        results[n] = []
-        for s in range(seeds):
-            with open(_season_path(out, n, s), "rb") as fh:
-                results[n].append(pickle.load(fh))
+    results: dict[str, list[SeasonResult]] = {n: [] for n in names}
+    for n, _, idx, s in plan:
+        with open(_season_path(out, n, s, idx), "rb") as fh:
+            results[n].append(pickle.load(fh))
     return results
 
 
@@ -472,7 +561,8 @@ def comparison_tables(per: dict[str, list[dict]]) -> dict[str, Any]:
     paper pair present, the relative differences, the paper's values and whether the paper's
     orderings (less water, higher IWUE for the proposed scheduler) hold."""
     schedulers = {
-        n: {key: _stat(ms, key) for key, _ in COMPARE_METRICS} | {"seeds": len(ms)}
+        n: {key: _stat(ms, key) for key, _ in COMPARE_METRICS}
+        | {"seeds": len(ms), "training_runs": len({m.get("training_run") for m in ms})}
         for n, ms in per.items()
     }
     tables = {}
@@ -543,7 +633,8 @@ def format_comparison(doc: dict[str, Any], title: str = "") -> str:
         lines += [
             "",
             f"Less water for {a}: {hold[t['less_water_holds']]}; higher IWUE for {a}: "
-            f"{hold[t['higher_iwue_holds']]} (means over {sa['seeds']} seeds).",
+            f"{hold[t['higher_iwue_holds']]} (means over {sa['seeds']} seasons: "
+            f"{sa['training_runs']} training run(s) × noise seeds).",
             "",
         ]
     lines += ["## All schedulers", ""]
