@@ -17,7 +17,7 @@
    * ``random``: c ~ U{0, 1}, a_i ~ U[0, u_max];
    * ``never``: c = 0, a = 0;
    * ``always_max``: c = 1, a_i = u_max every day;
-   * ``triggered`` (SPEC §6): irrigate when any zone's θ_RZ (the env's true, noise-free
+   * ``triggered`` (docs/model.md): irrigate when any zone's θ_RZ (the env's true, noise-free
      ``theta_rz_true`` diagnostic of the previous step, i.e. the current state) is below ν_lo; each
      zone then gets (ν_hi − θ_RZ)·z_r clipped to [u_min, u_max] (literal clip: zones already above
      ν_hi get u_min);

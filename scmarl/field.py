@@ -1,4 +1,4 @@
-"""Fields split into management zones, and the built-in Lethbridge preset (SPEC §3).
+"""Fields split into management zones, and the built-in Lethbridge preset (docs/model.md).
 
 A :class:`Field` is pure configuration (floats, validated on construction). The solver and the
 environments take its per-zone tensors from :meth:`Field.soil_parameters`,
@@ -38,14 +38,14 @@ from scmarl.physics.hydraulics import (
 )
 from scmarl.physics.uptake import DEFAULT_ANAEROBIC_HEAD, StressParameters
 
-#: Smallest irrigation depth on an irrigation day [mm/day] (group's MPC code, SPEC §3).
+#: Smallest irrigation depth on an irrigation day [mm/day] (group's MPC code; docs/model.md).
 DEFAULT_U_MIN_MM = 3.888
-#: Largest irrigation depth [mm/day]; also the RL agents' action bound (SPEC §3).
+#: Largest irrigation depth [mm/day]; also the RL agents' action bound (group's MPC code).
 DEFAULT_U_MAX_MM = 31.84
 #: Lethbridge field location (paper §5).
 LETHBRIDGE_LATITUDE, LETHBRIDGE_LONGITUDE = 49.72, -112.80
 #: Initial uniform head of the Lethbridge zones [m]: the group's converged estimates lie near
-#: −1.0 m for MZ1/MZ2 and between −0.8 and −2.0 m for MZ3 (SPEC §3).
+#: −1.0 m for MZ1/MZ2 and between −0.8 and −2.0 m for MZ3 (group's code; docs/model.md).
 LETHBRIDGE_INITIAL_HEAD = (-1.0, -1.0, -1.0)
 #: Management allowable depletion of the Lethbridge bands (paper §5: 50 %):
 #: ν_hi = θ_fc, ν_lo = θ_fc − MAD·(θ_fc − θ_wp).
@@ -296,7 +296,7 @@ class Field:
 
     @classmethod
     def lethbridge(cls, grid: Grid | None = None) -> Field:
-        """The paper's three-zone wheat field at Lethbridge, Alberta (SPEC §3)."""
+        """The paper's three-zone wheat field at Lethbridge, Alberta (paper §5; docs/model.md)."""
         loam = VanGenuchten(theta_r=0.078, theta_s=0.43, alpha=4.3, n=1.56, ks=0.30)
         mz3 = VanGenuchten(theta_r=0.10, theta_s=0.39, alpha=4.2, n=1.40, ks=0.32)
         h0 = LETHBRIDGE_INITIAL_HEAD

@@ -1,4 +1,4 @@
-"""Alignment of the local agents with the coordinator (paper Table 3, SPEC §7)."""
+"""Alignment of the local agents with the coordinator (paper §6.2, Table 3)."""
 
 from __future__ import annotations
 

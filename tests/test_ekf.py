@@ -1,4 +1,4 @@
-"""EKF over the nodal heads (paper Appendix B, SPEC §6): autograd Jacobians, Joseph-form
+"""EKF over the nodal heads (paper Appendix B; docs/model.md): autograd Jacobians, Joseph-form
 covariance, clipping, and convergence from a wrong initial estimate faster than the open loop."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Season metrics against hand computation (SPEC §7)."""
+"""Season metrics against hand computation (docs/evaluation.md)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""Schedulers (SPEC §6): the triggered rule, the test schedules, and the runner's enforcement of
-u = 0 on c = 0 days for every scheduler."""
+"""Schedulers (docs/evaluation.md): the triggered rule, the test schedules, and the runner's
+enforcement of u = 0 on c = 0 days for every scheduler."""
 
 from __future__ import annotations
 

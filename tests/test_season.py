@@ -1,4 +1,4 @@
-"""Season runner (SPEC §6) and its outputs (SPEC §7): records, seeding, forecast, files, figure."""
+"""Season runner and its outputs (docs/evaluation.md): records, seeding, forecast, files, figure."""
 
 from __future__ import annotations
 

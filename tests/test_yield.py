@@ -77,7 +77,7 @@ def test_iwue_hand_case():
 
 
 def test_paper_convention_reproduces_paper_magnitude():
-    # SPEC §7: IWUE x total ~ Y_m with three zones of ~260 mm each
+    # docs/model.md (IWUE): IWUE x total ~ Y_m with three zones of ~260 mm each
     assert float(
         iwue_paper(torch.tensor(0.88), torch.tensor([0.262, 0.262, 0.262]))
     ) == pytest.approx(1.12, abs=0.01)

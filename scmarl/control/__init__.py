@@ -1,4 +1,4 @@
-"""Model predictive control of the irrigation amounts (paper Appendix A, SPEC §6).
+"""Model predictive control of the irrigation amounts (paper Appendix A; docs/model.md).
 
 :class:`ZoneMPC` fixes the agents' binary decision sequence over the prediction horizon and
 optimises every zone's amounts on a differentiable zone model: the Richards solver itself

@@ -1,10 +1,10 @@
-"""Zone models for the per-zone MPC (paper Appendix A, SPEC §6).
+"""Zone models for the per-zone MPC (paper Appendix A; docs/model.md).
 
 A zone model maps candidate irrigation amounts over the prediction horizon to the root-zone
 moisture θ_RZ at the end of every horizon day, for all M zones at once, differentiably:
 
 * :class:`PhysicsZoneModel` — the batched differentiable Richards solver itself, started from the
-  estimated heads, driven by a forecast (SPEC §6: "an MPC on the physics model itself").
+  estimated heads, driven by a forecast (this project's addition; docs/model.md, The MPC).
 * :class:`SurrogateZoneModel` — an adapter for a trained LSTM surrogate (the paper's zone model,
   ``scmarl.surrogate.FieldSurrogate``) or anything with the same ``rollout`` signature.
 * :class:`BucketZoneModel` — a linear single-bucket water balance, cheap and analytic; for tests,

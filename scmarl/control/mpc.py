@@ -1,4 +1,4 @@
-"""Per-zone MPC over a fixed irrigation decision sequence (paper Appendix A, SPEC §6).
+"""Per-zone MPC over a fixed irrigation decision sequence (paper Appendix A; docs/model.md).
 
 Given the binary decisions c_0..c_{H−1} of the agents (field-wide ``[H]`` or per zone
 ``[M, H]``), every zone i chooses its amounts u_k [mm] to minimise
@@ -50,7 +50,7 @@ from scmarl.control.models import ZoneModel
 from scmarl.envs.irrigation import DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U
 from scmarl.field import Field
 
-#: Prediction horizon N_p [days] (SPEC §6: the agents are rolled out over 14 days).
+#: Prediction horizon N_p [days] (paper §6.3.4: the agents are rolled out over 14 days).
 DEFAULT_HORIZON = 14
 #: L-BFGS-B iterations at most per MPC solve (one iteration ≈ 1–2 model forward+backward passes).
 DEFAULT_MAXITER = 50

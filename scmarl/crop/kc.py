@@ -1,4 +1,4 @@
-"""Growing-degree days and the crop coefficient Kc(g) (paper Appendix D, SPEC §4).
+"""Growing-degree days and the crop coefficient Kc(g) (paper Appendix D; docs/model.md).
 
 Daily growing-degree days: ``GDD = max(min(T_avg, T_cap) − T_base, 0)`` with
 :data:`GDD_BASE_TEMPERATURE_C` = 5 °C and, as in the research group's code, the daily mean

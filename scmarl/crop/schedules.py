@@ -1,4 +1,4 @@
-"""Rooting-depth and canopy-fraction schedules over the season (SPEC §2, paper §5.1).
+"""Rooting-depth and canopy-fraction schedules over the season (paper §5.1; docs/model.md).
 
 A :class:`SeasonalRamp` is constant before its start day, linear between its start and end
 days and constant after; ``SeasonalRamp.constant(v)`` is flat. Days are calendar days of year
@@ -7,7 +7,7 @@ year a ramp falls one calendar day early, which is well inside any agronomic unc
 
 Defaults: :data:`DEFAULT_ROOTING_DEPTH_M` = 0.50 m throughout (paper §5.1) and
 :data:`DEFAULT_CANOPY_FRACTION` = 1.0 throughout (all crop water use is transpiration, as in the
-group's season-long runs, SPEC §2).
+group's season-long runs).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from torch import Tensor
 
 #: Rooting depth z_r [m] (paper §5.1).
 DEFAULT_ROOTING_DEPTH_M = 0.50
-#: Canopy fraction f_c [-] (SPEC §2).
+#: Canopy fraction f_c [-] (group's code; docs/model.md).
 DEFAULT_CANOPY_FRACTION = 1.0
 #: Reference year for converting (month, day) to day of year (non-leap).
 REFERENCE_YEAR = 2001

@@ -1,4 +1,4 @@
-"""Predicted yield (FAO-33, Doorenbos–Kassam) and irrigation water-use efficiency (SPEC §7).
+"""Predicted yield (FAO-33, Doorenbos–Kassam) and irrigation water-use efficiency (docs/model.md).
 
     Y_a = Y_m [1 − k_y + k_y · ET_c / ET_m]           (paper Appendix C)
     ET_m = Σ_t Kc_t · ET0_t                           (maximum seasonal crop ET)
@@ -12,7 +12,7 @@ k_y = 1.15 (Bennett & Harms 2011, as used in the paper). Because k_y > 1, severe
 IWUE [kg/m³], yield per unit of irrigation water, two clearly named conventions:
 
 * :func:`iwue_paper` — the paper's tables: field yield / total irrigation *summed over zones*
-  [m] (SPEC §7 explains why the tables must sum the zones' depths);
+  [m] (docs/model.md explains why the tables must sum the zones' depths);
 * :func:`iwue_physical` — field yield / area-weighted *mean* irrigation depth [m].
 
 The field yield is the area-weighted mean of the zone yields. Every function is batched over any
@@ -148,7 +148,7 @@ def iwue_physical(field_yield: Tensor, irrigation_m: Tensor, area_weights: Tenso
 
 
 class SeasonYield(NamedTuple):
-    """Season metrics (SPEC §7), batched over leading dimensions.
+    """Season metrics (docs/evaluation.md), batched over leading dimensions.
 
     Attributes:
         et_c_mm: stressed seasonal crop ET per zone ``[*batch, M]``.

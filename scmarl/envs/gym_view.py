@@ -3,7 +3,7 @@
 The agent sees the coordinator's observation (every zone's θ profile, ET0, Kc, rain; 66 values
 for the Lethbridge field) and takes a hybrid action ``{"irrigate": Discrete(2), "amounts":
 Box(0, u_max, (M,))}`` (amounts in m/day, as in the multi-agent env). This is the centralized
-baseline's environment (SPEC §5).
+baseline's environment (paper §1; docs/model.md, Agents).
 
 Reward (one scalar): the band rewards of all zones, the fixed cost of an irrigation event and the
 cost of the water actually applied,

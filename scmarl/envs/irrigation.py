@@ -1,4 +1,4 @@
-"""The multi-group TorchRL irrigation environment (paper §4–§5, SPEC §5).
+"""The multi-group TorchRL irrigation environment (paper §4–§5; docs/env.md).
 
 :class:`IrrigationEnv` simulates ``B`` independent fields of ``M`` management zones in lock-step:
 every step is one day of all ``B × M`` Richards columns in a single solver call.
@@ -112,7 +112,7 @@ _MM_PER_M = 1000.0
 
 @dataclass(frozen=True)
 class IrrigationEnvConfig:
-    """Settings of :class:`IrrigationEnv` (every default from SPEC §5 / the paper).
+    """Settings of :class:`IrrigationEnv` (every default from the paper, see docs/model.md).
 
     Attributes:
         episode_days: days per episode; the episode is truncated after them.

@@ -1,4 +1,5 @@
-"""State estimation for the season-long evaluation: sensor model and per-zone EKF (SPEC §6)."""
+"""State estimation for the season-long evaluation: sensor model and per-zone EKF (paper
+Appendix B; docs/model.md)."""
 
 from scmarl.estimation.ekf import (
     DEFAULT_HEAD_CEILING,

@@ -1,4 +1,4 @@
-"""Soil-moisture sensor model and root-zone moisture (paper §6.1.2, SPEC §2/§6).
+"""Soil-moisture sensor model and root-zone moisture (paper §6.1.2; docs/model.md).
 
 One observation per zone per day: the plain mean of θ over the nodes in the top
 :data:`~scmarl.physics.grid.DEFAULT_SENSOR_DEPTH` (0.25 m), plus N(0, σ²) noise with
@@ -35,7 +35,7 @@ def theta_profile(heads: Tensor, soil: SoilParameters) -> Tensor:
 def root_zone_moisture(
     heads: Tensor, soil: SoilParameters, grid: Grid, root_depth: Tensor | float
 ) -> Tensor:
-    """θ_RZ per zone (paper §5.1.3 quarter weights), ``heads [M, N]`` → ``[M]``.
+    """θ_RZ per zone (paper §4.2.3 quarter weights), ``heads [M, N]`` → ``[M]``.
 
     Examples:
         >>> f = Field.lethbridge()

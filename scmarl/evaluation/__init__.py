@@ -1,4 +1,5 @@
-"""Season-long closed-loop evaluation: actual field, runner, metrics and outputs (SPEC §6, §7)."""
+"""Season-long closed-loop evaluation: actual field, runner, metrics and outputs
+(docs/evaluation.md)."""
 
 from scmarl.evaluation.actual_field import (
     DEFAULT_MODEL_NOISE_STD,

@@ -1,4 +1,4 @@
-"""The "actual field" of the season-long evaluation (paper §6.1.2, SPEC §6).
+"""The "actual field" of the season-long evaluation (paper §6.1.2; docs/evaluation.md).
 
 Each zone is the Richards model with model noise: after every day driven by the *true*
 weather, i.i.d. N(0, σ²) is added to every nodal head, σ = :data:`DEFAULT_MODEL_NOISE_STD`

@@ -1,4 +1,4 @@
-"""Alignment of the local agents with the coordinator (paper Table 3, SPEC §7).
+"""Alignment of the local agents with the coordinator (paper §6.2, Table 3).
 
 The trained agents are evaluated on ``N`` random states (default 2,000, seeded); an evaluation
 *succeeds* when every local agent agrees with the coordinator's decision c:
@@ -22,7 +22,8 @@ Random states (:func:`sample_states`, physical ranges, all named defaults):
   between; θ = θ(h) with the zone's van Genuchten parameters. On the Lethbridge loam that spans
   θ ≈ 0.11 (below θ_wp = 0.12) to 0.40 (near θ_s = 0.43); about a quarter of the nodes fall
   in the 0.20–0.28 band, ~45 % below it and ~28 % above (dry to wet);
-* ET0 uniform in [1.04, 9] mm/day and Kc uniform in [0.2, 1.25] (the training ranges, SPEC §4);
+* ET0 uniform in [1.04, 9] mm/day and Kc uniform in [0.2, 1.25] (the training ranges,
+  docs/model.md);
 * rain from the Lethbridge weather generator's fitted parameters
   (:data:`~scmarl.weather.lethbridge_generator_params.LETHBRIDGE_GENERATOR_PARAMS`): a month
   of the season at random, a wet day with the month's stationary wet-day probability

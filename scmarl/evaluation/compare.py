@@ -7,7 +7,7 @@ LB-MA-MPC, SCMARL + MPC, SCMARL + physics MPC, centralized) through the season-l
 * ``comparison.md`` / ``comparison.json``: Table 1 (SCMARL vs DMARL) and Table 4 (SCMARL + MPC
   vs LB-MA-MPC) — total irrigation (sum over zones, the paper's convention, and the area-weighted
   mean depth), IWUE (paper convention and physical), mean ± std over seeds, relative differences
-  and whether the paper's orderings hold — next to the paper's numbers (SPEC §7), and one row per
+  and whether the paper's orderings hold — next to the paper's numbers (paper §7), and one row per
   scheduler;
 * the season outputs of :func:`~scmarl.evaluation.outputs.write_outputs` (``metrics.json``,
   ``schedule.csv``, ``metrics_table.md``, the side-by-side ``season.png``) and one figure per
@@ -73,13 +73,13 @@ SURROGATE_DIR = "surrogate"
 #: Sub-folder of the output folder holding the finished seasons.
 SEASONS_DIR = "seasons"
 COMPARISON_MD, COMPARISON_JSON = "comparison.md", "comparison.json"
-#: The paper's pairs (SPEC §7): table name → (proposed, baseline).
+#: The paper's pairs (paper §7): table name → (proposed, baseline).
 TABLE_PAIRS = {
     "Table 1: SCMARL alone vs DMARL": ("scmarl", "dmarl"),
     "Table 4: SCMARL + MPC vs LB-MA-MPC": ("scmarl+mpc", "lb-ma-mpc"),
 }
-#: The paper's 2022 results (SPEC §7; its simulator): scheduler → (total irrigation, sum of
-#: zones [m], IWUE paper convention [kg/m³]).
+#: The paper's 2022 results (paper §7, Tables 1 and 4; its simulator): scheduler → (total
+#: irrigation, sum of zones [m], IWUE paper convention [kg/m³]).
 PAPER_RESULTS = {
     "scmarl": (0.785, 1.118),
     "dmarl": (0.800, 1.097),

@@ -1,4 +1,4 @@
-"""Season metrics (SPEC §7, paper Tables 1–4 and Appendix C).
+"""Season metrics (docs/evaluation.md; paper Tables 1–4 and Appendix C).
 
 All quantities are computed from a :class:`~scmarl.evaluation.season.SeasonResult`, with the
 *true* end-of-day θ_RZ of the actual field unless named otherwise. Names carry their units and
@@ -12,7 +12,7 @@ conventions:
 * ``iwue_paper_kg_m3`` = field yield / irrigation_total_sum_zones_m, ``iwue_physical_kg_m3`` =
   field yield / irrigation_mean_depth_m (``None`` for a season without irrigation, never NaN);
 * band: ``days_inside/below/above`` per zone, ``max_consecutive_days_below`` per zone and
-  ``band_violation_integral`` = Σ_days [(ν_lo − θ_RZ)⁺ + (θ_RZ − ν_hi)⁺] [θ·day] per zone;
+  ``band_violation_integral`` = Σ_days [(ν_lo − θ_RZ)⁺ + (θ_RZ − ν_hi)⁺] per zone, in θ·day;
 * water balance of the actual field: seasonal totals per zone [mm] (``water_balance_mm``);
 * estimation: ``ekf_rmse_theta_rz`` per zone and overall (end-of-day estimate vs truth).
 """
@@ -84,7 +84,7 @@ def _f(x) -> Any:
 
 
 def season_metrics(result) -> dict[str, Any]:
-    """All SPEC §7 metrics of one season, JSON-ready (floats, lists, ``None``).
+    """All metrics of one season (docs/evaluation.md), JSON-ready (floats, lists, ``None``).
 
     Args:
         result: a :class:`~scmarl.evaluation.season.SeasonResult`.

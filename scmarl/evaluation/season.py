@@ -1,4 +1,4 @@
-"""Season-long closed-loop evaluation (paper §6.1.2, SPEC §6).
+"""Season-long closed-loop evaluation (paper §6.1.2; docs/evaluation.md).
 
 Daily loop from ``start`` to ``end`` (default 15 May – 4 Sep; 113 days in 2022):
 

@@ -1,7 +1,7 @@
 """Per-group PPO: one ``ClipPPOLoss``, one ``GAE`` and one optimiser per learning group.
 
 Every key is nested under the group that holds the data (torchrl's multi-group convention, see
-TORCHRL_NOTES): ``(group, "reward_train")`` (the reward the learner sees, after the optional
+docs/env.md): ``(group, "reward_train")`` (the reward the learner sees, after the optional
 fixed scaling), ``(group, "action")``, ``(group, "action_log_prob")``, ``(group, "state_value")``,
 ``(group, "advantage")``, ``(group, "value_target")`` and the group's ``done`` / ``terminated``.
 The centralized baseline's data live in the coordinator group (``joint_action``,

@@ -18,7 +18,7 @@ DEFAULT_COLUMN_DEPTH = 0.50
 DEFAULT_N_NODES = 21
 #: Sensor averaging depth [m] (paper §6.1.2: mean θ over the top 25 cm).
 DEFAULT_SENSOR_DEPTH = 0.25
-#: θ_RZ quarter weights, top to bottom (paper §5.1.3).
+#: θ_RZ quarter weights, top to bottom (paper §4.2.3).
 ROOT_ZONE_QUARTER_WEIGHTS = (0.4, 0.3, 0.2, 0.1)
 # A node this close to a boundary (relative to Δd) counts as lying on it.
 _ON_BOUNDARY = 1e-9
@@ -85,7 +85,7 @@ class Grid:
 
         [0, z_r] is split into four equal quarters; each quarter's mean is over the nodes whose
         depth lies in it (a node on a quarter boundary counts in both), and θ_RZ weights the
-        quarters 0.4/0.3/0.2/0.1 (paper §5.1.3).
+        quarters 0.4/0.3/0.2/0.1 (paper §4.2.3).
 
         Args:
             root_depth: rooting depth z_r [m], shape ``[*batch]``.

@@ -22,9 +22,9 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-#: Mualem pore-connectivity parameter l (SPEC §2).
+#: Mualem pore-connectivity parameter l (standard practice; docs/model.md).
 DEFAULT_MUALEM_L = 0.5
-#: Specific storage Ss [1/m] (SPEC §2, "as in the group's simulator").
+#: Specific storage Ss [1/m] (the group's simulator code; docs/model.md).
 DEFAULT_SPECIFIC_STORAGE = 1e-5
 #: Width of the near-saturation band, in units of x = α|h|, over which K(h) is replaced by the
 #: cubic Hermite curve from (x = 0, Ks, slope 0) to the Mualem value and slope at x = this value.
@@ -176,7 +176,7 @@ def capacity(h: Tensor, theta_r: Tensor, theta_s: Tensor, alpha: Tensor, n: Tens
 
 
 def total_capacity(h: Tensor, soil: SoilParameters) -> Tensor:
-    """C(h) = dθ/dh + Ss·Se [1/m] as in SPEC §2 (``soil`` already nodal-shaped)."""
+    """C(h) = dθ/dh + Ss·Se [1/m] as in docs/physics.md (``soil`` already nodal-shaped)."""
     se = effective_saturation(h, soil.alpha, soil.n)
     return capacity(h, soil.theta_r, soil.theta_s, soil.alpha, soil.n) + soil.ss * se
 

@@ -1,4 +1,4 @@
-"""Batched, differentiable, mass-conservative 1-D Richards solver (SPEC §2).
+"""Batched, differentiable, mass-conservative 1-D Richards solver (docs/physics.md).
 
 One call of :meth:`RichardsSolver.step` advances every column of a batch by one day.
 
@@ -89,7 +89,7 @@ ADAPTIVE_SHRINK_ABOVE = 0.8
 #: Newton linear solves in a step from which the next step does not grow and a long one halves
 #: (the iteration heuristic of HYDRUS: hard steps are followed by shorter ones).
 ADAPTIVE_ITER_HIGH = 7
-#: Surface head below which evaporation is limited [m] (SPEC §2).
+#: Surface head below which evaporation is limited [m] (docs/model.md).
 DEFAULT_H_CRIT = -100.0
 #: Newton iterations before a step counts as failed and is halved.
 DEFAULT_MAX_NEWTON_ITER = 40
@@ -106,8 +106,8 @@ DEFAULT_MAX_HALVINGS = 12
 #: Newton tolerance on the per-node residual, in units of water content per step.
 NEWTON_TOL_FLOAT64 = 1e-13
 NEWTON_TOL_FLOAT32 = 2e-6
-#: Hours of the day over which rain and irrigation are applied, starting at midnight. The SPEC
-#: gives daily rates, i.e. 24 h; shorter values model storm or sprinkler intensities.
+#: Hours of the day over which rain and irrigation are applied, starting at midnight. The model
+#: takes daily rates, i.e. 24 h; shorter values model storm or sprinkler intensities.
 DEFAULT_INPUT_HOURS = 24.0
 #: Safety bounds on Newton iterates [m] (an iterate outside is clipped; a converged head outside
 #: them is reported as a failure, never returned).
@@ -1412,7 +1412,7 @@ def step_column_groups(solver: RichardsSolver, groups: Sequence[ColumnGroup]) ->
 def add_process_noise(
     heads: Tensor, std: float, generator: torch.Generator | None = None
 ) -> Tensor:
-    """Heads plus i.i.d. N(0, std²) per node (SPEC §2 process noise ω; 0.0002 in training).
+    """Heads plus i.i.d. N(0, std²) per node (process noise ω, paper §5.1; 0.0002 in training).
 
     The noise is drawn on the generator's device (so a CPU generator works with CUDA heads)
     and moved to the heads. Noise is not water: apply it after a day's balance is recorded.
@@ -1433,5 +1433,5 @@ def add_process_noise(
 
 
 def add_output_noise(theta: Tensor, std: float, generator: torch.Generator | None = None) -> Tensor:
-    """Water contents plus i.i.d. N(0, std²) per node (SPEC §2 output noise v; 0.0005)."""
+    """Water contents plus i.i.d. N(0, std²) per node (output noise v, paper §5.1; 0.0005)."""
     return add_process_noise(theta, std, generator)

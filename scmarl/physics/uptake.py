@@ -83,7 +83,7 @@ def stress_factor_and_slope(theta: Tensor, p: StressParameters) -> tuple[Tensor,
 def root_uptake_weights(depths: Tensor, volumes: Tensor, root_depth: Tensor) -> Tensor:
     """Discrete triangular uptake distribution, normalised so that Σ weights = 1.
 
-    The continuous profile is b(d) = (2/z_r)(1 − d/z_r) for d ≤ z_r, 0 below (SPEC §2). Node j
+    The continuous profile is b(d) = (2/z_r)(1 − d/z_r) for d ≤ z_r, 0 below (group's code). Node j
     takes the fraction ``V_j b(d_j) / Σ_k V_k b(d_k)`` of the potential transpiration, so an
     unstressed column transpires exactly T_p. On a grid where z_r falls on a node this equals the
     trapezoidal rule of b, which integrates the linear profile exactly.

@@ -1,4 +1,4 @@
-"""The scheduler protocol of the season-long evaluation (SPEC §1, §6).
+"""The scheduler protocol of the season-long evaluation (paper §2; docs/evaluation.md).
 
 Each day a scheduler receives a :class:`SchedulerInput` (the state *estimate*, today's noisy
 weather observation, an optional forecast and the field) and returns a :class:`Decision`: one

@@ -1,4 +1,4 @@
-"""Horizon rollouts of trained agents (paper §6.3, Figs. 4–5; SPEC §6).
+"""Horizon rollouts of trained agents (paper §6.3, Figs. 4–5; docs/evaluation.md).
 
 The MPC schedulers need, every day, a decision sequence c_0..c_{H−1} over the prediction horizon
 (H = 14). It comes from rolling the trained agents out on a *model* of the field:
@@ -43,7 +43,7 @@ DEFAULT_HORIZON = 14
 DEFAULT_ROLLOUT_STEPS_PER_DAY: int | None = None
 #: Rules that unify the decentralized agents' decisions into one field-wide decision.
 UNIFICATION_RULES = ("majority", "any", "all")
-#: Default unification rule (SPEC §6: the paper does not print its heuristic).
+#: Default unification rule (docs/evaluation.md: the paper does not print its heuristic).
 DEFAULT_UNIFICATION = "majority"
 
 

@@ -1,5 +1,5 @@
 """Receding-horizon schedulers: agents give the decisions, the per-zone MPC the amounts
-(paper §6.3, Figs. 4–5, Appendix A; SPEC §6).
+(paper §6.3, Figs. 4–5, Appendix A; docs/evaluation.md).
 
 Each day :class:`HorizonMPCScheduler`
 

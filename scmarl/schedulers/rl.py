@@ -1,4 +1,4 @@
-"""Trained RL agents as season schedulers (SPEC §5, §6).
+"""Trained RL agents as season schedulers (docs/model.md, Agents; docs/evaluation.md).
 
 :class:`RLScheduler` wraps the agents of a training run (:func:`load_trained_agents`) behind the
 :class:`~scmarl.schedulers.base.Scheduler` protocol. Each day it

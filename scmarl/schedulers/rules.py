@@ -28,7 +28,7 @@ class _Spawnable:
 
 @dataclass
 class TriggeredScheduler(_Spawnable):
-    """Management-allowable-depletion trigger (SPEC §6).
+    """Management-allowable-depletion trigger (docs/model.md, The triggered rule).
 
     The field is irrigated on a day when any zone's (estimated) θ_RZ is below its ν_lo. Each
     zone then gets the depth that refills its root zone to ν_hi, ``(ν_hi − θ_RZ)·z_r`` in mm,

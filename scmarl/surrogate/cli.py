@@ -2,7 +2,7 @@
 
 Examples::
 
-    scmarl --threads 1 surrogate train --out runs/surrogate   # default config (SPEC §6)
+    scmarl --threads 1 surrogate train --out runs/surrogate   # default config (docs/model.md)
     scmarl surrogate train --hidden 64 --epochs 2 --trajectories 4
     scmarl surrogate evaluate --model runs/surrogate/model.pt
 """

@@ -1,4 +1,4 @@
-"""The per-zone LSTM surrogate of root-zone moisture (paper §6.3.4, SPEC §6).
+"""The per-zone LSTM surrogate of root-zone moisture (paper §6.3.4; docs/model.md, The MPC).
 
 One LSTM per management zone maps a look-back window of ``L`` days of the features
 :data:`SURROGATE_FEATURES` to θ_RZ at the end of the window's last day. The zones' weights are
@@ -39,11 +39,11 @@ from torch import Tensor, nn
 SURROGATE_FEATURES = ("theta_rz", "water_mm", "kc", "et0_mm", "root_depth")
 #: Number of features per day.
 N_FEATURES = len(SURROGATE_FEATURES)
-#: Look-back window length L [days] (SPEC §6: 5).
+#: Look-back window length L [days] (paper Appendix A: 5).
 DEFAULT_LOOKBACK = 5
-#: LSTM hidden units per layer (SPEC §6: 400).
+#: LSTM hidden units per layer (group's code: 400).
 DEFAULT_HIDDEN = 400
-#: LSTM layers (SPEC §6: 2).
+#: LSTM layers (group's code: 2).
 DEFAULT_LAYERS = 2
 #: Add a linear path from the window's last day to the increment (speeds up training).
 DEFAULT_LINEAR_SKIP = True
@@ -65,7 +65,8 @@ DEFAULT_TRAJECTORIES = 12
 DEFAULT_EVAL_TRAJECTORIES = 8
 #: Solver steps per day of the data generation (the solver's default).
 DEFAULT_DATA_STEPS_PER_DAY = 48
-#: First and last simulated day (month, day) of every season, inclusive (SPEC §6 window).
+#: First and last simulated day (month, day) of every season, inclusive (the paper's evaluation
+#: window, §6.1.2).
 DEFAULT_DATA_START = (5, 15)
 DEFAULT_DATA_END = (9, 4)
 #: Training-role seasons of these years are the validation set (early stopping / model choice).

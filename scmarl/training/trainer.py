@@ -79,13 +79,13 @@ CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, FIGURE_FILE = (
 )
 #: What :func:`train` trains: the joint algorithms of :data:`scmarl.modules.ALGORITHMS` and
 #: ``"decentralized"`` (one hybrid agent per zone, each trained alone on its own zone: the
-#: LB-MA-MPC baseline's agents, SPEC §5).
+#: LB-MA-MPC baseline's agents, paper §6.3.2).
 TRAIN_ALGORITHMS = (*ALGORITHMS, "decentralized")
 #: Algorithm each zone's run of a ``"decentralized"`` run uses (the hybrid agent on a one-zone
 #: field: reward r^z_i − R_u·a_i − β_ca·R_c·c_i).
 DECENTRALIZED_ZONE_ALGO = "centralized"
 #: Zone i of a ``"decentralized"`` run trains with seed ``seed + i·ZONE_SEED_STRIDE`` (zones with
-#: identical soils would otherwise get identical agents: independent training, SPEC §5).
+#: identical soils would otherwise get identical agents: independent training, paper §6.3.2).
 ZONE_SEED_STRIDE = 1000
 #: Sub-folder of a ``"decentralized"`` run holding the run of zone ``name``.
 ZONE_RUN_DIR = "zone_{name}"

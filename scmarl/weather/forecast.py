@@ -1,4 +1,4 @@
-"""N-day weather forecasts with lead-dependent Gaussian noise (SPEC §4, §6 horizon evaluation).
+"""N-day weather forecasts with lead-dependent Gaussian noise (docs/model.md; horizon evaluation).
 
 A forecast issued on day ``start`` covers days ``start, start + 1, ..., start + horizon − 1``;
 lead ``i`` is the ``i``-th of them (lead 0 is day ``start`` itself). Each forecast value is the
@@ -40,7 +40,7 @@ FORECAST_RAIN_ZERO_BELOW_MM = 0.5
 FORECAST_KC_STD_PER_LEAD = 0.0
 #: Temperature forecast noise std per lead step [°C] (default: none).
 FORECAST_TAVG_STD_PER_LEAD_C = 0.0
-#: Default horizon [days] (SPEC §6: 14-day prediction horizon).
+#: Default horizon [days] (paper §6.3.4: 14-day prediction horizon).
 DEFAULT_FORECAST_HORIZON = 14
 
 

@@ -1,4 +1,4 @@
-"""A stochastic daily weather generator for 1 May – 30 Sep, batched and seeded (SPEC §4).
+"""A stochastic daily weather generator for 1 May – 30 Sep, batched and seeded (docs/model.md).
 
 Model (one set of parameters per calendar month May..Sep where marked "per month"):
 

@@ -1,4 +1,4 @@
-"""Readers for the two daily weather file formats of ``data/weather/`` (SPEC §4).
+"""Readers for the two daily weather file formats of ``data/weather/`` (docs/model.md).
 
 * ACIS exports (Alberta Climate Information Service), one station and season per file, with
   the exact quoted header :data:`ACIS_COLUMNS` and dates such as ``01-May-2022`` or

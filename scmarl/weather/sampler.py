@@ -1,4 +1,4 @@
-"""Per-episode training weather (paper §5.1, SPEC §4), batched and seeded.
+"""Per-episode training weather (paper §5.1; docs/model.md), batched and seeded.
 
 Each episode of a batch gets
 

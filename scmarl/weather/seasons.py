@@ -40,7 +40,7 @@ SEASON_START = (5, 1)
 SEASON_END = (9, 30)
 #: Days in a stored season (1 May – 30 Sep).
 SEASON_DAYS = 153
-#: The paper's evaluation window inside its season (month, day), SPEC §6.
+#: The paper's evaluation window inside its season (month, day), paper §6.1.2.
 EVALUATION_WINDOW = ((5, 15), (9, 4))
 
 

@@ -1,4 +1,4 @@
-"""Daily weather series: one station, one run of consecutive days (SPEC §4).
+"""Daily weather series: one station, one run of consecutive days (docs/model.md).
 
 A :class:`WeatherSeries` holds, per day, the mean air temperature T [°C], the rain P [mm] and the
 grass reference evapotranspiration ET0 [mm], plus any extra columns a reader keeps (ACIS source
