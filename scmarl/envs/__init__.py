@@ -1,11 +1,20 @@
 """TorchRL environments: the multi-group irrigation environment, its transforms and the
-Gymnasium view (registered as ``scmarl/Irrigation-v0`` on import)."""
+Gymnasium view (registered as ``scmarl/Irrigation-v0`` on import). The PettingZoo view is
+``scmarl.envs.pettingzoo_view`` (imported on its own: PettingZoo is an optional dependency)."""
 
-from scmarl.envs.gym_view import GYM_ENV_ID, IrrigationGymEnv, register_gym_env
+from scmarl.envs.gym_view import (
+    ACTION_LAYOUTS,
+    GYM_ENV_ID,
+    IRRIGATE_THRESHOLD,
+    IrrigationGymEnv,
+    observation_box,
+    register_gym_env,
+)
 from scmarl.envs.irrigation import (
     BALANCE_KEYS,
     DEFAULT_STACKED_ZONE_GROUP,
     DIAGNOSTICS_KEY,
+    RESET_KEY,
     ZONE_LAYOUTS,
     IrrigationEnv,
     IrrigationEnvConfig,
@@ -24,10 +33,13 @@ from scmarl.envs.weather_source import FixedWeatherSource, WeatherSource
 register_gym_env()
 
 __all__ = [
+    "ACTION_LAYOUTS",
     "AUGMENTED_KEY",
     "BALANCE_KEYS",
     "DEFAULT_STACKED_ZONE_GROUP",
     "DIAGNOSTICS_KEY",
+    "IRRIGATE_THRESHOLD",
+    "RESET_KEY",
     "ZONE_LAYOUTS",
     "GYM_ENV_ID",
     "DecisionAugmentation",
@@ -40,6 +52,7 @@ __all__ = [
     "augment_next_state",
     "make_observation_scaling",
     "make_scmarl_policy",
+    "observation_box",
     "observation_bounds",
     "register_gym_env",
 ]

@@ -16,6 +16,9 @@ Groups (sub-tensordicts; names from :class:`IrrigationEnvConfig`):
 * ``done`` / ``terminated`` / ``truncated``: at the root ``[B, 1]`` and in every group
   ``[B, 1, 1]`` (shaped like the group's reward, so plain GAE works). Episodes end by truncation
   after ``episode_days`` days; nothing terminates.
+* reset keys (:attr:`IrrigationEnv.reset_keys`): ``(group, "_reset")`` per group, one per reward
+  key, so ``RewardSum(in_keys=env.reward_keys, reset_keys=env.reset_keys)`` works; a partial
+  reset may flag fields in the root ``"_reset"`` ``[B, 1]`` or in any group's mask.
 
 Zone layouts (``IrrigationEnvConfig.zone_layout`` or the ``zone_layout`` argument):
 
@@ -60,6 +63,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import _update_during_reset
 
 from scmarl.envs.weather_source import WeatherSource, weather_columns
 from scmarl.field import Field
@@ -103,6 +107,8 @@ DEFAULT_STACKED_ZONE_GROUP = "zones"
 REWARD_THETA_CHOICES = ("observed", "true")
 #: Weather features appended to every observation, in this order.
 WEATHER_FEATURES = ("et0_mm", "kc", "rain_mm")
+#: Name of the partial-reset mask, at the root and in every group (TorchRL's ``"_reset"``).
+RESET_KEY = "_reset"
 #: Root key of the diagnostics sub-tensordict.
 DIAGNOSTICS_KEY = "diagnostics"
 #: Water-balance diagnostics [mm], in :class:`~scmarl.physics.solver.WaterBalance` order.
@@ -380,6 +386,87 @@ class IrrigationEnv(EnvBase):
             raise KeyError(f"unknown group {group!r}; the env has {tuple(sizes)}")
         return sizes[group]
 
+    @property
+    def reset_keys(self) -> list[tuple[str, str]]:
+        """One partial-reset key per group, in the order of :attr:`reward_keys`.
+
+        TorchRL derives reset keys from the done keys, which would give the root ``"_reset"``
+        next to the groups' (M + 2 keys against M + 1 rewards in the groups layout), so
+        ``RewardSum(in_keys=env.reward_keys, reset_keys=env.reset_keys)`` could not pair them.
+        Here every reward key ``(group, "reward")`` has the reset key ``(group, "_reset")``.
+        The root ``"_reset"`` ``[B, 1]`` is still accepted, and the root entries (flags,
+        diagnostics) are still merged by it: a reset fills in the masks of every level from
+        whichever are given (all groups of a field reset together). A ``TransformedEnv`` of
+        this env computes its own reset keys (root first); pass this env's
+        (``tenv.base_env.reset_keys``) to ``RewardSum`` there, or none.
+
+        Examples:
+            >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0,
+            ...                     zone_layout="stacked")
+            >>> env.reset_keys
+            [('coordinator', '_reset'), ('zones', '_reset')]
+            >>> env.reward_keys
+            [('coordinator', 'reward'), ('zones', 'reward')]
+        """
+        return [(*key[:-1], RESET_KEY) for key in self.reward_keys]
+
+    @property
+    def done_keys_groups(self) -> list[list[tuple[str, str]]]:
+        """The done keys of each group, aligned with :attr:`reset_keys` (no root entry)."""
+        groups = {tuple(keys[0][:-1]): keys for keys in super().done_keys_groups}
+        return [groups[tuple(key[:-1])] for key in self.reset_keys]
+
+    def _all_reset_keys(self) -> list:
+        """Root ``"_reset"`` first, then the groups' (TorchRL's own order of reset keys)."""
+        return [RESET_KEY, *self.reset_keys]
+
+    def _complete_reset_masks(self, tensordict: TensorDictBase) -> Tensor | None:
+        """Write the reset mask of every level from the ones given; the root mask ``[B, 1]``.
+
+        A root mask is copied to every group (expanded to ``[B, n_agents, 1]``); group masks
+        without a root one give the root mask as their union over groups and agents. Returns
+        ``None`` (a full reset) when no mask is given.
+        """
+        b = self.batch_size[0]
+        root = tensordict.get(RESET_KEY, None)
+        if root is None:
+            masks = [tensordict.get(k, None) for k in self.reset_keys]
+            masks = [m.reshape(b, -1).any(-1) for m in masks if m is not None]
+            if not masks:
+                return None
+            root = torch.stack(masks, -1).any(-1, keepdim=True)
+            tensordict.set(RESET_KEY, root)
+        root = root.reshape(b, -1).any(-1, keepdim=True)
+        for key in self.reset_keys:
+            if tensordict.get(key, None) is None:
+                shape = (b, self.group_size(key[0]), 1)
+                tensordict.set(key, root.unsqueeze(-1).expand(shape).clone())
+        return root
+
+    def any_done(self, tensordict: TensorDictBase) -> bool:
+        """Whether any field is done; writes the ``"_reset"`` mask of the root and every group.
+
+        EnvBase writes only the root mask when the root has done flags; the reset keys of this
+        env are the groups' (:attr:`reset_keys`), so their masks are written too.
+        """
+        done = super().any_done(tensordict)
+        if done:
+            self._complete_reset_masks(tensordict)
+        return done
+
+    def _reset_proc_data(
+        self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        # As EnvBase's, but the reset data are merged level by level from the root down (the
+        # root holds the diagnostics and root flags), whichever reset masks were passed.
+        self._complete_done(self.full_done_spec, tensordict_reset)
+        if tensordict is not None:
+            self._complete_reset_masks(tensordict)
+        self._reset_check_done(tensordict, tensordict_reset)
+        if tensordict is None:
+            return tensordict_reset
+        return _update_during_reset(tensordict_reset, tensordict, self._all_reset_keys())
+
     def zone_values(self, tensordict: TensorDictBase, key: str) -> Tensor:
         """A per-zone entry of every zone group, stacked: ``[*batch, M, *feature]``.
 
@@ -600,7 +687,7 @@ class IrrigationEnv(EnvBase):
     # ------------------------------------------------------------------ reset / step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         b, m = self.batch_size[0], self.n_zones
-        mask = None if tensordict is None else tensordict.get("_reset", None)
+        mask = None if tensordict is None else self._complete_reset_masks(tensordict)
         if mask is None or self._weather is None:
             rows = torch.arange(b, device=self.device)
         else:
