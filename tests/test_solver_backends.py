@@ -261,3 +261,42 @@ def test_bench_solver_cli_json(capsys):
     for r in rows:
         assert {"batch", "dtype", "device", "zone_days_per_s", "ratio", "backend"} <= set(r)
         assert r["batch"] == 2 and r["zone_days_per_s"] > 0 and r["ratio"] > 0
+
+
+@pytest.mark.parametrize("stepping", ["fixed", "adaptive"])
+def test_roots_may_dry_the_surface_below_h_crit_without_negative_evaporation(stepping):
+    """A soil whose wilting point lies below h_crit (−150 m vs −100 m): the roots keep drying
+    the surface node past h_crit while evaporation stays within [0, Ep] (the supply-alone
+    boundary), never pulling water in; both backends agree."""
+    f = Field.lethbridge()
+    soil = SoilParameters.from_values(0.05, 0.45, 8.0, 2.5, 1.0)
+    s = soil.nodal()
+    from scmarl.physics.hydraulics import water_content
+
+    corners = water_content(
+        torch.tensor([-150.0, -4.0, -0.6, -0.1], dtype=F64), s.theta_r, s.theta_s, s.alpha, s.n
+    )
+    stress = StressParameters(*corners.unbind(-1))
+    heads = torch.full((1, 21), -60.0, dtype=F64)
+    day = DailyForcing(0.0, 0.0, 8.0, 1.1, 0.5, 0.95)  # little evaporation, strong uptake
+    ep_mm = 8.0 * 1.1 * 0.05
+    out = {}
+    for backend in ("torch", "numba") if numba_available() else ("torch",):
+        solver = RichardsSolver(f.grid, SolverConfig(time_stepping=stepping, backend=backend))
+        h, days = heads, []
+        for _ in range(12):
+            o = solver.step(h, soil, stress, day)
+            h = o.heads
+            days.append(o)
+        out[backend] = days
+    days = out["torch"]
+    assert float(days[-1].heads[0, 0]) < -100.0, "the surface should dry below h_crit"
+    for o in days:
+        e = float(o.balance.evaporation[0])
+        assert -1e-9 <= e <= ep_mm + 1e-9, e
+        assert float(o.balance.balance_error.abs().max()) <= BALANCE_TOL_MM
+    if "numba" in out:
+        # Heads of −150 m in very dry soil are ill-conditioned (K and C tiny): round-off of the
+        # two implementations' hydraulic forms shows at ~1e-9 relative.
+        for a, b in zip(out["torch"], out["numba"], strict=True):
+            torch.testing.assert_close(b.heads, a.heads, rtol=1e-8, atol=1e-9)

@@ -27,7 +27,7 @@ import math
 import numba
 import numpy as np
 
-_FLUX, _SATURATED, _DRY = 0, 1, 2
+_FLUX, _SATURATED, _DRY, _NO_EVAPORATION = 0, 1, 2, 3
 
 # Status codes per column.
 STATUS_OK = 0
@@ -253,7 +253,7 @@ def _dirichlet(mode, top_fixed_head, bottom_head, h_crit):
 
 @numba.njit(**_JIT)
 def _newton(
-    h_old, theta_old, ss_coef, guess, dt, q_pot, mode, auto, top_fixed, bot_head, pc, w, tp,
+    h_old, theta_old, ss_coef, guess, dt, q_pot, ep, mode, auto, top_fixed, bot_head, pc, w, tp,
     vols, dz, cfg, h, wk,
 ):  # fmt: skip
     """Damped Newton iteration of one column (mirrors RichardsSolver._newton).
@@ -288,17 +288,18 @@ def _newton(
     solves = 0
     for _ in range(max_iter):
         top_h, bot_h = _dirichlet(mode, top_fixed, bot_head, h_crit)
-        flux_top = mode == _FLUX
+        flux_top = mode == _FLUX or mode == _NO_EVAPORATION
+        q_in = q_pot + ep if mode == _NO_EVAPORATION else q_pot
         if have_res and res_max <= predict * math.sqrt(tol):
             rm, _n = _evaluate(
-                h, h_old, theta_old, ss_coef, dt, q_pot, flux_top, top_h, bot_h, pc, w, tp, vols,
+                h, h_old, theta_old, ss_coef, dt, q_in, flux_top, top_h, bot_h, pc, w, tp, vols,
                 dz, False, res, lower, diag, upper, se_o, k_o, th_o, up_o, dth_w, dk_w, dup_w,
             )  # fmt: skip
             if rm <= tol:
                 conv = True
                 break
         res_max, res_norm = _evaluate(
-            h, h_old, theta_old, ss_coef, dt, q_pot, flux_top, top_h, bot_h, pc, w, tp, vols,
+            h, h_old, theta_old, ss_coef, dt, q_in, flux_top, top_h, bot_h, pc, w, tp, vols,
             dz, True, res, lower, diag, upper, se_o, k_o, th_o, up_o, dth_w, dk_w, dup_w,
         )  # fmt: skip
         have_res = True
@@ -325,7 +326,7 @@ def _newton(
             new = mode
             if h[0] > 0.0:
                 new = _SATURATED
-            elif h[0] < h_crit:
+            elif h[0] < h_crit and ep > 0.0:
                 new = _DRY
             if new != mode:
                 mode = new
@@ -367,6 +368,9 @@ def _step_fluxes(
     dry = mode == _DRY and not fixed
     if fixed:
         infil = q_top
+        evap = 0.0
+    elif mode == _NO_EVAPORATION:
+        infil = supply_rate
         evap = 0.0
     elif sat:
         infil = q_top + ep
@@ -421,8 +425,8 @@ def _solve_step(
     ok = False
     for _ in range(max_switches):
         conv, mode, s = _newton(
-            h_old, theta_old, ss_coef, g, dt, q_pot, mode, auto, top_fixed, bot_head, pc, w, tp,
-            vols, dz, cfg, h, wk,
+            h_old, theta_old, ss_coef, g, dt, q_pot, ep, mode, auto, top_fixed, bot_head, pc, w,
+            tp, vols, dz, cfg, h, wk,
         )  # fmt: skip
         solves += s
         k_o, th_o, up_o = wk[5], wk[6], wk[7]
@@ -430,13 +434,20 @@ def _solve_step(
         q_top = st0 + up_o[0] + 0.5 * (k_o[0] + k_o[1]) * (1.0 - (h[1] - h[0]) / dz)
         new = mode
         if free:
-            if mode == _FLUX and h[0] > 0.0:
+            # The rules of solver._switched_top_mode.
+            h0 = h[0]
+            flux_like = mode == _FLUX or mode == _NO_EVAPORATION
+            if flux_like and h0 > 0.0:
                 new = _SATURATED
-            elif mode == _FLUX and h[0] < h_crit:
+            elif mode == _FLUX and h0 < h_crit and ep > 0.0:
                 new = _DRY
             elif mode == _SATURATED and q_top > q_pot:
                 new = _FLUX
             elif mode == _DRY and q_top < q_pot:
+                new = _FLUX
+            elif mode == _DRY and q_top > supply_rate:
+                new = _NO_EVAPORATION
+            elif mode == _NO_EVAPORATION and h_crit < h0 <= 0.0 and ep > 0.0:
                 new = _FLUX
         if not conv:
             new = mode
@@ -485,8 +496,8 @@ def _explicit_rate(
 
 @numba.njit(**_JIT)
 def _tangent_step(
-    h_new, h_old, theta_old, ss_coef, dt, q_pot, mode, top_fixed, bot_head, pc, w, tp, vols, dz,
-    h_crit, wk, phi, work,
+    h_new, h_old, theta_old, ss_coef, dt, q_pot, ep, mode, top_fixed, bot_head, pc, w, tp, vols,
+    dz, h_crit, wk, phi, work,
 ):  # fmt: skip
     """Φ ← (∂h_new/∂h_old)·Φ for one accepted step: −J⁻¹·D·Φ by the implicit-function theorem,
     J = ∂F/∂h_new (the Newton Jacobian at the converged heads), D = ∂F/∂h_old (diagonal: h_old
@@ -506,7 +517,9 @@ def _tangent_step(
     if not math.isnan(bot_h):
         d[nn - 1] = 0.0
     _evaluate(
-        h_new, h_old, theta_old, ss_coef, dt, q_pot, mode == _FLUX, top_h, bot_h, pc, w, tp,
+        h_new, h_old, theta_old, ss_coef, dt,
+        q_pot + ep if mode == _NO_EVAPORATION else q_pot,
+        mode == _FLUX or mode == _NO_EVAPORATION, top_h, bot_h, pc, w, tp,
         vols, dz, True, wk[0], wk[1], wk[2], wk[3], wk[4], wk[5], wk[6], wk[7], wk[8], wk[9],
         wk[10],
     )  # fmt: skip
@@ -717,7 +730,7 @@ def integrate_day(
                 sums[i, c] += fluxes[i]
             if tangent:
                 _tangent_step(
-                    h_new, h_old, th_old, wk[16], dt, supply_rate - ep, new_mode, top_fixed,
+                    h_new, h_old, th_old, wk[16], dt, supply_rate - ep, ep, new_mode, top_fixed,
                     bot_head, pc, w, tp, vols, dz, cfg[1], wk, phi, tw,
                 )  # fmt: skip
             if rec_cap > 0:

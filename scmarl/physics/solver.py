@@ -123,7 +123,10 @@ DENSE_SOLVE_MAX_NODES = 64
 
 _MM_PER_M = 1000.0
 _TICKS = 1 << 20  # sub-step bookkeeping in integer ticks per nominal step (exact halving)
-_FLUX, _SATURATED, _DRY = 0, 1, 2
+# Top-boundary modes: the potential flux, h = 0 (ponding excess runs off), h = h_crit
+# (evaporation reduced), and the supply alone (no evaporation: the surface is drier than h_crit
+# because the roots, not evaporation, dried it; holding h_crit there would pull water in).
+_FLUX, _SATURATED, _DRY, _NO_EVAPORATION = 0, 1, 2, 3
 
 
 def numba_available() -> bool:
@@ -969,11 +972,9 @@ class RichardsSolver:
         for attempt in range(cfg.max_bc_switches):
             q_top = self._implied_top_flux(h, h_old, theta_old, ss_coef, dt, ev)
             h0 = h[0]
-            new_mode = mode
-            new_mode = torch.where(free & (mode == _FLUX) & (h0 > 0), _SATURATED, new_mode)
-            new_mode = torch.where(free & (mode == _FLUX) & (h0 < cfg.h_crit), _DRY, new_mode)
-            new_mode = torch.where(free & (mode == _SATURATED) & (q_top > q_pot), _FLUX, new_mode)
-            new_mode = torch.where(free & (mode == _DRY) & (q_top < q_pot), _FLUX, new_mode)
+            new_mode = _switched_top_mode(
+                mode, free, h0, q_top, q_pot, supply_rate, cols.ep > 0, cfg.h_crit
+            )
             # Only a converged solution may decide a switch; a failed one halves the step.
             new_mode = torch.where(conv, new_mode, mode)
             retry = conv & (new_mode != mode)
@@ -1022,14 +1023,15 @@ class RichardsSolver:
         se, k, dth, dk, theta, uptake, duptake = pointwise(
             h, tuple(cols.soil), tuple(cols.stress), cols.band, cols.tp, cols.weights, jacobian
         )
+        no_evap = mode == _NO_EVAPORATION
         out = assembly(
             h,
             h_old,
             theta_old,
             ss_coef,
             dt,
-            q_pot,
-            mode == _FLUX,
+            torch.where(no_evap, q_pot + cols.ep, q_pot),
+            (mode == _FLUX) | no_evap,
             top_h,
             bot_h,
             vol,
@@ -1099,7 +1101,7 @@ class RichardsSolver:
             )
             flux = auto & ~conv & (mode == _FLUX)
             to_sat = flux & (h[0] > 0)
-            to_dry = flux & (h[0] < cfg.h_crit)
+            to_dry = flux & (h[0] < cfg.h_crit) & (cols.ep > 0)
             if bool((to_sat | to_dry).any()):
                 mode = torch.where(to_sat, _SATURATED, torch.where(to_dry, _DRY, mode))
                 h = self._impose_dirichlet(h, mode, cols)
@@ -1140,8 +1142,9 @@ class RichardsSolver:
         )
         zero = torch.zeros_like(q_top)
         sat, dry = (mode == _SATURATED) & ~fixed, (mode == _DRY) & ~fixed
+        no_evap = (mode == _NO_EVAPORATION) & ~fixed
         infil = torch.where(fixed, q_top, torch.where(sat, q_top + cols.ep, supply_rate))
-        evap = torch.where(fixed, zero, torch.where(dry, supply_rate - q_top, cols.ep))
+        evap = torch.where(fixed | no_evap, zero, torch.where(dry, supply_rate - q_top, cols.ep))
         runoff = torch.where(sat, supply_rate - infil, zero)
         drain = ev.k[-1]
         if cols.bottom_head is not None:
@@ -1211,6 +1214,24 @@ class _Evaluation(NamedTuple):
     uptake: Tensor
     res_max: Tensor | None  # [c] max over nodes of |F|·dt/V (water content per step)
     res_norm: Tensor | None  # [c] Euclidean norm of |F|·dt/V over nodes
+
+
+def _switched_top_mode(mode, free, h0, q_top, q_pot, supply_rate, evaporates, h_crit):
+    """The top-boundary mode a converged step asks for (the same rules in the compiled
+    integrator): the flux boundary saturates (h0 > 0) or, while there is evaporation, dries
+    below h_crit; h = 0 reverts when the soil takes more than the supply, h = h_crit when it
+    would need more than the potential evaporation (back to the flux) or less than none (the
+    supply alone); the supply-alone boundary returns to the flux once the surface is wetter
+    than h_crit and saturates like the flux one."""
+    flux_like = (mode == _FLUX) | (mode == _NO_EVAPORATION)
+    new = mode
+    new = torch.where(free & flux_like & (h0 > 0), _SATURATED, new)
+    new = torch.where(free & (mode == _FLUX) & (h0 < h_crit) & evaporates, _DRY, new)
+    new = torch.where(free & (mode == _SATURATED) & (q_top > q_pot), _FLUX, new)
+    new = torch.where(free & (mode == _DRY) & (q_top < q_pot), _FLUX, new)
+    new = torch.where(free & (mode == _DRY) & (q_top > supply_rate), _NO_EVAPORATION, new)
+    back = free & (mode == _NO_EVAPORATION) & (h0 <= 0) & (h0 > h_crit) & evaporates
+    return torch.where(back, _FLUX, new)
 
 
 def _damped_update(h, dh, h_acc, dh_acc, norm, norm_acc, lam, conv):
