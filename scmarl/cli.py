@@ -10,6 +10,16 @@ Examples::
     scmarl demo                         # a season on the Lethbridge field, built-in weather
     scmarl evaluate --scheduler triggered never --seeds 5   # the 2022 Lethbridge season
     scmarl compare --runs runs --seeds 5  # the paper's Tables 1 and 4 (trains what is missing)
+    scmarl train --lr 1e-4 --print-config # every settings field is a flag; print, run nothing
+    scmarl --debug evaluate --days 0      # a user error with its traceback
+
+Errors: a mistake in the command (a bad flag value, an unusable file or folder, settings a run
+folder cannot resume with) prints one line ``scmarl: error: ...`` to stderr and exits
+:data:`EXIT_USAGE` (2); ``scmarl --debug CMD ...`` prints the traceback instead. The exception
+types counted as such mistakes are :data:`USER_ERRORS` (and ``SystemExit`` with a message).
+
+Start-up: building the parsers imports no torch, torchrl, numpy, matplotlib or Ray (every
+``--help`` is fast); each handler imports what it needs when it runs.
 """
 
 from __future__ import annotations
@@ -17,7 +27,75 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from collections.abc import Sequence
+from typing import NoReturn
+
+from scmarl.cli_support import UserError
+
+#: Exit status of a user error (as argparse's own errors).
+EXIT_USAGE = 2
+#: Exit status after Ctrl-C (128 + SIGINT).
+EXIT_INTERRUPTED = 130
+#: Exceptions of a handler reported as one line (plus ``SystemExit`` with a message).
+USER_ERRORS: tuple[type[BaseException], ...] = (
+    UserError,
+    ValueError,
+    FileNotFoundError,
+    FileExistsError,
+    IsADirectoryError,
+    NotADirectoryError,
+    PermissionError,
+)
+
+
+class CommandLineError(SystemExit):
+    """Exit with :data:`EXIT_USAGE` after a user error was printed; ``str()`` is the message.
+
+    Attributes:
+        message: the one-line message (without the ``scmarl: error:`` prefix).
+    """
+
+    def __init__(self, message: str) -> None:
+        super().__init__(EXIT_USAGE)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def one_line(message: str) -> str:
+    """A message on one line: its lines joined by spaces, whitespace collapsed.
+
+    Examples:
+        >>> one_line("missing inputs:\\n  scmarl train\\n  scmarl surrogate train")
+        'missing inputs: scmarl train scmarl surrogate train'
+    """
+    return " ".join(message.split())
+
+
+def error_message(err: BaseException) -> str:
+    """The text of a user error (an ``OSError``'s file and reason; a ``SystemExit``'s message)."""
+    if isinstance(err, SystemExit):
+        return one_line(str(err.code))
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        return one_line(f"{err.filename}: {err.strerror}")
+    return one_line(str(err) or type(err).__name__)
+
+
+def fail(message: str) -> NoReturn:
+    """Print ``scmarl: error: MESSAGE`` (one line) to stderr and exit with :data:`EXIT_USAGE`."""
+    message = one_line(message)
+    print(f"scmarl: error: {message}", file=sys.stderr)
+    raise CommandLineError(message)
+
+
+class CommandLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line ``scmarl: error: ...`` (no usage block);
+    its sub-command parsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        fail(f"{message} (see: {self.prog} --help)")
 
 
 def _bench_solver(args: argparse.Namespace) -> int:
@@ -51,7 +129,13 @@ def _bench_env(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="scmarl", description=__doc__.split("\n")[0])
+    """The ``scmarl`` parser with every sub-command (imports nothing heavy)."""
+    parser = CommandLineParser(prog="scmarl", description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="show the traceback of an error instead of the one-line message",
+    )
     parser.add_argument(
         "--threads",
         type=int,
@@ -99,18 +183,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     solver.add_argument("--json", action="store_true", help="print one JSON object")
     solver.set_defaults(func=_bench_solver)
-    from scmarl.envs.benchmark import DEFAULT_BATCH_SIZES, DEFAULT_STEPS, DEFAULT_WARMUP
+    from scmarl.cli_defaults import ENV_BENCH_BATCH_SIZES, ENV_BENCH_STEPS, ENV_BENCH_WARMUP
 
     env = bench_sub.add_parser("env", help="environment steps/s vs the solver alone")
-    env.add_argument("--batch-sizes", type=int, nargs="+", default=list(DEFAULT_BATCH_SIZES))
-    env.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="timed env steps")
-    env.add_argument("--warmup", type=int, default=DEFAULT_WARMUP, help="untimed env steps")
+    env.add_argument("--batch-sizes", type=int, nargs="+", default=list(ENV_BENCH_BATCH_SIZES))
+    env.add_argument("--steps", type=int, default=ENV_BENCH_STEPS, help="timed env steps")
+    env.add_argument("--warmup", type=int, default=ENV_BENCH_WARMUP, help="untimed env steps")
     env.add_argument("--device", default="cpu")
     env.add_argument("--json", action="store_true", help="print JSON instead of a table")
     env.set_defaults(func=_bench_env)
 
-    from scmarl.evaluation.cli import add_evaluate_parser
-    from scmarl.evaluation.compare import add_compare_parser
+    from scmarl.evaluation.parsers import add_compare_parser, add_evaluate_parser
     from scmarl.surrogate.cli import add_surrogate_parser
     from scmarl.training.cli import add_train_parser
     from scmarl.training.sweep_cli import add_sweep_parser
@@ -124,13 +207,37 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``scmarl`` console script."""
-    args = build_parser().parse_args(argv)
-    if args.threads is not None:
-        import torch
+    """Entry point of the ``scmarl`` console script.
 
-        torch.set_num_threads(args.threads)
-    return int(args.func(args) or 0)
+    Returns:
+        The handler's exit status (0 on success).
+
+    Raises:
+        SystemExit: status :data:`EXIT_USAGE` after a user error was printed as one line
+            (:class:`CommandLineError`, whose ``str()`` is the message; with ``--debug`` the
+            traceback is printed instead), or as argparse raises it.
+    """
+    args = build_parser().parse_args(argv)
+    try:
+        if args.threads is not None:
+            import torch
+
+            torch.set_num_threads(args.threads)
+        return int(args.func(args) or 0)
+    except CommandLineError:
+        raise
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("scmarl: interrupted", file=sys.stderr)
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    except (*USER_ERRORS, SystemExit) as err:
+        if isinstance(err, SystemExit) and not isinstance(err.code, str):
+            raise
+        if args.debug:
+            traceback.print_exc()
+            raise CommandLineError(error_message(err)) from err
+        fail(error_message(err))
 
 
 if __name__ == "__main__":

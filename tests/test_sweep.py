@@ -103,7 +103,9 @@ def test_bad_command_lines_are_argparse_errors(argv, message, tmp_path, capsys):
         main(["sweep", "--out", str(tmp_path / "o"), "--dry-run", *argv])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "scmarl sweep: error:" in err and message in err
+    # One line (no usage block), naming the command whose --help explains it.
+    assert err.count("\n") == 1 and err.startswith("scmarl: error: ") and message in err
+    assert "scmarl sweep --help" in err
     assert not (tmp_path / "o").exists()
 
 

@@ -11,16 +11,23 @@ algorithm to the rule schedulers.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import replace
 from datetime import date
 from pathlib import Path
 
 import torch
 
+from scmarl.cli_support import check_output_dir
 from scmarl.evaluation.metrics import season_metrics, summarize
 from scmarl.evaluation.outputs import write_outputs
+from scmarl.evaluation.parsers import (  # re-exported: they used to live here
+    DEFAULT_DEMO_OUT,  # noqa: F401
+    DEFAULT_EVALUATE_OUT,
+    add_evaluate_parser,  # noqa: F401
+    season_config_from_args,
+)
 from scmarl.evaluation.season import (
     DEFAULT_STATION,
     DEFAULT_YEAR,
@@ -30,7 +37,6 @@ from scmarl.evaluation.season import (
 )
 from scmarl.schedulers.base import Scheduler
 from scmarl.schedulers.rules import NeverIrrigate, TriggeredScheduler
-from scmarl.weather.readers import read_weather_csv
 
 #: Schedulers that need no training, by CLI name.
 RULE_SCHEDULERS: dict[str, Callable[[], Scheduler]] = {
@@ -39,10 +45,6 @@ RULE_SCHEDULERS: dict[str, Callable[[], Scheduler]] = {
 }
 #: Loaders of trained schedulers: name → f(checkpoint_dir) -> Scheduler.
 CHECKPOINT_SCHEDULERS: dict[str, Callable[[Path], Scheduler]] = {}
-#: Default output folder of ``scmarl evaluate``.
-DEFAULT_EVALUATE_OUT = "runs/evaluate"
-#: Default output folder of ``scmarl demo``.
-DEFAULT_DEMO_OUT = "runs/demo"
 #: Metrics printed in the summary table (label, key of :func:`season_metrics`).
 TABLE_METRICS = (
     ("total irrigation, sum of zones [m]", "irrigation_total_sum_zones_m"),
@@ -82,15 +84,6 @@ def rl_scheduler_loader(algo: str) -> Callable[[Path], Scheduler]:
 RL_SCHEDULER_NAMES = ("scmarl", "dmarl", "centralized")
 for _algo in RL_SCHEDULER_NAMES:
     register_scheduler_loader(_algo, rl_scheduler_loader(_algo))
-
-
-def _month_day(text: str) -> tuple[int, int]:
-    try:
-        month, day = (int(x) for x in text.split("-"))
-        date(2001, month, day)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected MM-DD, got {text!r}") from err
-    return month, day
 
 
 def _checkpoint_algo(checkpoint: Path) -> str | None:
@@ -215,25 +208,54 @@ def run_evaluation(
     return {k: [season_metrics(r) for r in v] for k, v in results.items()}
 
 
+def read_weather_file(path: str | Path, *, allow_extreme: bool = False):
+    """The weather CSV given on the command line (``--weather``).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: an unreadable or invalid file, naming the file (and line and column).
+    """
+    from scmarl.weather.readers import read_weather_csv
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--weather {path}: no such file")
+    return read_weather_csv(path, allow_extreme=allow_extreme)
+
+
 def _evaluate(args: argparse.Namespace) -> int:
-    torch.manual_seed(0)
-    if args.weather is not None:
-        weather = read_weather_csv(args.weather)
-    else:
-        weather = load_evaluation_weather(DEFAULT_STATION, args.year)
-    config = SeasonConfig()
-    if args.start:
-        config = replace(config, start=args.start)
-    if args.end:
-        config = replace(config, end=args.end)
-    if args.days:
-        config = replace(config, n_days=args.days)
-    checkpoint = Path(args.checkpoint) if args.checkpoint else None
+    config = season_config_from_args(args)
     if args.runs is not None:
         if args.checkpoint is not None:
             raise SystemExit("give --runs DIR --algo A or --checkpoint DIR, not both")
         if not args.algo:
             raise SystemExit("--runs DIR needs --algo (e.g. --algo scmarl)")
+    if args.print_config:
+        from scmarl.training.cli import print_config
+
+        print_config(
+            {
+                "season": dataclasses.asdict(config),
+                "weather": args.weather or {"station": DEFAULT_STATION, "year": args.year},
+                "allow_extreme_weather": args.allow_extreme_weather,
+                "scheduler": args.scheduler,
+                "checkpoint": args.checkpoint,
+                "runs": args.runs,
+                "algo": args.algo,
+                "seeds": args.seeds,
+                "out": args.out,
+                "device": args.device,
+            }
+        )
+        return 0
+    check_output_dir(args.out, "--out")
+    torch.manual_seed(0)
+    if args.weather is not None:
+        weather = read_weather_file(args.weather, allow_extreme=args.allow_extreme_weather)
+    else:
+        weather = load_evaluation_weather(DEFAULT_STATION, args.year)
+    checkpoint = Path(args.checkpoint) if args.checkpoint else None
+    if args.runs is not None:
         rules = [n for n in (args.scheduler or RULE_SCHEDULERS) if n not in args.algo]
         unknown = sorted(set(rules) - set(RULE_SCHEDULERS))
         if unknown:
@@ -265,6 +287,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     """A season on the Lethbridge field with built-in (generated) weather, no data files."""
+    check_output_dir(args.out, "--out")
     from scmarl.weather.generator import WeatherGenerator
     from scmarl.weather.series import WeatherSeries
 
@@ -305,76 +328,3 @@ def _alignment(args: argparse.Namespace) -> int:
     else:
         print(format_alignment(result))
     return 0
-
-
-def _tolerance(text: str) -> str:
-    if text == "u_min":
-        return text
-    try:
-        if float(text) >= 0:
-            return text
-    except ValueError:
-        pass
-    raise argparse.ArgumentTypeError(f"a tolerance is 'u_min' or a number >= 0, got {text!r}")
-
-
-def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
-    """Register ``scmarl evaluate``, ``scmarl alignment`` and ``scmarl demo``."""
-    ev = sub.add_parser("evaluate", help="season-long closed-loop evaluation of schedulers")
-    ev.add_argument(
-        "--scheduler",
-        nargs="+",
-        default=None,
-        help="scheduler names (default: every available one)",
-    )
-    ev.add_argument("--checkpoint", default=None, help="training run folder for RL schedulers")
-    ev.add_argument(
-        "--runs",
-        default=None,
-        help="folder of training runs: every finished run of each --algo below it is "
-        "evaluated (with the --scheduler rules, default: all rules), all in one batch",
-    )
-    ev.add_argument(
-        "--algo", nargs="+", default=None, help="algorithms to pick up from --runs (e.g. scmarl)"
-    )
-    src = ev.add_mutually_exclusive_group()
-    src.add_argument("--weather", default=None, help="weather CSV (ACIS export or tidy)")
-    src.add_argument(
-        "--year",
-        type=int,
-        default=DEFAULT_YEAR,
-        help="Lethbridge CDA season from the shared data folder (default 2022; a "
-        "generated season when the folder is absent)",
-    )
-    ev.add_argument("--start", type=_month_day, default=None, help="first day, MM-DD (05-15)")
-    ev.add_argument("--end", type=_month_day, default=None, help="last day, MM-DD (09-04)")
-    ev.add_argument("--days", type=int, default=None, help="season length (overrides --end)")
-    ev.add_argument("--seeds", type=int, default=1, help="noise seeds 0..N-1")
-    ev.add_argument("--out", default=DEFAULT_EVALUATE_OUT)
-    ev.add_argument("--device", default=None)
-    ev.set_defaults(func=_evaluate)
-
-    from scmarl.evaluation.alignment import DEFAULT_N_STATES, DEFAULT_SEED, DEFAULT_TOLERANCES
-
-    al = sub.add_parser(
-        "alignment",
-        help="agreement of trained local agents with the coordinator on random states (Table 3)",
-    )
-    al.add_argument("--checkpoint", required=True, help="training run folder")
-    al.add_argument("--n", type=int, default=DEFAULT_N_STATES, help="random states")
-    al.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the states")
-    al.add_argument(
-        "--tolerance",
-        type=_tolerance,
-        nargs="+",
-        default=[str(t) for t in DEFAULT_TOLERANCES],
-        help="zero tolerances [mm/day] or 'u_min' (the first is the headline)",
-    )
-    al.add_argument("--json", action="store_true", help="print one JSON object")
-    al.add_argument("--device", default=None)
-    al.set_defaults(func=_alignment)
-
-    demo = sub.add_parser("demo", help="a season with built-in weather (no data, no training)")
-    demo.add_argument("--seed", type=int, default=0, help="seed of the generated weather")
-    demo.add_argument("--out", default=DEFAULT_DEMO_OUT)
-    demo.set_defaults(func=_demo)

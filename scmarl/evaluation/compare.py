@@ -27,6 +27,7 @@ a rerun picks the stored ones up (nothing is lost when a long comparison is inte
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import pickle
@@ -39,11 +40,20 @@ from typing import Any
 
 import numpy as np
 
+from scmarl.cli_support import check_output_dir
 from scmarl.evaluation.metrics import season_metrics, summarize
 from scmarl.evaluation.outputs import plot_seasons, write_outputs
+from scmarl.evaluation.parsers import (  # re-exported: they used to live here
+    DEFAULT_COMPARE_OUT,
+    DEFAULT_COMPARE_SCHEDULERS,
+    DEFAULT_COMPARE_SEEDS,
+    DEFAULT_RUNS_DIR,
+    add_compare_parser,  # noqa: F401
+    mpc_config_from_args,
+    season_config_from_args,
+)
 from scmarl.evaluation.season import (
     DEFAULT_STATION,
-    DEFAULT_YEAR,
     SeasonConfig,
     SeasonResult,
     SeasonRunner,
@@ -51,22 +61,6 @@ from scmarl.evaluation.season import (
 )
 from scmarl.schedulers.horizon import DEFAULT_HORIZON
 
-#: Schedulers of a default comparison (issue: the paper's Tables 1 and 4 plus the baselines).
-DEFAULT_COMPARE_SCHEDULERS = (
-    "triggered",
-    "dmarl",
-    "scmarl",
-    "lb-ma-mpc",
-    "scmarl+mpc",
-    "scmarl+physics-mpc",
-    "centralized",
-)
-#: Noise seeds of a default comparison.
-DEFAULT_COMPARE_SEEDS = 5
-#: Default folder of the trained inputs.
-DEFAULT_RUNS_DIR = "runs"
-#: Default output folder.
-DEFAULT_COMPARE_OUT = "runs/compare"
 #: Sub-folder of ``--runs`` holding the surrogate (the model file is
 #: :data:`scmarl.surrogate.train.MODEL_FILE`, as ``scmarl surrogate train`` writes it).
 SURROGATE_DIR = "surrogate"
@@ -110,6 +104,8 @@ class CompareContext:
         unification: LB-MA-MPC unification rule.
         physics_steps_per_day: solver steps per day of the physics MPC (``None``: default).
         device: device of the agents.
+        chosen_runs: run folders chosen with :meth:`with_run`, as ``(algo, path)`` pairs.
+        mpc: weights and solver settings of the per-zone MPC (``None``: ``MPCConfig()``).
     """
 
     runs_dir: Path = Path(DEFAULT_RUNS_DIR)
@@ -119,6 +115,7 @@ class CompareContext:
     physics_steps_per_day: int | None = None
     device: str | None = None
     chosen_runs: tuple[tuple[str, str], ...] = ()
+    mpc: Any = None
 
     @property
     def surrogate_file(self) -> Path:
@@ -177,7 +174,9 @@ def _make_scmarl_mpc(ctx: CompareContext, model: str, algo: str = "scmarl"):
     from scmarl.schedulers.mpc import scmarl_mpc
 
     sur = _surrogate(ctx) if model == "surrogate" else None
-    return scmarl_mpc(_rl(ctx, algo), surrogate=sur, config=_horizon_config(ctx, model))
+    return scmarl_mpc(
+        _rl(ctx, algo), surrogate=sur, config=_horizon_config(ctx, model), mpc_config=ctx.mpc
+    )
 
 
 def _make_lb_ma_mpc(ctx: CompareContext, model: str):
@@ -189,6 +188,7 @@ def _make_lb_ma_mpc(ctx: CompareContext, model: str):
         surrogate=sur,
         rule=ctx.unification,
         config=_horizon_config(ctx, model),
+        mpc_config=ctx.mpc,
     )
 
 
@@ -339,8 +339,8 @@ def ensure_inputs(
             else:
                 cmds.append(f"scmarl train --algo {need} --out {ctx.runs_dir} --name {need}")
         raise SystemExit(
-            f"scmarl compare: missing trained inputs in {ctx.runs_dir}: {', '.join(missing)}. "
-            "Train them with:\n  " + "\n  ".join(cmds)
+            f"scmarl compare: missing trained inputs in {ctx.runs_dir}: {', '.join(missing)}; "
+            "train them with: " + "; ".join(cmds)
         )
     for need in missing:
         if need == "surrogate":
@@ -672,12 +672,11 @@ def write_comparison(
 
 # ----------------------------------------------------------------------------- CLI
 def _compare(args: argparse.Namespace) -> int:
-    from scmarl.weather.readers import read_weather_csv
-
     names = args.scheduler or list(DEFAULT_COMPARE_SCHEDULERS)
     unknown = [n for n in names if n not in COMPARE_SCHEDULERS]
     if unknown:
         raise SystemExit(f"unknown scheduler(s) {unknown}; known: {', '.join(COMPARE_SCHEDULERS)}")
+    config = season_config_from_args(args, SeasonConfig(forecast_horizon=args.horizon))
     ctx = CompareContext(
         runs_dir=Path(args.runs),
         surrogate_path=Path(args.surrogate) if args.surrogate else None,
@@ -685,22 +684,43 @@ def _compare(args: argparse.Namespace) -> int:
         unification=args.unification,
         physics_steps_per_day=args.physics_steps_per_day,
         device=args.device,
+        mpc=mpc_config_from_args(args),
     )
     train_overrides: dict[str, Any] = {}
     if args.train_config:
-        train_overrides = json.loads(Path(args.train_config).read_text())
-        if not isinstance(train_overrides, dict):
-            raise SystemExit(f"{args.train_config} must hold a JSON object of TrainConfig fields")
+        from scmarl.training.cli import read_config_file
+
+        train_overrides = read_config_file(args.train_config, "--train-config")
     if args.train_episodes is not None:
         train_overrides["episodes"] = args.train_episodes
+    if args.print_config:
+        from scmarl.training.cli import print_config
+
+        print_config(
+            {
+                "schedulers": names,
+                "season": dataclasses.asdict(config),
+                "mpc": dataclasses.asdict(ctx.mpc) if ctx.mpc is not None else None,
+                "context": {k: v for k, v in dataclasses.asdict(ctx).items() if k != "mpc"},
+                "weather": args.weather or {"station": DEFAULT_STATION, "year": args.year},
+                "allow_extreme_weather": args.allow_extreme_weather,
+                "seeds": args.seeds,
+                "jobs": args.jobs,
+                "train_overrides": train_overrides,
+                "out": args.out,
+            }
+        )
+        return 0
+    check_output_dir(args.out, "--out")
+    if missing_inputs(names, ctx) and not args.no_train:
+        check_output_dir(ctx.runs_dir, "--runs")
     ensure_inputs(names, ctx, train_overrides=train_overrides, allow_training=not args.no_train)
     if args.weather is not None:
-        weather = read_weather_csv(args.weather)
+        from scmarl.evaluation.cli import read_weather_file
+
+        weather = read_weather_file(args.weather, allow_extreme=args.allow_extreme_weather)
     else:
         weather = load_evaluation_weather(DEFAULT_STATION, args.year)
-    config = SeasonConfig(forecast_horizon=args.horizon)
-    if args.days:
-        config = replace(config, n_days=args.days)
     src = weather.source or weather.station
     title = f"{weather.station} {weather.start.year} ({src}), {args.seeds} seeds"
     print(f"compare: {', '.join(names)} on {title}; trained inputs from {ctx.runs_dir}")
@@ -719,49 +739,6 @@ def _compare(args: argparse.Namespace) -> int:
     print(paths["comparison_md"].read_text())
     print(f"outputs written to {args.out}/ ({time.perf_counter() - t0:.0f} s)")
     return 0
-
-
-def add_compare_parser(sub: argparse._SubParsersAction) -> None:
-    """Register ``scmarl compare``."""
-    p = sub.add_parser(
-        "compare",
-        help="the paper's comparison tables (1 and 4) from trained agents, N seeds",
-        description=__doc__.split("\n")[0],
-    )
-    p.add_argument(
-        "--scheduler",
-        nargs="+",
-        default=None,
-        help=f"schedulers (default: {' '.join(DEFAULT_COMPARE_SCHEDULERS)}; "
-        f"known: {' '.join(COMPARE_SCHEDULERS)})",
-    )
-    p.add_argument("--seeds", type=int, default=DEFAULT_COMPARE_SEEDS, help="noise seeds 0..N-1")
-    p.add_argument("--runs", default=DEFAULT_RUNS_DIR, help="folder of the trained inputs")
-    p.add_argument("--surrogate", default=None, help="surrogate file (default RUNS/surrogate/)")
-    p.add_argument("--out", default=DEFAULT_COMPARE_OUT)
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--weather", default=None, help="weather CSV (ACIS export or tidy)")
-    src.add_argument("--year", type=int, default=DEFAULT_YEAR, help="Lethbridge CDA season")
-    p.add_argument("--days", type=int, default=None, help="season length from 15 May")
-    p.add_argument("--horizon", type=int, default=DEFAULT_HORIZON, help="prediction horizon")
-    p.add_argument(
-        "--unification",
-        choices=("majority", "any", "all"),
-        default="majority",
-        help="LB-MA-MPC rule",
-    )
-    p.add_argument(
-        "--physics-steps-per-day", type=int, default=None, help="solver steps of the physics MPC"
-    )
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (one season each)")
-    p.add_argument(
-        "--train-episodes", type=int, default=None, help="episodes for agents trained here"
-    )
-    p.add_argument("--train-config", default=None, help="JSON of TrainConfig fields for them")
-    p.add_argument("--no-train", action="store_true", help="stop instead of training inputs")
-    p.add_argument("--fresh", action="store_true", help="ignore stored seasons")
-    p.add_argument("--device", default=None)
-    p.set_defaults(func=_compare)
 
 
 __all__ = [

@@ -1,6 +1,11 @@
-"""Per-group PPO loss composition (see :mod:`scmarl.losses.ppo`)."""
+"""Per-group PPO loss composition (see :mod:`scmarl.losses.ppo`).
 
-from scmarl.losses.ppo import (
+The defaults come from :mod:`scmarl.losses.defaults` (no torch); the losses and updates are
+served lazily from :mod:`scmarl.losses.ppo` on first access, so importing a light submodule
+(``scmarl.losses.defaults``) does not import torch.
+"""
+
+from scmarl.losses.defaults import (
     DEFAULT_CLIP_EPSILON,
     DEFAULT_ENTROPY_COEFF,
     DEFAULT_EPOCHS,
@@ -11,16 +16,29 @@ from scmarl.losses.ppo import (
     DEFAULT_OPTIMIZATION_STEPS,
     DEFAULT_SUBSAMPLING_FRACTION,
     SCHEDULES,
-    GroupLoss,
-    StackedClipPPOLoss,
-    clip_grad_norm_per_agent,
-    evaluate_losses,
-    make_group_losses,
-    make_optimisers,
-    ppo_update,
-    ppo_update_subsampled,
-    prepare_batch,
 )
+
+#: Names served lazily from :mod:`scmarl.losses.ppo` (it imports torch and torchrl).
+_PPO_EXPORTS = (
+    "GroupLoss",
+    "StackedClipPPOLoss",
+    "clip_grad_norm_per_agent",
+    "evaluate_losses",
+    "make_group_losses",
+    "make_optimisers",
+    "ppo_update",
+    "ppo_update_subsampled",
+    "prepare_batch",
+)
+
+
+def __getattr__(name: str):
+    if name in _PPO_EXPORTS:
+        from scmarl.losses import ppo
+
+        return getattr(ppo, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "DEFAULT_CLIP_EPSILON",
@@ -33,13 +51,5 @@ __all__ = [
     "DEFAULT_OPTIMIZATION_STEPS",
     "DEFAULT_SUBSAMPLING_FRACTION",
     "SCHEDULES",
-    "GroupLoss",
-    "StackedClipPPOLoss",
-    "clip_grad_norm_per_agent",
-    "evaluate_losses",
-    "make_group_losses",
-    "make_optimisers",
-    "ppo_update",
-    "ppo_update_subsampled",
-    "prepare_batch",
+    *_PPO_EXPORTS,
 ]

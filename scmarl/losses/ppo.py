@@ -52,42 +52,27 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from scmarl.envs.transforms import augment_next_state
+from scmarl.losses.defaults import (  # re-exported: ppo.DEFAULT_LR etc. keep working
+    CRITIC_LOSSES,  # noqa: F401
+    DEFAULT_CLIP_EPSILON,
+    DEFAULT_CRITIC_COEFF,
+    DEFAULT_CRITIC_LOSS,
+    DEFAULT_ENTROPY_COEFF,
+    DEFAULT_EPOCHS,
+    DEFAULT_GAMMA,
+    DEFAULT_LMBDA,
+    DEFAULT_LR,
+    DEFAULT_MAX_GRAD_NORM,
+    DEFAULT_MINIBATCH_SIZE,
+    DEFAULT_NORMALIZE_ADVANTAGE,
+    DEFAULT_OPTIMIZATION_STEPS,
+    DEFAULT_REWARD_SCALE,
+    DEFAULT_SUBSAMPLING_FRACTION,
+    NEXT_DECISIONS,
+    SCHEDULES,  # noqa: F401
+)
 from scmarl.modules.agents import CENTRALIZED_GROUP, JOINT_ACTION_KEY, VALUE_KEY, Agents
 
-#: Learning rate of every actor and critic (paper §5.2).
-DEFAULT_LR = 1e-5
-#: The PPO optimisation schedules: ``"tensorforce"`` (:func:`ppo_update_subsampled`) and
-#: ``"minibatch-epochs"`` (:func:`ppo_update`).
-SCHEDULES = ("tensorforce", "minibatch-epochs")
-#: Transitions per minibatch of the ``"minibatch-epochs"`` schedule (paper §5.2 "minibatch size
-#: 64", read the SB3 / CleanRL way).
-DEFAULT_MINIBATCH_SIZE = 64
-#: Passes over each batch of the ``"minibatch-epochs"`` schedule (paper §5.2 "20 epochs").
-DEFAULT_EPOCHS = 20
-#: Optimisation steps per update of the ``"tensorforce"`` schedule: Tensorforce 0.6 PPO
-#: ``multi_step``, which the paper (§5.2) sets to 20 ("20 epochs").
-DEFAULT_OPTIMIZATION_STEPS = 20
-#: Fraction of the batch's timesteps each ``"tensorforce"`` step is taken on: Tensorforce 0.6
-#: PPO ``subsampling_fraction``, whose default (0.33) the paper does not override.
-DEFAULT_SUBSAMPLING_FRACTION = 0.33
-#: Discount factor γ (paper §5.2).
-DEFAULT_GAMMA = 0.99
-#: GAE λ (paper §5.2).
-DEFAULT_LMBDA = 0.97
-#: PPO clipping parameter ε (paper §5.2).
-DEFAULT_CLIP_EPSILON = 0.25
-#: Entropy coefficient (paper §5.2).
-DEFAULT_ENTROPY_COEFF = 0.01
-#: Weight of the critic loss in each group's loss.
-DEFAULT_CRITIC_COEFF = 1.0
-#: Critic loss type (``"l1"``, ``"l2"``, ``"smooth_l1"``); smooth-L1 is robust to the large returns.
-DEFAULT_CRITIC_LOSS = "smooth_l1"
-#: Normalise advantages per minibatch (not stated by the paper; standard PPO practice).
-DEFAULT_NORMALIZE_ADVANTAGE = True
-#: Gradient-norm clipping threshold per group (``None``: no clipping).
-DEFAULT_MAX_GRAD_NORM = 1.0
-#: Fixed multiplier applied to the rewards the learner sees (1.0: the paper's raw rewards).
-DEFAULT_REWARD_SCALE = 1.0
 #: Key of the reward the learners see (reward × reward_scale).
 TRAIN_REWARD_KEY = "reward_train"
 #: Key of the centralized agent's reward.
@@ -97,10 +82,9 @@ AGENT_DIM = -2
 #: Added to a gradient norm before dividing by it when clipping (as ``clip_grad_norm_`` does).
 CLIP_EPS = 1e-6
 #: How c⁺ of the SCMARL successor zone states is drawn.
-NEXT_DECISION_CHOICES = {
-    "mode": ExplorationType.DETERMINISTIC,
-    "sample": ExplorationType.RANDOM,
-}
+NEXT_DECISION_CHOICES = dict(
+    zip(NEXT_DECISIONS, (ExplorationType.DETERMINISTIC, ExplorationType.RANDOM), strict=True)
+)
 
 
 class StackedClipPPOLoss(ClipPPOLoss):

@@ -1,20 +1,36 @@
-"""Training of the SCMARL agents (see :mod:`scmarl.training.trainer`)."""
+"""Training of the SCMARL agents (see :mod:`scmarl.training.trainer`).
 
+The settings (:class:`TrainConfig`, the profiles) are imported eagerly and need no torch; the
+trainer and the sweeps are served lazily on first access (PEP 562), so ``import
+scmarl.training.config`` (e.g. by ``scmarl train --help``) does not import torch.
+"""
+
+from scmarl.training.config import SCHEDULES, TRAIN_ALGORITHMS, TrainConfig, training_field
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
-from scmarl.training.sweep import SweepResult, SweepRun, plan_sweep, run_sweep
-from scmarl.training.trainer import (
-    SCHEDULES,
-    TRAIN_ALGORITHMS,
-    RunResult,
-    TrainConfig,
-    TrainedAgents,
-    load_decentralized_agents,
-    load_trained_agents,
-    make_env,
-    train,
-    train_run,
-    training_field,
-)
+
+#: Names served lazily, by module (both import torch).
+_LAZY = {
+    "scmarl.training.sweep": ("SweepResult", "SweepRun", "plan_sweep", "run_sweep"),
+    "scmarl.training.trainer": (
+        "RunResult",
+        "TrainedAgents",
+        "load_decentralized_agents",
+        "load_trained_agents",
+        "make_env",
+        "train",
+        "train_run",
+    ),
+}
+
+
+def __getattr__(name: str):
+    for module, names in _LAZY.items():
+        if name in names:
+            import importlib
+
+            return getattr(importlib.import_module(module), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "DEFAULT_PROFILE",

@@ -1,8 +1,11 @@
 """``scmarl train``: the command-line front of :func:`scmarl.training.train`.
 
-Settings come from a training profile (``--profile``, see :mod:`scmarl.training.profiles`),
-then a ``--config`` JSON file of ``TrainConfig`` fields, then the explicit flags, each
-overriding the one before.
+Every :class:`~scmarl.training.TrainConfig` field is a flag (``num_envs`` → ``--num-envs``,
+generated from the dataclass by :mod:`scmarl.flags`; ``--envs``, ``--out`` and ``--name`` are
+short spellings of ``--num-envs``, ``--out-dir`` and ``--run-name``). Settings come from a
+training profile (``--profile``, see :mod:`scmarl.training.profiles`), then a ``--config`` JSON
+file of ``TrainConfig`` fields, then the explicit flags, each overriding the one before;
+``--print-config`` prints the resolved settings as JSON and trains nothing.
 
 Examples::
 
@@ -12,19 +15,51 @@ Examples::
     scmarl train --schedule minibatch-epochs      # the default profile, SB3-style optimisation
     scmarl train --lr 3e-4 --optimization-steps 10 --subsampling-fraction 0.5
     scmarl train --algo dmarl --episodes 640 --envs 64 --seed 3 --steps-per-day 12
+    scmarl train --hidden 128 128 --max-grad-norm none --no-normalize-advantage
     scmarl train --algo decentralized             # one hybrid agent per zone (LB-MA-MPC)
     scmarl train --seeds 0-9 --out runs/paper     # 10 sequential runs + mean ± std figure
     scmarl train --config my.json --logger wandb  # TrainConfig fields from JSON (offline W&B)
+    scmarl train --config runs/scmarl_seed0/config.json --print-config   # what would run
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+from functools import cache
 from pathlib import Path
+from typing import Any
 
-from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES
-from scmarl.training.trainer import LOGGERS, SCHEDULES, TRAIN_ALGORITHMS, TrainConfig, train
+from scmarl.cli_support import UserError, check_output_dir
+from scmarl.flags import (
+    FlagSpec,
+    add_flags,
+    clean_doc,
+    dataclass_flag_specs,
+    format_default,
+    given_values,
+)
+from scmarl.training.config import TRAIN_CHOICES, TrainConfig
+from scmarl.training.profiles import (
+    DEFAULT_PROFILE,
+    PROFILE_FIELDS,
+    PROFILE_NAMES,
+    TRAINING_PROFILES,
+)
+
+#: Short spellings of some ``TrainConfig`` flags, kept from earlier versions.
+TRAIN_FLAG_ALIASES = {"num_envs": ("--envs",), "out_dir": ("--out",), "run_name": ("--name",)}
+#: ``TrainConfig`` fields whose flags are written by hand: ``--profile`` picks the profile layer
+#: (below the ``--config`` file), ``--seed`` and ``--seeds`` exclude each other.
+HAND_WRITTEN_FIELDS = ("profile", "seed", "seeds")
+
+
+@cache
+def train_flag_specs() -> tuple[FlagSpec, ...]:
+    """The generated flags of ``scmarl train``: every ``TrainConfig`` field but
+    :data:`HAND_WRITTEN_FIELDS`."""
+    return tuple(dataclass_flag_specs(TrainConfig, skip=HAND_WRITTEN_FIELDS))
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -49,43 +84,61 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def read_config_file(path: str | Path, flag: str = "--config") -> dict[str, Any]:
+    """The JSON object of ``TrainConfig`` fields in ``path``.
+
+    Raises:
+        UserError: the file is missing, unreadable, not JSON or not a JSON object.
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as err:
+        raise UserError(f"{flag} {path}: {err.strerror or err}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise UserError(f"{flag} {path}: not a JSON file ({err})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{flag} {path} must hold a JSON object of TrainConfig fields")
+    return data
+
+
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """TrainConfig: profile ← ``--config`` JSON ← explicit flags.
 
     The profile is ``--profile`` if given, else the JSON's ``profile`` entry (e.g. a run's
     ``config.json``) if set, else :data:`~scmarl.training.profiles.DEFAULT_PROFILE`.
+
+    Raises:
+        ValueError: an unreadable ``--config`` file, an unknown field or an invalid value.
     """
-    data: dict = {}
-    if args.config:
-        data = json.loads(Path(args.config).read_text())
-        if not isinstance(data, dict):
-            raise ValueError(f"{args.config} must hold a JSON object of TrainConfig fields")
-    profile = args.profile or data.pop("profile", None) or DEFAULT_PROFILE
+    data: dict = read_config_file(args.config) if getattr(args, "config", None) else {}
+    profile = getattr(args, "profile", None) or data.pop("profile", None) or DEFAULT_PROFILE
     data.pop("profile", None)
-    flags = {
-        "algo": args.algo,
-        "episodes": args.episodes,
-        "seed": args.seed,
-        "seeds": args.seeds,
-        "num_envs": args.envs,
-        "out_dir": args.out,
-        "logger": args.logger,
-        "device": args.device,
-        "run_name": args.name,
-        "schedule": args.schedule,
-        "lr": args.lr,
-        "optimization_steps": args.optimization_steps,
-        "subsampling_fraction": args.subsampling_fraction,
-        "steps_per_day": args.steps_per_day,
-    }
-    data.update({k: v for k, v in flags.items() if v is not None})
-    if args.no_progress:
-        data["progress"] = False
+    data.update(given_values(args, train_flag_specs()))
+    for name in ("seed", "seeds"):
+        if getattr(args, name, None) is not None:
+            data[name] = getattr(args, name)
     return TrainConfig.from_profile(profile, **data)
+
+
+def run_folder(config: TrainConfig) -> Path:
+    """The folder :func:`~scmarl.training.train` writes (the parent folder for several seeds)."""
+    default = config.algo if config.seeds else f"{config.algo}_seed{config.seed}"
+    return Path(config.out_dir) / (config.run_name or default)
+
+
+def print_config(data: Any) -> None:
+    """Print resolved settings as JSON (tuples as lists, other objects as text)."""
+    print(json.dumps(data, indent=2, default=str))
 
 
 def _run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    if getattr(args, "print_config", False):
+        print_config(dataclasses.asdict(config))
+        return 0
+    check_output_dir(run_folder(config), "--out")
+    from scmarl.training.trainer import train
+
     result = train(config)
     print(f"run folder: {result.run_dir}")
     if result.figure is not None:
@@ -93,18 +146,23 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def profile_defaults_shown() -> dict[str, str]:
+    """How ``--help`` states the defaults of the fields a profile sets."""
+    values = TRAINING_PROFILES[DEFAULT_PROFILE]
+    return {
+        name: f"{format_default(values[name])}, the {DEFAULT_PROFILE} profile's"
+        for name in PROFILE_FIELDS
+    }
+
+
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``train`` on an ``argparse`` subparsers object (handler in ``func``)."""
     p = subparsers.add_parser(
         "train",
         help="train SCMARL / DMARL / centralized agents with PPO",
-        description=__doc__.split("\n")[0],
-    )
-    p.add_argument(
-        "--algo",
-        choices=TRAIN_ALGORITHMS,
-        default=None,
-        help="default: scmarl; decentralized = one hybrid agent per zone (LB-MA-MPC)",
+        description=clean_doc(__doc__.split("\n")[0])
+        + " Precedence: defaults < --profile < --config "
+        "JSON < flags.",
     )
     p.add_argument(
         "--profile",
@@ -112,37 +170,26 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         default=None,
         help=f"training profile (default: {DEFAULT_PROFILE}, or the --config file's profile)",
     )
-    p.add_argument("--episodes", type=int, default=None, help="default: 9800 (paper)")
+    p.add_argument("--config", default=None, help="JSON file of TrainConfig fields")
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the resolved TrainConfig as JSON and exit (trains nothing)",
+    )
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=int, default=None, help="one run (default 0)")
     seeds.add_argument(
         "--seeds", type=parse_seeds, default=None, help="sequential runs, e.g. 0-9 or 0,3,7"
     )
-    p.add_argument("--envs", type=int, default=None, help="parallel fields B (default 64)")
-    p.add_argument("--out", default=None, help="parent folder of the run folders (default runs)")
-    p.add_argument("--name", default=None, help="run folder name (default {algo}_seed{seed})")
-    p.add_argument("--logger", choices=LOGGERS, default=None, help="default: csv")
-    p.add_argument(
-        "--schedule", choices=SCHEDULES, default=None, help="PPO schedule (default: the profile's)"
+    fields = p.add_argument_group(
+        "TrainConfig fields", "one flag per field (defaults: the dataclass's and the profile's)"
     )
-    p.add_argument("--lr", type=float, default=None, help="learning rate (paper: 1e-5)")
-    p.add_argument(
-        "--optimization-steps",
-        type=int,
-        default=None,
-        help="tensorforce schedule: optimiser steps per update (paper: 20)",
+    add_flags(
+        fields,
+        train_flag_specs(),
+        aliases=TRAIN_FLAG_ALIASES,
+        choices=TRAIN_CHOICES,
+        shown_defaults=profile_defaults_shown(),
     )
-    p.add_argument(
-        "--subsampling-fraction",
-        type=float,
-        default=None,
-        help="tensorforce schedule: fraction of the batch per step (paper: 0.33)",
-    )
-    p.add_argument(
-        "--steps-per-day", type=int, default=None, help="solver steps per day (default 48)"
-    )
-    p.add_argument("--config", default=None, help="JSON file of TrainConfig fields")
-    p.add_argument("--device", default=None, help="cpu or cuda (default cpu)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
     return p

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from scmarl.losses import ppo as ppo_lib
+from scmarl.losses import defaults as ppo_defaults
 
 #: Training episodes of one run (paper §5.2).
 PAPER_EPISODES = 9800
@@ -41,25 +41,25 @@ TENSORFORCE_CRITIC_COEFF = 0.5
 # 0.5·squared error, inputs linearly normalised to [−2, 2]), with raw rewards.
 _PAPER: dict[str, Any] = {
     "schedule": "tensorforce",
-    "optimization_steps": ppo_lib.DEFAULT_OPTIMIZATION_STEPS,
-    "subsampling_fraction": ppo_lib.DEFAULT_SUBSAMPLING_FRACTION,
+    "optimization_steps": ppo_defaults.DEFAULT_OPTIMIZATION_STEPS,
+    "subsampling_fraction": ppo_defaults.DEFAULT_SUBSAMPLING_FRACTION,
     # Unused by the "tensorforce" schedule; the paper's words read the SB3 / CleanRL way, so
     # that ``schedule="minibatch-epochs"`` on top of this profile gives that reading.
-    "minibatch_size": ppo_lib.DEFAULT_MINIBATCH_SIZE,
-    "epochs": ppo_lib.DEFAULT_EPOCHS,
+    "minibatch_size": ppo_defaults.DEFAULT_MINIBATCH_SIZE,
+    "epochs": ppo_defaults.DEFAULT_EPOCHS,
     "num_envs": PAPER_NUM_ENVS,
     "episodes": PAPER_EPISODES,
     "episode_days": PAPER_EPISODE_DAYS,
-    "lr": ppo_lib.DEFAULT_LR,
-    "gamma": ppo_lib.DEFAULT_GAMMA,
-    "lmbda": ppo_lib.DEFAULT_LMBDA,
-    "clip_epsilon": ppo_lib.DEFAULT_CLIP_EPSILON,
-    "entropy_coeff": ppo_lib.DEFAULT_ENTROPY_COEFF,
+    "lr": ppo_defaults.DEFAULT_LR,
+    "gamma": ppo_defaults.DEFAULT_GAMMA,
+    "lmbda": ppo_defaults.DEFAULT_LMBDA,
+    "clip_epsilon": ppo_defaults.DEFAULT_CLIP_EPSILON,
+    "entropy_coeff": ppo_defaults.DEFAULT_ENTROPY_COEFF,
     "normalize_advantage": False,
     "max_grad_norm": None,
     "critic_loss": TENSORFORCE_CRITIC_LOSS,
     "critic_coeff": TENSORFORCE_CRITIC_COEFF,
-    "reward_scale": ppo_lib.DEFAULT_REWARD_SCALE,
+    "reward_scale": ppo_defaults.DEFAULT_REWARD_SCALE,
     "observation_scaling": True,
 }
 
@@ -87,10 +87,10 @@ TRAINING_PROFILES: dict[str, dict[str, Any]] = {
     "legacy": {
         **_PAPER,
         "schedule": "minibatch-epochs",
-        "normalize_advantage": ppo_lib.DEFAULT_NORMALIZE_ADVANTAGE,
-        "max_grad_norm": ppo_lib.DEFAULT_MAX_GRAD_NORM,
-        "critic_loss": ppo_lib.DEFAULT_CRITIC_LOSS,
-        "critic_coeff": ppo_lib.DEFAULT_CRITIC_COEFF,
+        "normalize_advantage": ppo_defaults.DEFAULT_NORMALIZE_ADVANTAGE,
+        "max_grad_norm": ppo_defaults.DEFAULT_MAX_GRAD_NORM,
+        "critic_loss": ppo_defaults.DEFAULT_CRITIC_LOSS,
+        "critic_coeff": ppo_defaults.DEFAULT_CRITIC_COEFF,
     },
 }
 #: The profile whose values are the ``TrainConfig`` defaults (and ``scmarl train``'s default):

@@ -53,6 +53,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
+from scmarl.training.config import SWEEP_MANAGED_FIELDS
 from scmarl.training.profiles import DEFAULT_PROFILE
 from scmarl.training.trainer import (
     CHECKPOINT_FILE,
@@ -61,6 +62,7 @@ from scmarl.training.trainer import (
     ZONE_RUN_DIR,
     ZONE_SEED_STRIDE,
     TrainConfig,
+    load_checkpoint,
     training_field,
 )
 
@@ -79,20 +81,6 @@ VALUE_SEPARATOR, HIDDEN_SEPARATOR = ",", "x"
 #: Spellings of ``None`` and of the booleans in ``--set`` values (case-insensitive).
 NONE_WORDS = ("none", "null")
 TRUE_WORDS, FALSE_WORDS = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
-#: ``TrainConfig`` fields the sweep sets itself (``--algo``, ``--seeds``, ``--out``,
-#: ``--profile``, ``--logger``) or fixes for every run; they cannot be swept with ``--set``.
-SWEEP_MANAGED_FIELDS = (
-    "algo",
-    "seed",
-    "seeds",
-    "out_dir",
-    "run_name",
-    "profile",
-    "logger",
-    "num_threads",
-    "progress",
-    "resume",
-)
 #: Fields that do not change a run's results: an existing run folder may differ in them.
 RESULT_NEUTRAL_FIELDS = (
     "out_dir",
@@ -390,9 +378,7 @@ def unit_runs(config: TrainConfig, run_dir: Path) -> list[tuple[TrainConfig, Pat
 def _checkpoint(path: Path) -> dict | None:
     if not path.exists():
         return None
-    import torch
-
-    return torch.load(path, map_location="cpu", weights_only=False)
+    return load_checkpoint(path, map_location="cpu")
 
 
 def _mismatch(saved: Mapping[str, Any], config: TrainConfig) -> list[str]:

@@ -2,9 +2,12 @@
 
 Every ``--algo`` × combination of ``--set`` values is one configuration; every configuration ×
 seed is one run, trained in ``--out/{tag}/seed_{s}`` as ``scmarl train`` would, one Ray task of
-one CPU each. Settings: ``--profile`` < ``--config`` JSON < ``--set`` values (as in
-``scmarl train``). ``--set FIELD=V1,V2,...`` may repeat; values are read with the field's type
-(``none`` for optional fields, ``true``/``false``, ``hidden=64x64,128x128``). See
+one CPU each. Settings: ``--profile`` < ``--config`` JSON < ``TrainConfig`` field flags (as in
+``scmarl train``: ``--lr 3e-4``, every field but those the sweep sets itself,
+:data:`~scmarl.training.config.SWEEP_MANAGED_FIELDS`) < ``--set`` values; a field may not be
+both a flag and a ``--set``. ``--set FIELD=V1,V2,...`` may repeat; values are read with the
+field's type (``none`` for optional fields, ``true``/``false``, ``hidden=64x64,128x128``).
+``--print-config`` prints every run's resolved settings as JSON and trains nothing. See
 ``docs/sweep.md``.
 
 Examples::
@@ -13,18 +16,27 @@ Examples::
     scmarl sweep --seeds 0-2 --set lr=1e-5,3e-4 --set hidden=64x64,128x128 --workers 4
     scmarl sweep --profile paper --seeds 0-9 --out /shared/sweep --address auto   # a cluster
     scmarl sweep --seeds 0-9 --set lr=1e-5,3e-4 --out runs/sweep --dry-run        # the plan
+    scmarl sweep --seeds 0-2 --episodes 640 --set lr=1e-5,3e-4 --print-config    # settings
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import dataclasses
 import sys
-from pathlib import Path
+from functools import cache
 
-from scmarl.training.cli import parse_seeds
+from scmarl.cli_support import check_output_dir
+from scmarl.flags import FlagSpec, add_flags, given_values
+from scmarl.training.cli import (
+    parse_seeds,
+    print_config,
+    profile_defaults_shown,
+    read_config_file,
+    train_flag_specs,
+)
+from scmarl.training.config import LOGGERS, SWEEP_MANAGED_FIELDS, TRAIN_ALGORITHMS, TRAIN_CHOICES
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES
-from scmarl.training.trainer import LOGGERS, TRAIN_ALGORITHMS
 
 #: Default sweep folder.
 DEFAULT_OUT = "runs/sweep"
@@ -32,6 +44,13 @@ DEFAULT_OUT = "runs/sweep"
 DEFAULT_ALGOS, DEFAULT_SEEDS = ("scmarl",), "0"
 #: Exit codes: a run failed; Ray is missing or the command line is wrong (argparse's).
 EXIT_FAILED_RUNS, EXIT_USAGE = 1, 2
+
+
+@cache
+def sweep_flag_specs() -> tuple[FlagSpec, ...]:
+    """The ``TrainConfig`` field flags of ``scmarl sweep``: those of ``scmarl train`` but the
+    fields the sweep sets itself (:data:`~scmarl.training.config.SWEEP_MANAGED_FIELDS`)."""
+    return tuple(s for s in train_flag_specs() if s.name not in SWEEP_MANAGED_FIELDS)
 
 
 def _override(text: str) -> tuple[str, list]:
@@ -58,11 +77,14 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     base: dict = {}
     if args.config:
         try:
-            base = json.loads(Path(args.config).read_text())
-        except (OSError, ValueError) as err:
-            parser.error(f"--config {args.config}: {err}")
-        if not isinstance(base, dict):
-            parser.error(f"{args.config} must hold a JSON object of TrainConfig fields")
+            base = read_config_file(args.config)
+        except ValueError as err:
+            parser.error(str(err))
+    flags = given_values(args, sweep_flag_specs())
+    both = sorted(set(flags) & set(grid))
+    if both:
+        parser.error(f"{', '.join(both)}: given as a flag and as --set; use one of them")
+    base.update(flags)
     try:
         runs = sweep.plan_sweep(
             args.out,
@@ -75,6 +97,9 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         )
     except ValueError as err:
         parser.error(str(err))
+    if args.print_config:
+        print_config({run.name: dataclasses.asdict(run.config) for run in runs})
+        return 0
     if args.dry_run:
         for run in runs:
             try:
@@ -84,6 +109,7 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             state = "finished" if finished else f"{updates}/{run.num_updates} updates"
             print(f"{run.name}\t{state}")
         return 0
+    check_output_dir(args.out, "--out")
     meta = {
         "profile": runs[0].config.profile,
         "config_file": args.config,
@@ -178,6 +204,22 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--dry-run", action="store_true", help="print the runs and their state; train nothing"
+    )
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print every run's resolved TrainConfig as JSON and exit (trains nothing)",
+    )
+    fields = p.add_argument_group(
+        "TrainConfig fields",
+        "shared by every run, below the --set values (the fields the sweep sets itself are "
+        "its own flags above)",
+    )
+    add_flags(
+        fields,
+        sweep_flag_specs(),
+        choices=TRAIN_CHOICES,
+        shown_defaults=profile_defaults_shown(),
     )
     p.set_defaults(func=lambda args: _run(args, p))
     return p

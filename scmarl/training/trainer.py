@@ -24,12 +24,18 @@ Defaults: the fields a training profile sets (:data:`~scmarl.training.profiles.P
 default to the values of :data:`~scmarl.training.profiles.DEFAULT_PROFILE`;
 :meth:`TrainConfig.from_profile` starts from another profile and records its name.
 
-Run folder (``out_dir/run_name``): ``config.json`` (the resolved :class:`TrainConfig`),
+Run folder (``out_dir/run_name``): ``config.json`` (the settings that were run),
 ``metrics.jsonl`` (one row per update), ``logs/`` (the torchrl logger's files),
 ``checkpoints/last.pt`` (atomic: written to a temporary file, then ``os.replace``) and
 ``reward_curves.png``. With ``resume=True`` a run folder holding a checkpoint continues exactly
 where it stopped: weights, optimisers, the torch, env and minibatch / subsampling generators and
-the update counter are restored, so the continued run reproduces the uninterrupted one.
+the update counter are restored, so the continued run reproduces the uninterrupted one. Only a
+larger ``episodes`` (and the fields of
+:data:`~scmarl.training.config.RESUME_NEUTRAL_FIELDS`) may differ from the saved settings;
+anything else is refused before any compute. ``metrics.jsonl`` and the CSV logs are cut back
+to the checkpoint's update (:func:`truncate_csv_logs`), so after a kill no update is logged
+twice. :class:`TrainConfig` itself lives in :mod:`scmarl.training.config` (no torch) and is
+re-exported here.
 
 Several seeds (``seeds=[0, …, 9]``): sequential runs in ``out_dir/run_name/seed_{s}``, then a
 mean ± std reward figure per agent (paper Fig. 6) in ``out_dir/run_name``.
@@ -43,7 +49,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -56,20 +61,22 @@ from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
 from scmarl.envs import IrrigationEnv, IrrigationEnvConfig, make_observation_scaling
-from scmarl.envs.irrigation import DEFAULT_ZONE_LAYOUT, ZONE_LAYOUTS
-from scmarl.field import Field
 from scmarl.losses import ppo as ppo_lib
-from scmarl.modules import ALGORITHMS, CENTRALIZED_GROUP, Agents, make_agents
-from scmarl.modules.agents import DEFAULT_SHARE_ZONE_PARAMS, STACKED_ALGORITHMS
+from scmarl.modules import CENTRALIZED_GROUP, Agents, make_agents
 from scmarl.physics.solver import SolverConfig
-from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
+from scmarl.training.config import (  # re-exported: they used to live here
+    DEFAULT_FIELD_SEED,  # noqa: F401
+    LOGGERS,  # noqa: F401
+    RESUME_FIELD_DEFAULTS,  # noqa: F401
+    RESUME_GROWABLE_FIELDS,  # noqa: F401
+    RESUME_NEUTRAL_FIELDS,  # noqa: F401
+    SCHEDULES,  # noqa: F401
+    TRAIN_ALGORITHMS,  # noqa: F401
+    TrainConfig,
+    resume_differences,
+    training_field,  # noqa: F401
+)
 
-#: The PPO optimisation schedules (see :mod:`scmarl.losses.ppo`).
-SCHEDULES = ppo_lib.SCHEDULES
-#: Defaults of the fields a training profile sets: the default profile's values.
-_DEFAULTS = TRAINING_PROFILES[DEFAULT_PROFILE]
-#: Logger kinds.
-LOGGERS = ("csv", "wandb", "tensorboard", "none")
 #: File names inside a run folder.
 CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, FIGURE_FILE = (
     "config.json",
@@ -77,10 +84,11 @@ CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, FIGURE_FILE = (
     "checkpoints/last.pt",
     "reward_curves.png",
 )
-#: What :func:`train` trains: the joint algorithms of :data:`scmarl.modules.ALGORITHMS` and
-#: ``"decentralized"`` (one hybrid agent per zone, each trained alone on its own zone: the
-#: LB-MA-MPC baseline's agents, paper §6.3.2).
-TRAIN_ALGORITHMS = (*ALGORITHMS, "decentralized")
+#: Folder of the CSV logger's scalar files inside a run folder (torchrl's ``CSVLogger`` with
+#: experiment name ``logs``: one ``step,value`` line per logged update in ``{name}.csv``).
+CSV_SCALARS_DIR = "logs/scalars"
+#: Keys every checkpoint of :func:`train_run` holds.
+CHECKPOINT_KEYS = ("update", "config", "agents", "optimisers", "rng", "history")
 #: Algorithm each zone's run of a ``"decentralized"`` run uses (the hybrid agent on a one-zone
 #: field: reward r^z_i − R_u·a_i − β_ca·R_c·c_i).
 DECENTRALIZED_ZONE_ALGO = "centralized"
@@ -91,219 +99,6 @@ ZONE_SEED_STRIDE = 1000
 ZONE_RUN_DIR = "zone_{name}"
 #: Summary figure of a multi-seed run.
 SEEDS_FIGURE_FILE = "reward_curves_mean_std.png"
-#: Seed of :meth:`~scmarl.field.Field.synthetic` fields by default.
-DEFAULT_FIELD_SEED = 0
-#: Config fields a resumed run must share with its checkpoint (older checkpoints lack the
-#: field options: their defaults then apply).
-_RESUME_MUST_MATCH = ("algo", "num_envs", "episode_days", "seed")
-_RESUME_FIELD_DEFAULTS = {
-    "zone_layout": DEFAULT_ZONE_LAYOUT,
-    "share_zone_params": DEFAULT_SHARE_ZONE_PARAMS,
-    "field_zones": None,
-    "field_seed": DEFAULT_FIELD_SEED,
-    "field_csv": None,
-}
-
-
-@dataclass
-class TrainConfig:
-    """Settings of a training run (defaults: the :data:`DEFAULT_PROFILE` training profile's).
-
-    Build one from a named profile with :meth:`from_profile`.
-    """
-
-    algo: str = "scmarl"
-    """``"scmarl"`` (zones see c), ``"dmarl"`` (they do not), ``"centralized"`` (hybrid agent) or
-    ``"decentralized"`` (one hybrid agent per zone, each trained alone on its zone)."""
-    episodes: int = _DEFAULTS["episodes"]
-    """Training episodes (rounded up to whole batches of ``num_envs``)."""
-    episode_days: int = _DEFAULTS["episode_days"]
-    """Days per episode (paper: time horizon 30; Tensorforce ``max_episode_timesteps``)."""
-    num_envs: int = _DEFAULTS["num_envs"]
-    """Parallel fields B (the env's ``batch_size``); one update per B episodes, so this is
-    Tensorforce's ``batch_size`` (paper: 64)."""
-    seed: int = 0
-    """Seed of torch, the env and the minibatch shuffling / subsampling."""
-    seeds: list[int] | None = None
-    """Several seeds run one after the other (paper: 10 runs); overrides ``seed``."""
-    device: str = "cpu"
-    """Device of the env and the networks."""
-    lr: float = _DEFAULTS["lr"]
-    """Adam learning rate of every actor and critic (paper: 1e-5)."""
-    schedule: str = _DEFAULTS["schedule"]
-    """PPO optimisation schedule, one of :data:`SCHEDULES`: ``"tensorforce"`` (the paper's)
-    or ``"minibatch-epochs"`` (SB3 / CleanRL style)."""
-    optimization_steps: int = _DEFAULTS["optimization_steps"]
-    """``"tensorforce"``: optimiser steps per update (Tensorforce ``multi_step``; paper: 20)."""
-    subsampling_fraction: float = _DEFAULTS["subsampling_fraction"]
-    """``"tensorforce"``: fraction of the batch per step (Tensorforce ``subsampling_fraction``)."""
-    minibatch_size: int = _DEFAULTS["minibatch_size"]
-    """``"minibatch-epochs"`` only: transitions per minibatch."""
-    epochs: int = _DEFAULTS["epochs"]
-    """``"minibatch-epochs"`` only: passes over each batch."""
-    gamma: float = _DEFAULTS["gamma"]
-    """Discount factor (paper: 0.99)."""
-    lmbda: float = _DEFAULTS["lmbda"]
-    """GAE λ (paper: 0.97)."""
-    clip_epsilon: float = _DEFAULTS["clip_epsilon"]
-    """PPO clipping parameter (paper: 0.25)."""
-    entropy_coeff: float = _DEFAULTS["entropy_coeff"]
-    """Entropy coefficient (paper: 0.01)."""
-    critic_coeff: float = _DEFAULTS["critic_coeff"]
-    """Weight of the critic loss (0.5 with ``"l2"``: Tensorforce's 0.5·squared error)."""
-    critic_loss: str = _DEFAULTS["critic_loss"]
-    """Critic loss: ``"l1"``, ``"l2"`` (squared error) or ``"smooth_l1"``."""
-    normalize_advantage: bool = _DEFAULTS["normalize_advantage"]
-    """Normalise advantages per minibatch / subsample (Tensorforce: off)."""
-    max_grad_norm: float | None = _DEFAULTS["max_grad_norm"]
-    """Gradient-norm clipping per group (``None``: off, as in Tensorforce)."""
-    reward_scale: float = _DEFAULTS["reward_scale"]
-    """Fixed multiplier of the learners' rewards (1: paper's raw rewards; e.g. 1e-3 scales the
-    ~1e3–1e4 daily rewards to order 1). Logged rewards are always raw."""
-    next_decision: str = "mode"
-    """c⁺ in the SCMARL successor zone states: ``"mode"`` or ``"sample"`` of the coordinator."""
-    observation_scaling: bool = _DEFAULTS["observation_scaling"]
-    """Min–max scale every observation to [−2, 2] (paper §5.2; Tensorforce
-    ``state_preprocessing='linear_normalization'``)."""
-    hidden: tuple[int, ...] = (64, 64)
-    """Hidden layers of every actor and critic (paper: 2 × 64, tanh)."""
-    init_scale: float = 1.0
-    """Initial std of the zones' pre-squash Gaussians."""
-    steps_per_day: int | None = None
-    """Solver steps per day (``None``: the solver's default, 48 = 30 min)."""
-    compile_solver: bool = False
-    """Fuse the solver residual with torch.compile (long runs; ~30–60 s compile)."""
-    zone: str | None = None
-    """Train on this zone of the training field alone (a one-zone field; ``None``: every zone).
-    Set per zone by ``"decentralized"`` runs."""
-    field_zones: int | None = None
-    """Training field: ``None`` Lethbridge, an int m ``Field.synthetic(m, field_seed)``."""
-    field_seed: int = DEFAULT_FIELD_SEED
-    """Seed of the synthetic field of ``field_zones`` zones."""
-    field_csv: str | None = None
-    """Training field read from this CSV file (``Field.from_csv``; excludes ``field_zones``)."""
-    zone_layout: str = DEFAULT_ZONE_LAYOUT
-    """``"groups"`` (one group per zone) or ``"stacked"`` (one zone group, MultiAgentMLP nets)."""
-    share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS
-    """``"stacked"`` only: one actor and one critic shared by all zones (else one per zone)."""
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """Further :class:`~scmarl.envs.IrrigationEnvConfig` fields (rewards, noise, ...)."""
-    out_dir: str = "runs"
-    """Parent folder of the run folders."""
-    run_name: str | None = None
-    """Run folder name (default ``{algo}_seed{seed}`` or ``{algo}`` for several seeds)."""
-    logger: str = "csv"
-    """``"csv"``, ``"wandb"`` (offline unless ``WANDB_MODE=online``), ``"tensorboard"`` or
-    ``"none"``."""
-    checkpoint_every: int = 10
-    """Updates between checkpoints (the last update is always saved)."""
-    resume: bool = True
-    """Continue from ``checkpoints/last.pt`` when the run folder has one."""
-    num_threads: int | None = 1
-    """torch intra-op threads (``None``: unchanged); see the module docstring."""
-    progress: bool = True
-    """Show a tqdm progress bar."""
-    profile: str | None = None
-    """The training profile this config was built from (:meth:`from_profile`; ``None``: built
-    from the field defaults, i.e. :data:`DEFAULT_PROFILE`'s values, plus any overrides)."""
-
-    def __post_init__(self) -> None:
-        if self.algo not in TRAIN_ALGORITHMS:
-            raise ValueError(f"algo must be one of {TRAIN_ALGORITHMS}, got {self.algo!r}")
-        if self.zone_layout not in ZONE_LAYOUTS:
-            raise ValueError(f"zone_layout must be one of {ZONE_LAYOUTS}, got {self.zone_layout!r}")
-        if self.zone_layout == "stacked" and self.algo not in STACKED_ALGORITHMS:
-            raise ValueError(
-                f"zone_layout='stacked' supports algo {STACKED_ALGORITHMS}, not {self.algo!r} "
-                "(use zone_layout='groups')"
-            )
-        if "zone_layout" in self.env_kwargs:
-            raise ValueError("set the zone layout with TrainConfig.zone_layout, not env_kwargs")
-        if self.field_zones is not None and (
-            int(self.field_zones) != self.field_zones or self.field_zones < 1
-        ):
-            raise ValueError(f"field_zones must be a positive integer, got {self.field_zones!r}")
-        if self.field_zones is not None and self.field_csv is not None:
-            raise ValueError("give field_zones (a synthetic field) or field_csv, not both")
-        if int(self.field_seed) != self.field_seed:
-            raise ValueError(f"field_seed must be an integer, got {self.field_seed!r}")
-        if self.zone is not None or self.field_zones is not None or self.field_csv is not None:
-            self.make_field()  # raises on an unknown zone name or a bad CSV file
-        if self.logger not in LOGGERS:
-            raise ValueError(f"logger must be one of {LOGGERS}, got {self.logger!r}")
-        if self.schedule not in SCHEDULES:
-            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
-        if self.profile is not None and self.profile not in TRAINING_PROFILES:
-            raise ValueError(f"profile must be one of {PROFILE_NAMES}, got {self.profile!r}")
-        positive = (
-            "episodes",
-            "episode_days",
-            "num_envs",
-            "minibatch_size",
-            "epochs",
-            "optimization_steps",
-        )
-        for name in positive:
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if not 0 < self.subsampling_fraction <= 1:
-            raise ValueError(
-                f"TrainConfig.subsampling_fraction must lie in (0, 1], got "
-                f"{self.subsampling_fraction}"
-            )
-        if self.next_decision not in ppo_lib.NEXT_DECISION_CHOICES:
-            raise ValueError(f"next_decision must be one of {tuple(ppo_lib.NEXT_DECISION_CHOICES)}")
-        self.hidden = tuple(int(h) for h in self.hidden)
-        if self.seeds is not None:
-            self.seeds = [int(s) for s in self.seeds]
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        """Build from a dict (e.g. a JSON file), rejecting unknown fields."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"unknown TrainConfig fields {unknown}; valid: {sorted(names)}")
-        return cls(**data)
-
-    @classmethod
-    def from_profile(cls, name: str, **overrides: Any) -> TrainConfig:
-        """The training profile ``name`` with ``overrides`` on top, recording ``profile=name``.
-
-        Args:
-            name: one of :data:`~scmarl.training.profiles.PROFILE_NAMES`.
-            **overrides: further ``TrainConfig`` fields (they win over the profile's).
-
-        Raises:
-            ValueError: unknown profile or field.
-
-        Examples:
-            >>> cfg = TrainConfig.from_profile("legacy", seed=3)
-            >>> cfg.profile, cfg.schedule, cfg.epochs, cfg.seed
-            ('legacy', 'minibatch-epochs', 20, 3)
-        """
-        if name not in TRAINING_PROFILES:
-            raise ValueError(f"unknown training profile {name!r}; valid: {PROFILE_NAMES}")
-        return cls.from_dict({**TRAINING_PROFILES[name], **overrides, "profile": name})
-
-    @property
-    def num_updates(self) -> int:
-        """PPO updates of the run: ``ceil(episodes / num_envs)``."""
-        return math.ceil(self.episodes / self.num_envs)
-
-    def make_field(self) -> Field:
-        """The training field of this config (see :func:`training_field`).
-
-        Examples:
-            >>> TrainConfig(field_zones=24, field_seed=1).make_field().n_zones
-            24
-        """
-        return training_field(
-            self.zone,
-            field_zones=self.field_zones,
-            field_seed=self.field_seed,
-            field_csv=self.field_csv,
-        )
 
 
 @dataclass
@@ -324,45 +119,6 @@ class RunResult:
 
 
 # ----------------------------------------------------------------------------- building blocks
-def training_field(
-    zone: str | None = None,
-    *,
-    field_zones: int | None = None,
-    field_seed: int = DEFAULT_FIELD_SEED,
-    field_csv: str | Path | None = None,
-) -> Field:
-    """The training field, or its zone ``zone`` alone as a one-zone field.
-
-    Args:
-        zone: keep only this zone (``None``: every zone).
-        field_zones: ``None`` for the Lethbridge field, else the number of zones of
-            ``Field.synthetic(field_zones, field_seed)``.
-        field_seed: seed of the synthetic field.
-        field_csv: read the field from this CSV file instead (``Field.from_csv``).
-
-    Examples:
-        >>> training_field("MZ3").zone_names
-        ('MZ3',)
-        >>> training_field(field_zones=24).n_zones
-        24
-    """
-    if field_zones is not None and field_csv is not None:
-        raise ValueError("give field_zones (a synthetic field) or field_csv, not both")
-    if field_csv is not None:
-        f = Field.from_csv(field_csv)
-    elif field_zones is not None:
-        f = Field.synthetic(int(field_zones), int(field_seed))
-    else:
-        f = Field.lethbridge()
-    if zone is None:
-        return f
-    names = f.zone_names
-    if zone not in names:
-        shown = names if len(names) <= 8 else (*names[:8], "...")
-        raise ValueError(f"unknown zone {zone!r}; the training field has zones {shown}")
-    return f.with_zones([f.zones[names.index(zone)]])
-
-
 def make_env(config: TrainConfig, batch_size: int | None = None) -> TransformedEnv:
     """The training env: ``IrrigationEnv`` (built-in weather) + optional observation scaling."""
     solver = SolverConfig(compile=config.compile_solver)
@@ -484,6 +240,85 @@ def save_checkpoint(path: Path, **state) -> None:
     _atomic_write_bytes(path, lambda p: torch.save(state, p))
 
 
+def load_checkpoint(
+    path: str | Path,
+    map_location: str | torch.device | None = None,
+    required: tuple[str, ...] = CHECKPOINT_KEYS,
+) -> dict[str, Any]:
+    """``torch.load`` a checkpoint of :func:`save_checkpoint`.
+
+    Args:
+        path: the checkpoint file.
+        map_location: passed to ``torch.load``.
+        required: keys the checkpoint must hold.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: the file is not a readable checkpoint (e.g. damaged or truncated), naming it.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint {path}")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as err:  # torch raises several types for a damaged file
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ValueError(
+            f"{path} is not a readable checkpoint ({type(err).__name__}: {reason}); the file is "
+            "damaged or incomplete: delete it to train the run again from the start"
+        ) from err
+    missing = [k for k in required if not isinstance(ckpt, dict) or k not in ckpt]
+    if missing:
+        raise ValueError(f"{path} is not a scmarl training checkpoint (no {', '.join(missing)})")
+    return ckpt
+
+
+def truncate_csv_logs(run_dir: str | Path, last_step: int) -> list[Path]:
+    """Cut every CSV logger file of a run folder back to the rows of steps ≤ ``last_step``.
+
+    torchrl's ``CSVLogger`` appends one ``step,value`` line per logged update to
+    ``logs/scalars/{name}.csv`` (:data:`CSV_SCALARS_DIR`); after an interrupted run the updates
+    logged after the last checkpoint are trained (and logged) again on resume. Each file is
+    rewritten atomically (temporary file, then ``os.replace``) with one row per step, in step
+    order (a repeated step keeps its last row; a partly written last line is dropped).
+
+    Args:
+        run_dir: the run folder.
+        last_step: the checkpoint's update (0: empty every file).
+
+    Returns:
+        The files that changed.
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> f = d / CSV_SCALARS_DIR / "train" / "loss.csv"
+        >>> f.parent.mkdir(parents=True)
+        >>> _ = f.write_text("1,0.5\\n2,0.4\\n3,0.3\\n3,0.31\\n4,0.")
+        >>> [p.name for p in truncate_csv_logs(d, 2)], f.read_text()
+        (['loss.csv'], '1,0.5\\n2,0.4\\n')
+    """
+    root = Path(run_dir) / CSV_SCALARS_DIR
+    changed = []
+    if not root.is_dir():
+        return changed
+    for path in sorted(root.rglob("*.csv")):
+        text = path.read_text()
+        rows: dict[int, str] = {}
+        for line in text.splitlines(keepends=True):
+            step, sep, _ = line.partition(",")
+            try:
+                if sep and line.endswith("\n") and int(step) <= last_step:
+                    rows[int(step)] = line
+            except ValueError:
+                continue
+        new = "".join(rows[k] for k in sorted(rows))
+        if new != text:
+            _atomic_write_bytes(path, lambda p, new=new: p.write_text(new))
+            changed.append(path)
+    return changed
+
+
 def plot_reward_curves(histories: list[list[dict]], path: Path, title: str) -> Path:
     """One panel per agent: episode reward vs episodes (mean ± std over ``histories``)."""
     import matplotlib
@@ -518,13 +353,39 @@ def plot_reward_curves(histories: list[list[dict]], path: Path, title: str) -> P
 
 # ----------------------------------------------------------------------------- the loop
 def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
-    """One seed: the training loop (see the module docstring)."""
+    """One seed: the training loop (see the module docstring).
+
+    Resuming (``config.resume`` and a checkpoint in ``run_dir``): the checkpoint's settings must
+    equal ``config`` except :data:`~scmarl.training.config.RESUME_NEUTRAL_FIELDS` and a larger
+    ``episodes`` (:func:`~scmarl.training.config.resume_differences`), else nothing is computed
+    and ``ValueError`` lists the differences. ``config.json`` records the settings that were run
+    (on resume the saved ones, ``episodes`` updated), ``metrics.jsonl`` is rewritten from the
+    checkpoint and the CSV logger's files are cut back to the checkpoint's update
+    (:func:`truncate_csv_logs`), so no update appears twice after an interrupted run.
+
+    Raises:
+        ValueError: the checkpoint is unreadable or holds a run of other settings.
+    """
+    run_dir = Path(run_dir)
+    ckpt_path = run_dir / CHECKPOINT_FILE
+    checkpoint, recorded = None, asdict(config)
+    if config.resume and ckpt_path.exists():
+        checkpoint = load_checkpoint(ckpt_path)
+        saved = checkpoint["config"]
+        diffs = resume_differences(saved, config)
+        if diffs:
+            raise ValueError(
+                f"cannot resume {run_dir}: it was trained with other settings "
+                f"({'; '.join(diffs)}); only {', '.join(RESUME_GROWABLE_FIELDS)} may grow. "
+                "Use another run folder, or train this one from the start (resume=False, "
+                "scmarl train --no-resume)"
+            )
+        recorded.update({k: v for k, v in saved.items() if k in recorded})
+        recorded.update({k: getattr(config, k) for k in RESUME_GROWABLE_FIELDS})
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
-    run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    ckpt_path = run_dir / CHECKPOINT_FILE
 
     env = make_env(config)
     base: IrrigationEnv = env.base_env
@@ -550,23 +411,16 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     mb_gen = torch.Generator().manual_seed(config.seed + 1)
 
     n_updates, b, t = config.num_updates, config.num_envs, config.episode_days
-    start, history, checkpoint = 0, [], None
-    if config.resume and ckpt_path.exists():
-        checkpoint = torch.load(ckpt_path, weights_only=False)
-        saved = {**_RESUME_FIELD_DEFAULTS, **checkpoint["config"]}
-        for name in (*_RESUME_MUST_MATCH, *_RESUME_FIELD_DEFAULTS):
-            if saved[name] != getattr(config, name):
-                raise ValueError(
-                    f"cannot resume {ckpt_path}: {name}={saved[name]!r} there, "
-                    f"{getattr(config, name)!r} now (use another run folder or resume=False)"
-                )
+    start, history = 0, []
+    if checkpoint is not None:
         agents.load_state_dict(checkpoint["agents"])
         for g, opt in optimisers.items():
             opt.load_state_dict(checkpoint["optimisers"][g])
-        start, history = checkpoint["update"], list(checkpoint["history"])
-    _write_json(run_dir / CONFIG_FILE, asdict(config))
+        start, history = int(checkpoint["update"]), list(checkpoint["history"])
+    _write_json(run_dir / CONFIG_FILE, recorded)
     with open(run_dir / METRICS_FILE, "w") as f:  # rewritten from the checkpoint on resume
         f.writelines(json.dumps(row) + "\n" for row in history)
+    truncate_csv_logs(run_dir, start)  # rows of updates after the checkpoint are trained again
     logger = _make_logger(config, run_dir)
 
     remaining = n_updates - start
@@ -648,7 +502,7 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
                 save_checkpoint(
                     ckpt_path,
                     update=update,
-                    config=asdict(config),
+                    config=recorded,
                     agents=agents.state_dict(),
                     optimisers={g: o.state_dict() for g, o in optimisers.items()},
                     rng=_rng_state(env, mb_gen),
@@ -742,11 +596,22 @@ class TrainedAgents:
     metadata: dict[str, Any]
 
 
+def _read_config(path: Path) -> dict[str, Any]:
+    """A run's ``config.json`` (``ValueError`` naming the file when it is not a JSON object)."""
+    try:
+        data = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path} is not a readable config.json ({err})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} does not hold a JSON object of TrainConfig fields")
+    return data
+
+
 def load_trained_agents(run_dir: str | Path, device: str | None = None) -> TrainedAgents:
     """Rebuild the agents of a run folder from its ``config.json`` and last checkpoint."""
     run_dir = Path(run_dir)
     cfg_file, ckpt_file = run_dir / CONFIG_FILE, run_dir / CHECKPOINT_FILE
-    data = json.loads(cfg_file.read_text()) if cfg_file.exists() else {}
+    data = _read_config(cfg_file) if cfg_file.exists() else {}
     if data.get("algo") == "decentralized":
         raise ValueError(
             f"{run_dir} is a decentralized run (one run per zone): load it with "
@@ -766,7 +631,7 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
         share_zone_params=config.share_zone_params,
         device=config.device,
     )
-    ckpt = torch.load(ckpt_file, map_location=config.device, weights_only=False)
+    ckpt = load_checkpoint(ckpt_file, map_location=config.device, required=("update", "agents"))
     agents.load_state_dict(ckpt["agents"])
     agents.eval()
     transform = make_observation_scaling(env.base_env) if config.observation_scaling else None
@@ -790,7 +655,7 @@ def load_decentralized_agents(
     cfg_file = run_dir / CONFIG_FILE
     if not cfg_file.exists():
         raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE}")
-    data = json.loads(cfg_file.read_text())
+    data = _read_config(cfg_file)
     algo = data.get("algo")
     if algo != "decentralized":
         raise ValueError(f"{run_dir} is a {algo!r} run, not a decentralized one")

@@ -11,12 +11,22 @@
 Every problem is reported as a :class:`ValueError` naming the file, the 1-based line and the
 column: a wrong header, a bad date, a non-numeric value, a missing day, a duplicate date, a
 negative rain or ET0, an implausible temperature, or (under the default ``missing="refuse"``
-policy) a missing value. An empty cell or one of :data:`MISSING_TOKENS` counts as missing.
+policy) a missing value. An empty cell or one of :data:`MISSING_TOKENS` counts as missing. A file
+that is not text (not UTF-8, or holding NUL bytes) is a :class:`ValueError` naming the file.
+
+Plausibility bounds: an ET0 above :data:`EXTREME_ET0_MM`, a rain above :data:`EXTREME_RAIN_MM`
+or a temperature beyond ±:data:`EXTREME_TEMPERATURE_C` is refused (file, line, column) as a
+likely unit or sensor error; so is a temperature outside the series' plausible range
+[:data:`~scmarl.weather.series.TEMPERATURE_MIN_C`,
+:data:`~scmarl.weather.series.TEMPERATURE_MAX_C`].
+``allow_extreme=True`` (``scmarl evaluate --allow-extreme-weather``) accepts all of them (any
+finite temperature; rain and ET0 must still be ≥ 0).
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from collections.abc import Sequence
 from datetime import date
@@ -64,6 +74,14 @@ ACIS_EXTRA_TEXT = (
 TIDY_COLUMNS = ("date", "tavg_c", "precip_mm", "et0_mm")
 #: Cell contents read as a missing value (compared case-insensitively, after stripping).
 MISSING_TOKENS = ("", "na", "nan", "m", "null", "none")
+#: Plausibility bounds of a weather file (``allow_extreme=True`` accepts values beyond them):
+#: daily grass reference ET0 [mm/day] (the highest recorded are around 15 mm/day), daily rain
+#: [mm/day] (above any Canadian record day) and |daily mean temperature| [°C].
+EXTREME_ET0_MM = 20.0
+EXTREME_RAIN_MM = 500.0
+EXTREME_TEMPERATURE_C = 60.0
+#: The temperature range accepted with ``allow_extreme=True`` (any finite value).
+UNBOUNDED_TEMPERATURE = (-math.inf, math.inf)
 
 _MONTHS = {
     name: i + 1
@@ -116,12 +134,68 @@ def _number(text: str, where: str) -> float:
     return v
 
 
-def _rows(path: Path) -> list[list[str]]:
+def _rows(path: Path, limit: int | None = None) -> list[list[str]]:
+    """The CSV rows of ``path`` (the first ``limit`` only, if given).
+
+    Raises:
+        ValueError: the file is not UTF-8 text or not CSV (e.g. a binary file), naming it.
+    """
     try:
         with open(path, encoding="utf-8-sig", newline="") as fh:
-            return list(csv.reader(fh))
+            reader = csv.reader(fh)
+            if limit is not None:
+                return list(itertools.islice(reader, limit))
+            return list(reader)
     except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: not UTF-8 text ({e})") from None
+        raise ValueError(f"{path}: not a text weather file (not UTF-8: {e})") from None
+    except csv.Error as e:
+        raise ValueError(f"{path}: not a CSV weather file ({e})") from None
+
+
+def check_plausible(
+    path: Path,
+    values: dict[str, list[float]],
+    lines: Sequence[int],
+    columns: dict[str, str],
+) -> None:
+    """Refuse values beyond the plausibility bounds (:data:`EXTREME_ET0_MM`,
+    :data:`EXTREME_RAIN_MM`, :data:`EXTREME_TEMPERATURE_C`), naming file, line and column.
+
+    Args:
+        path: the file (for messages).
+        values: core variable → values per data row (NaN: missing, skipped).
+        lines: 1-based line of each row.
+        columns: core variable → column label in the file.
+    """
+    hint = "pass allow_extreme=True (scmarl: --allow-extreme-weather) to accept it"
+    for i, line in enumerate(lines):
+        checks = (
+            ("et0_mm", values["et0_mm"][i] > EXTREME_ET0_MM, f"ET0 above {EXTREME_ET0_MM} mm/day"),
+            (
+                "precip_mm",
+                values["precip_mm"][i] > EXTREME_RAIN_MM,
+                f"rain above {EXTREME_RAIN_MM} mm/day",
+            ),
+            (
+                "tavg_c",
+                abs(values["tavg_c"][i]) > EXTREME_TEMPERATURE_C,
+                f"temperature beyond ±{EXTREME_TEMPERATURE_C} °C",
+            ),
+        )
+        for key, bad, what in checks:
+            if bad:
+                raise ValueError(
+                    f"{path}, line {line}, column {columns[key]!r}: implausible value "
+                    f"{values[key][i]} ({what}; a unit or sensor error?); {hint}"
+                )
+
+
+def _temperature_bounds(
+    bounds: tuple[float, float] | None, allow_extreme: bool
+) -> tuple[float, float]:
+    if bounds is not None:
+        return bounds
+    return UNBOUNDED_TEMPERATURE if allow_extreme else (TEMPERATURE_MIN_C, TEMPERATURE_MAX_C)
 
 
 def _check_header(path: Path, got: Sequence[str], expected: Sequence[str]) -> None:
@@ -158,14 +232,18 @@ def read_acis_csv(
     path: str | Path,
     *,
     missing: str = DEFAULT_MISSING_POLICY,
-    temperature_bounds: tuple[float, float] = (TEMPERATURE_MIN_C, TEMPERATURE_MAX_C),
+    temperature_bounds: tuple[float, float] | None = None,
+    allow_extreme: bool = False,
 ) -> WeatherSeries:
     """Read one ACIS export.
 
     Args:
         path: the CSV file.
         missing: missing-value policy, ``"refuse"`` (default) or ``"fill"``.
-        temperature_bounds: accepted daily mean temperature range [°C].
+        temperature_bounds: accepted daily mean temperature range [°C] (default
+            [:data:`~scmarl.weather.series.TEMPERATURE_MIN_C`,
+            :data:`~scmarl.weather.series.TEMPERATURE_MAX_C`]; any with ``allow_extreme``).
+        allow_extreme: accept values beyond the plausibility bounds (see the module docstring).
 
     Returns:
         The validated series; ``extra`` holds the flag, completeness and comment columns.
@@ -214,6 +292,8 @@ def read_acis_csv(
         for label in ACIS_EXTRA_TEXT:
             extra[label].append(row[col[label]].strip())
         lines.append(line)
+    if not allow_extreme:
+        check_plausible(path, values, lines, ACIS_CORE)
     return WeatherSeries.from_arrays(
         dates,
         np.array(values["tavg_c"]),
@@ -225,7 +305,7 @@ def read_acis_csv(
         source=str(path),
         lines=lines,
         columns={**ACIS_CORE, "date": "Date (Local Standard Time)"},
-        temperature_bounds=temperature_bounds,
+        temperature_bounds=_temperature_bounds(temperature_bounds, allow_extreme),
     )
 
 
@@ -234,7 +314,8 @@ def read_tidy_csv(
     *,
     missing: str = DEFAULT_MISSING_POLICY,
     station: str | None = None,
-    temperature_bounds: tuple[float, float] = (TEMPERATURE_MIN_C, TEMPERATURE_MAX_C),
+    temperature_bounds: tuple[float, float] | None = None,
+    allow_extreme: bool = False,
 ) -> WeatherSeries:
     """Read one tidy CSV ``date,tavg_c,precip_mm,et0_mm`` (ISO dates).
 
@@ -242,7 +323,10 @@ def read_tidy_csv(
         path: the CSV file.
         missing: missing-value policy, ``"refuse"`` (default) or ``"fill"``.
         station: station name to attach (the format does not carry one).
-        temperature_bounds: accepted daily mean temperature range [°C].
+        temperature_bounds: accepted daily mean temperature range [°C] (default
+            [:data:`~scmarl.weather.series.TEMPERATURE_MIN_C`,
+            :data:`~scmarl.weather.series.TEMPERATURE_MAX_C`]; any with ``allow_extreme``).
+        allow_extreme: accept values beyond the plausibility bounds (see the module docstring).
 
     Returns:
         The validated series.
@@ -275,6 +359,8 @@ def read_tidy_csv(
         for j, key in enumerate(TIDY_COLUMNS[1:], start=1):
             values[key].append(_number(row[j], f"{path}, line {line}, column {key!r}"))
         lines.append(line)
+    if not allow_extreme:
+        check_plausible(path, values, lines, {k: k for k in TIDY_COLUMNS[1:]})
     return WeatherSeries.from_arrays(
         dates,
         np.array(values["tavg_c"]),
@@ -284,15 +370,24 @@ def read_tidy_csv(
         station=station,
         source=str(path),
         lines=lines,
-        temperature_bounds=temperature_bounds,
+        temperature_bounds=_temperature_bounds(temperature_bounds, allow_extreme),
     )
 
 
-def read_weather_csv(path: str | Path, **kwargs) -> WeatherSeries:
-    """Read either format, chosen from the header (keyword arguments go to the reader)."""
+def read_weather_csv(path: str | Path, *, allow_extreme: bool = False, **kwargs) -> WeatherSeries:
+    """Read either format, chosen from the header (keyword arguments go to the reader).
+
+    Args:
+        path: the CSV file.
+        allow_extreme: accept values beyond the plausibility bounds (see the module docstring).
+        **kwargs: further arguments of :func:`read_acis_csv` / :func:`read_tidy_csv`.
+
+    Raises:
+        ValueError: an unrecognised header, a file that is not text, or what the reader raises.
+    """
     path = Path(path)
-    with open(path, encoding="utf-8-sig", newline="") as fh:
-        header = next(csv.reader(fh), [])
+    header = (_rows(path, limit=1) or [[]])[0]
+    kwargs["allow_extreme"] = allow_extreme
     if [c.strip() for c in header[:1]] == ["Station Name"]:
         kwargs.pop("station", None)
         return read_acis_csv(path, **kwargs)

@@ -8,7 +8,8 @@ flags, record completeness, comments). It is validated on construction:
 * every value must be a finite number (a missing value is refused unless the caller asked for the
   documented fill policy, see :data:`MISSING_POLICIES`);
 * rain and ET0 must be ≥ 0 (a printed ``-0.0`` is zero and loads as ``0.0``);
-* temperatures must lie in [:data:`TEMPERATURE_MIN_C`, :data:`TEMPERATURE_MAX_C`].
+* temperatures must lie in [:data:`TEMPERATURE_MIN_C`, :data:`TEMPERATURE_MAX_C`] (or the
+  series' ``temperature_bounds``; the readers' ``allow_extreme=True`` accepts any finite value).
 
 Missing values. The default policy ``"refuse"`` raises a :class:`ValueError`. The policy ``"fill"``
 fills temperature and ET0 by linear interpolation in time between the nearest valid days (the
@@ -262,6 +263,9 @@ class WeatherSeries:
         station: station name, if known.
         source: where the series came from (a file path), used in messages.
         filled: cells supplied by the ``"fill"`` missing-value policy (empty if none).
+        temperature_bounds: the accepted temperature range [°C] the series was validated with
+            (default [:data:`TEMPERATURE_MIN_C`, :data:`TEMPERATURE_MAX_C`]; a reader's
+            ``allow_extreme=True`` widens it); kept by :meth:`between`.
 
     Examples:
         >>> s = WeatherSeries.from_arrays(date(2022, 5, 1), [11.0, 12.4], [0.0, 2.5], [3.4, 3.9])
@@ -279,6 +283,9 @@ class WeatherSeries:
     station: str | None = None
     source: str | None = None
     filled: tuple[FilledCell, ...] = ()
+    temperature_bounds: tuple[float, float] = field(
+        default=(TEMPERATURE_MIN_C, TEMPERATURE_MAX_C), repr=False
+    )
 
     def __post_init__(self) -> None:
         dates = tuple(self.dates)
@@ -289,7 +296,9 @@ class WeatherSeries:
         n = len(dates)
         for name in CORE_VARIABLES:
             arr = _readonly(getattr(self, name), n, name)
-            check_values(name, arr, dates, source=self.source)
+            check_values(
+                name, arr, dates, source=self.source, temperature_bounds=self.temperature_bounds
+            )
             object.__setattr__(self, name, arr)
         extra = {}
         for key, col in dict(self.extra).items():
@@ -384,6 +393,7 @@ class WeatherSeries:
             station=station,
             source=source,
             filled=tuple(cells),
+            temperature_bounds=tuple(temperature_bounds),
         )
 
     def __len__(self) -> int:
@@ -432,6 +442,7 @@ class WeatherSeries:
             station=self.station,
             source=self.source,
             filled=tuple(c for c in self.filled if first <= c.day <= last),
+            temperature_bounds=self.temperature_bounds,
         )
 
     def to_tensors(

@@ -1,0 +1,386 @@
+"""The settings of a training run (:class:`TrainConfig`), importable without torch.
+
+``scmarl train --help`` generates a flag per :class:`TrainConfig` field from this module, so it
+imports nothing heavy: the field defaults come from :mod:`scmarl.training.profiles` and
+:mod:`scmarl.losses.defaults`, the env and agent names from :mod:`scmarl.cli_defaults` (copies that
+``tests/test_cli_light.py`` keeps equal to their originals), and :func:`training_field` imports
+:mod:`scmarl.field` (torch) only when a field is built. :mod:`scmarl.training.trainer` and
+:mod:`scmarl.training` re-export every name, so ``from scmarl.training.trainer import TrainConfig``
+keeps working.
+
+Resuming a run folder (:func:`scmarl.training.trainer.train_run`) compares the saved settings
+with the new ones: only :data:`RESUME_GROWABLE_FIELDS` may differ (and only grow), besides
+:data:`RESUME_NEUTRAL_FIELDS`, which do not change what is computed.
+
+Examples:
+    >>> cfg = TrainConfig.from_profile("paper", episodes=640)
+    >>> cfg.profile, cfg.lr, cfg.num_updates
+    ('paper', 1e-05, 10)
+    >>> TrainConfig(checkpoint_every=0)
+    Traceback (most recent call last):
+    ...
+    ValueError: TrainConfig.checkpoint_every must be >= 1, got 0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from scmarl.cli_defaults import (
+    ALGORITHMS,
+    DEFAULT_SHARE_ZONE_PARAMS,
+    DEFAULT_ZONE_LAYOUT,
+    STACKED_ALGORITHMS,
+    ZONE_LAYOUTS,
+)
+from scmarl.losses.defaults import CRITIC_LOSSES, NEXT_DECISIONS, SCHEDULES
+from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
+
+if TYPE_CHECKING:  # scmarl.field imports torch
+    from scmarl.field import Field
+
+#: Defaults of the fields a training profile sets: the default profile's values.
+_DEFAULTS = TRAINING_PROFILES[DEFAULT_PROFILE]
+#: Logger kinds.
+LOGGERS = ("csv", "wandb", "tensorboard", "none")
+#: What :func:`~scmarl.training.train` trains: the joint algorithms of
+#: :data:`scmarl.modules.ALGORITHMS` and ``"decentralized"`` (one hybrid agent per zone, each
+#: trained alone on its own zone: the LB-MA-MPC baseline's agents, paper §6.3.2).
+TRAIN_ALGORITHMS = (*ALGORITHMS, "decentralized")
+#: Seed of :meth:`~scmarl.field.Field.synthetic` fields by default.
+DEFAULT_FIELD_SEED = 0
+#: Fields a resumed run may change without changing what is computed: where the run folder is
+#: (``out_dir``, ``run_name``), the seed list of a multi-seed parent (``seeds``), the ``resume``
+#: switch itself, logging and progress (``logger``, ``progress``), how often it is checkpointed
+#: (``checkpoint_every``), torch's thread count (``num_threads``) and the profile's *name*
+#: (``profile``; the values a profile sets are compared field by field).
+RESUME_NEUTRAL_FIELDS = (
+    "out_dir",
+    "run_name",
+    "seeds",
+    "resume",
+    "logger",
+    "progress",
+    "checkpoint_every",
+    "num_threads",
+    "profile",
+)
+#: Fields a resumed run may increase (a longer run continues the shorter one exactly).
+RESUME_GROWABLE_FIELDS = ("episodes",)
+#: Values of the field options that checkpoints written before those options existed lack.
+RESUME_FIELD_DEFAULTS = {
+    "zone_layout": DEFAULT_ZONE_LAYOUT,
+    "share_zone_params": DEFAULT_SHARE_ZONE_PARAMS,
+    "field_zones": None,
+    "field_seed": DEFAULT_FIELD_SEED,
+    "field_csv": None,
+}
+#: ``TrainConfig`` fields the sweep sets itself (``--algo``, ``--seeds``, ``--out``,
+#: ``--profile``, ``--logger``) or fixes for every run; they cannot be swept with ``--set``.
+SWEEP_MANAGED_FIELDS = (
+    "algo",
+    "seed",
+    "seeds",
+    "out_dir",
+    "run_name",
+    "profile",
+    "logger",
+    "num_threads",
+    "progress",
+    "resume",
+)
+#: Allowed values of the ``TrainConfig`` fields that have a fixed set (the flags' choices).
+TRAIN_CHOICES: dict[str, tuple[str, ...]] = {
+    "algo": TRAIN_ALGORITHMS,
+    "schedule": SCHEDULES,
+    "critic_loss": CRITIC_LOSSES,
+    "next_decision": NEXT_DECISIONS,
+    "zone_layout": ZONE_LAYOUTS,
+    "logger": LOGGERS,
+    "profile": PROFILE_NAMES,
+}
+
+
+@dataclass
+class TrainConfig:
+    """Settings of a training run (defaults: the :data:`DEFAULT_PROFILE` training profile's).
+
+    Build one from a named profile with :meth:`from_profile`.
+    """
+
+    algo: str = "scmarl"
+    """``"scmarl"`` (zones see c), ``"dmarl"`` (they do not), ``"centralized"`` (hybrid agent) or
+    ``"decentralized"`` (one hybrid agent per zone, each trained alone on its zone)."""
+    episodes: int = _DEFAULTS["episodes"]
+    """Training episodes (rounded up to whole batches of ``num_envs``)."""
+    episode_days: int = _DEFAULTS["episode_days"]
+    """Days per episode (paper: time horizon 30; Tensorforce ``max_episode_timesteps``)."""
+    num_envs: int = _DEFAULTS["num_envs"]
+    """Parallel fields B (the env's ``batch_size``); one update per B episodes, so this is
+    Tensorforce's ``batch_size`` (paper: 64)."""
+    seed: int = 0
+    """Seed of torch, the env and the minibatch shuffling / subsampling."""
+    seeds: list[int] | None = None
+    """Several seeds run one after the other (paper: 10 runs); overrides ``seed``."""
+    device: str = "cpu"
+    """Device of the env and the networks."""
+    lr: float = _DEFAULTS["lr"]
+    """Adam learning rate of every actor and critic (paper: 1e-5)."""
+    schedule: str = _DEFAULTS["schedule"]
+    """PPO optimisation schedule, one of :data:`SCHEDULES`: ``"tensorforce"`` (the paper's)
+    or ``"minibatch-epochs"`` (SB3 / CleanRL style)."""
+    optimization_steps: int = _DEFAULTS["optimization_steps"]
+    """``"tensorforce"``: optimiser steps per update (Tensorforce ``multi_step``; paper: 20)."""
+    subsampling_fraction: float = _DEFAULTS["subsampling_fraction"]
+    """``"tensorforce"``: fraction of the batch per step (Tensorforce ``subsampling_fraction``)."""
+    minibatch_size: int = _DEFAULTS["minibatch_size"]
+    """``"minibatch-epochs"`` only: transitions per minibatch."""
+    epochs: int = _DEFAULTS["epochs"]
+    """``"minibatch-epochs"`` only: passes over each batch."""
+    gamma: float = _DEFAULTS["gamma"]
+    """Discount factor (paper: 0.99)."""
+    lmbda: float = _DEFAULTS["lmbda"]
+    """GAE λ (paper: 0.97)."""
+    clip_epsilon: float = _DEFAULTS["clip_epsilon"]
+    """PPO clipping parameter (paper: 0.25)."""
+    entropy_coeff: float = _DEFAULTS["entropy_coeff"]
+    """Entropy coefficient (paper: 0.01)."""
+    critic_coeff: float = _DEFAULTS["critic_coeff"]
+    """Weight of the critic loss (0.5 with ``"l2"``: Tensorforce's 0.5·squared error)."""
+    critic_loss: str = _DEFAULTS["critic_loss"]
+    """Critic loss: ``"l1"``, ``"l2"`` (squared error) or ``"smooth_l1"``."""
+    normalize_advantage: bool = _DEFAULTS["normalize_advantage"]
+    """Normalise advantages per minibatch / subsample (Tensorforce: off)."""
+    max_grad_norm: float | None = _DEFAULTS["max_grad_norm"]
+    """Gradient-norm clipping per group (``None``: off, as in Tensorforce)."""
+    reward_scale: float = _DEFAULTS["reward_scale"]
+    """Fixed multiplier of the learners' rewards (1: paper's raw rewards; e.g. 1e-3 scales the
+    ~1e3–1e4 daily rewards to order 1). Logged rewards are always raw."""
+    next_decision: str = "mode"
+    """c⁺ in the SCMARL successor zone states: ``"mode"`` or ``"sample"`` of the coordinator."""
+    observation_scaling: bool = _DEFAULTS["observation_scaling"]
+    """Min–max scale every observation to [−2, 2] (paper §5.2; Tensorforce
+    ``state_preprocessing='linear_normalization'``)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layers of every actor and critic (paper: 2 × 64, tanh)."""
+    init_scale: float = 1.0
+    """Initial std of the zones' pre-squash Gaussians."""
+    steps_per_day: int | None = None
+    """Solver steps per day (``None``: the solver's default, 48 = 30 min)."""
+    compile_solver: bool = False
+    """Fuse the solver residual with torch.compile (long runs; ~30–60 s compile)."""
+    zone: str | None = None
+    """Train on this zone of the training field alone (a one-zone field; ``None``: every zone).
+    Set per zone by ``"decentralized"`` runs."""
+    field_zones: int | None = None
+    """Training field: ``None`` Lethbridge, an int m ``Field.synthetic(m, field_seed)``."""
+    field_seed: int = DEFAULT_FIELD_SEED
+    """Seed of the synthetic field of ``field_zones`` zones."""
+    field_csv: str | None = None
+    """Training field read from this CSV file (``Field.from_csv``; excludes ``field_zones``)."""
+    zone_layout: str = DEFAULT_ZONE_LAYOUT
+    """``"groups"`` (one group per zone) or ``"stacked"`` (one zone group, MultiAgentMLP nets)."""
+    share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS
+    """``"stacked"`` only: one actor and one critic shared by all zones (else one per zone)."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Further :class:`~scmarl.envs.IrrigationEnvConfig` fields (rewards, noise, ...)."""
+    out_dir: str = "runs"
+    """Parent folder of the run folders."""
+    run_name: str | None = None
+    """Run folder name (default ``{algo}_seed{seed}`` or ``{algo}`` for several seeds)."""
+    logger: str = "csv"
+    """``"csv"``, ``"wandb"`` (offline unless ``WANDB_MODE=online``), ``"tensorboard"`` or
+    ``"none"``."""
+    checkpoint_every: int = 10
+    """Updates between checkpoints (the last update is always saved)."""
+    resume: bool = True
+    """Continue from ``checkpoints/last.pt`` when the run folder has one."""
+    num_threads: int | None = 1
+    """torch intra-op threads (``None``: unchanged); see the module docstring."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+    profile: str | None = None
+    """The training profile this config was built from (:meth:`from_profile`; ``None``: built
+    from the field defaults, i.e. :data:`DEFAULT_PROFILE`'s values, plus any overrides)."""
+
+    def __post_init__(self) -> None:
+        if self.algo not in TRAIN_ALGORITHMS:
+            raise ValueError(f"algo must be one of {TRAIN_ALGORITHMS}, got {self.algo!r}")
+        if self.zone_layout not in ZONE_LAYOUTS:
+            raise ValueError(f"zone_layout must be one of {ZONE_LAYOUTS}, got {self.zone_layout!r}")
+        if self.zone_layout == "stacked" and self.algo not in STACKED_ALGORITHMS:
+            raise ValueError(
+                f"zone_layout='stacked' supports algo {STACKED_ALGORITHMS}, not {self.algo!r} "
+                "(use zone_layout='groups')"
+            )
+        if "zone_layout" in self.env_kwargs:
+            raise ValueError("set the zone layout with TrainConfig.zone_layout, not env_kwargs")
+        if self.field_zones is not None and (
+            int(self.field_zones) != self.field_zones or self.field_zones < 1
+        ):
+            raise ValueError(f"field_zones must be a positive integer, got {self.field_zones!r}")
+        if self.field_zones is not None and self.field_csv is not None:
+            raise ValueError("give field_zones (a synthetic field) or field_csv, not both")
+        if int(self.field_seed) != self.field_seed:
+            raise ValueError(f"field_seed must be an integer, got {self.field_seed!r}")
+        if self.zone is not None or self.field_zones is not None or self.field_csv is not None:
+            self.make_field()  # raises on an unknown zone name or a bad CSV file
+        if self.logger not in LOGGERS:
+            raise ValueError(f"logger must be one of {LOGGERS}, got {self.logger!r}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if self.profile is not None and self.profile not in TRAINING_PROFILES:
+            raise ValueError(f"profile must be one of {PROFILE_NAMES}, got {self.profile!r}")
+        positive = (
+            "episodes",
+            "episode_days",
+            "num_envs",
+            "minibatch_size",
+            "epochs",
+            "optimization_steps",
+            "checkpoint_every",
+        )
+        for name in positive:
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 < self.subsampling_fraction <= 1:
+            raise ValueError(
+                f"TrainConfig.subsampling_fraction must lie in (0, 1], got "
+                f"{self.subsampling_fraction}"
+            )
+        if self.critic_loss not in CRITIC_LOSSES:
+            raise ValueError(
+                f"critic_loss must be one of {CRITIC_LOSSES}, got {self.critic_loss!r}"
+            )
+        if self.next_decision not in NEXT_DECISIONS:
+            raise ValueError(f"next_decision must be one of {NEXT_DECISIONS}")
+        self.hidden = tuple(int(h) for h in self.hidden)
+        if self.seeds is not None:
+            self.seeds = [int(s) for s in self.seeds]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        """Build from a dict (e.g. a JSON file), rejecting unknown fields."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig fields {unknown}; valid: {sorted(names)}")
+        return cls(**data)
+
+    @classmethod
+    def from_profile(cls, name: str, **overrides: Any) -> TrainConfig:
+        """The training profile ``name`` with ``overrides`` on top, recording ``profile=name``.
+
+        Args:
+            name: one of :data:`~scmarl.training.profiles.PROFILE_NAMES`.
+            **overrides: further ``TrainConfig`` fields (they win over the profile's).
+
+        Raises:
+            ValueError: unknown profile or field.
+
+        Examples:
+            >>> cfg = TrainConfig.from_profile("legacy", seed=3)
+            >>> cfg.profile, cfg.schedule, cfg.epochs, cfg.seed
+            ('legacy', 'minibatch-epochs', 20, 3)
+        """
+        if name not in TRAINING_PROFILES:
+            raise ValueError(f"unknown training profile {name!r}; valid: {PROFILE_NAMES}")
+        return cls.from_dict({**TRAINING_PROFILES[name], **overrides, "profile": name})
+
+    @property
+    def num_updates(self) -> int:
+        """PPO updates of the run: ``ceil(episodes / num_envs)``."""
+        return math.ceil(self.episodes / self.num_envs)
+
+    def make_field(self) -> Field:
+        """The training field of this config (see :func:`training_field`).
+
+        Examples:
+            >>> TrainConfig(field_zones=24, field_seed=1).make_field().n_zones
+            24
+        """
+        return training_field(
+            self.zone,
+            field_zones=self.field_zones,
+            field_seed=self.field_seed,
+            field_csv=self.field_csv,
+        )
+
+
+def training_field(
+    zone: str | None = None,
+    *,
+    field_zones: int | None = None,
+    field_seed: int = DEFAULT_FIELD_SEED,
+    field_csv: str | Path | None = None,
+) -> Field:
+    """The training field, or its zone ``zone`` alone as a one-zone field.
+
+    Args:
+        zone: keep only this zone (``None``: every zone).
+        field_zones: ``None`` for the Lethbridge field, else the number of zones of
+            ``Field.synthetic(field_zones, field_seed)``.
+        field_seed: seed of the synthetic field.
+        field_csv: read the field from this CSV file instead (``Field.from_csv``).
+
+    Examples:
+        >>> training_field("MZ3").zone_names
+        ('MZ3',)
+        >>> training_field(field_zones=24).n_zones
+        24
+    """
+    if field_zones is not None and field_csv is not None:
+        raise ValueError("give field_zones (a synthetic field) or field_csv, not both")
+    from scmarl.field import Field  # imports torch: only when a field is built
+
+    if field_csv is not None:
+        f = Field.from_csv(field_csv)
+    elif field_zones is not None:
+        f = Field.synthetic(int(field_zones), int(field_seed))
+    else:
+        f = Field.lethbridge()
+    if zone is None:
+        return f
+    names = f.zone_names
+    if zone not in names:
+        shown = names if len(names) <= 8 else (*names[:8], "...")
+        raise ValueError(f"unknown zone {zone!r}; the training field has zones {shown}")
+    return f.with_zones([f.zones[names.index(zone)]])
+
+
+def resume_differences(saved: dict[str, Any], config: TrainConfig) -> list[str]:
+    """What stops ``config`` from resuming a run saved with the settings ``saved``.
+
+    Every field but :data:`RESUME_NEUTRAL_FIELDS` must be equal; :data:`RESUME_GROWABLE_FIELDS`
+    may grow. Fields an older checkpoint lacks take :data:`RESUME_FIELD_DEFAULTS` (the field
+    options) or are not compared (other fields added since).
+
+    Returns:
+        One ``"field: saved → now"`` entry per difference (empty: the run may resume).
+
+    Examples:
+        >>> saved = dataclasses.asdict(TrainConfig(episodes=64, lr=3e-4))
+        >>> resume_differences(saved, TrainConfig(episodes=128, lr=3e-4, logger="none"))
+        []
+        >>> resume_differences(saved, TrainConfig(episodes=32, lr=1e-3))
+        ['episodes: 64 → 32 (it may only grow)', 'lr: 0.0003 → 0.001']
+    """
+    saved = {**RESUME_FIELD_DEFAULTS, **saved}
+    out = []
+    for f in dataclasses.fields(config):
+        name = f.name
+        if name in RESUME_NEUTRAL_FIELDS or name not in saved:
+            continue
+        old, now = saved[name], getattr(config, name)
+        if isinstance(now, tuple) and isinstance(old, (list, tuple)):
+            old = tuple(old)
+        if name in RESUME_GROWABLE_FIELDS:
+            if now < old:
+                out.append(f"{name}: {old!r} → {now!r} (it may only grow)")
+        elif old != now:
+            out.append(f"{name}: {old!r} → {now!r}")
+    return out
