@@ -64,6 +64,7 @@ plugins:
 
 nav:
   - Home: index.md
+  - Architecture: architecture.md
   - The model: model.md
   - Soil-water physics: physics.md
   - The TorchRL environment: env.md
@@ -71,6 +72,8 @@ nav:
   - Sweeps on Ray: sweep.md
   - Fields of many zones: zones.md
   - Season-long evaluation: evaluation.md
+  - Reliability and security: reliability.md
+  - Dashboards (W&B, TensorBoard): dashboards.md
   - Tutorials:
       - SCMARL in your own TorchRL loop: tutorials/torchrl_loop.md
       - Your own field and weather: tutorials/own_field_and_weather.md

@@ -9,7 +9,7 @@
 2. **Kill and resume.** One ``--train-episodes`` training (default profile, checkpoint every
    update) run by ``scmarl train`` in a subprocess that is SIGKILLed every ``--kill-every``
    seconds and restarted until it finishes, against the same run uninterrupted: the final
-   metrics must be equal (every ``metrics.jsonl`` row, ``time/`` keys aside).
+   metrics must be equal (every ``metrics.jsonl`` row; the files byte for byte).
 
 Usage::
 
@@ -145,13 +145,14 @@ def soak_resume(episodes: int, kill_every: float) -> dict:
     out = Path(tempfile.mkdtemp(prefix="soak_resume_"))
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     t0 = time.perf_counter()
-    subprocess.run(_train_cmd(out, "straight", episodes), check=True, env=env)
+    quiet = {"env": env, "stdout": subprocess.DEVNULL}  # keeps --json output one object
+    subprocess.run(_train_cmd(out, "straight", episodes), check=True, **quiet)
     straight_s = time.perf_counter() - t0
     kills = 0
     t1 = time.perf_counter()
     for _ in range(MAX_RESTARTS):
         proc = subprocess.Popen(
-            _train_cmd(out, "killed", episodes), env=env, start_new_session=True
+            _train_cmd(out, "killed", episodes), start_new_session=True, **quiet
         )
         try:
             rc = proc.wait(timeout=kill_every)
@@ -173,6 +174,8 @@ def soak_resume(episodes: int, kill_every: float) -> dict:
         "kills": kills,
         "updates": len(a),
         "metrics_equal": a == b,
+        "metrics_jsonl_byte_identical": (out / "straight" / "metrics.jsonl").read_bytes()
+        == (out / "killed" / "metrics.jsonl").read_bytes(),
         "steps_strictly_increasing": steps == sorted(set(steps)),
         "uninterrupted_s": straight_s,
         "killed_and_resumed_s": killed_s,

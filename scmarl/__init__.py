@@ -7,4 +7,4 @@ Subpackages:
     envs, modules, losses: the TorchRL environment, policies and PPO losses.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

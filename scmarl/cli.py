@@ -31,7 +31,7 @@ import traceback
 from collections.abc import Sequence
 from typing import NoReturn
 
-from scmarl.cli_support import UserError
+from scmarl.cli_support import UserError, device_name, non_negative_int, positive_int
 
 #: Exit status of a user error (as argparse's own errors).
 EXIT_USAGE = 2
@@ -138,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--threads",
-        type=int,
+        type=positive_int,
         default=None,
         help="torch intra-op threads (1 is fastest on a busy machine: OpenMP threads spin "
         "against other processes)",
@@ -148,20 +148,23 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks that print numbers")
     bench_sub = bench.add_subparsers(dest="target", required=True)
     solver = bench_sub.add_parser("solver", help="batched Richards solver vs LSODA baseline")
-    solver.add_argument("--batch", type=int, nargs="+", default=[1, 64, 1024, 4096])
+    solver.add_argument("--batch", type=positive_int, nargs="+", default=[1, 64, 1024, 4096])
     solver.add_argument(
         "--dtype", nargs="+", default=["float64", "float32"], choices=["float64", "float32"]
     )
     solver.add_argument(
         "--device",
+        type=device_name,
         nargs="+",
         default=None,
         help="devices to time (default: cpu, and cuda when available)",
     )
-    solver.add_argument("--days", type=int, default=6, help="simulated days per measurement")
+    solver.add_argument(
+        "--days", type=positive_int, default=6, help="simulated days per measurement"
+    )
     solver.add_argument(
         "--baseline-columns",
-        type=int,
+        type=positive_int,
         default=3,
         help="columns run one at a time with LSODA for the baseline",
     )
@@ -186,10 +189,14 @@ def build_parser() -> argparse.ArgumentParser:
     from scmarl.cli_defaults import ENV_BENCH_BATCH_SIZES, ENV_BENCH_STEPS, ENV_BENCH_WARMUP
 
     env = bench_sub.add_parser("env", help="environment steps/s vs the solver alone")
-    env.add_argument("--batch-sizes", type=int, nargs="+", default=list(ENV_BENCH_BATCH_SIZES))
-    env.add_argument("--steps", type=int, default=ENV_BENCH_STEPS, help="timed env steps")
-    env.add_argument("--warmup", type=int, default=ENV_BENCH_WARMUP, help="untimed env steps")
-    env.add_argument("--device", default="cpu")
+    env.add_argument(
+        "--batch-sizes", type=positive_int, nargs="+", default=list(ENV_BENCH_BATCH_SIZES)
+    )
+    env.add_argument("--steps", type=positive_int, default=ENV_BENCH_STEPS, help="timed env steps")
+    env.add_argument(
+        "--warmup", type=non_negative_int, default=ENV_BENCH_WARMUP, help="untimed env steps"
+    )
+    env.add_argument("--device", type=device_name, default="cpu")
     env.add_argument("--json", action="store_true", help="print JSON instead of a table")
     env.set_defaults(func=_bench_env)
 

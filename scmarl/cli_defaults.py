@@ -20,6 +20,31 @@ DEFAULT_ZONE_LAYOUT = "groups"
 #: Joint algorithms of the agents (``scmarl.modules.agents``) and those of the stacked layout.
 ALGORITHMS = ("scmarl", "dmarl", "centralized")
 STACKED_ALGORITHMS = ("scmarl", "dmarl")
+#: Fields of the env's settings (``scmarl.envs.irrigation.ENV_CONFIG_FIELDS``).
+ENV_CONFIG_FIELDS = (
+    "episode_days",
+    "q_hi",
+    "q_lo",
+    "r_c",
+    "r_u",
+    "alpha_la",
+    "beta_la",
+    "alpha_ca",
+    "beta_ca",
+    "process_noise_std",
+    "output_noise_std",
+    "observe_true_weather",
+    "initial_head_relative_std",
+    "random_start",
+    "reward_theta",
+    "clip_actions",
+    "action_tolerance",
+    "coordinator_group",
+    "zone_groups",
+    "zone_layout",
+    "stacked_group",
+    "solver",
+)
 #: Stacked layout: one network shared by all zones (``True``) or one per zone.
 DEFAULT_SHARE_ZONE_PARAMS = False
 #: ``scmarl bench env`` defaults (``scmarl.envs.benchmark``).
@@ -88,6 +113,7 @@ COPIED_FROM = {
     "SURROGATE_WEATHER_SOURCES": "scmarl.surrogate.model:WEATHER_SOURCES",
     "SURROGATE_DTYPES": "scmarl.surrogate.model:_DTYPES",
     "SURROGATE_OUT_DIR": "scmarl.surrogate.train:DEFAULT_OUT_DIR",
+    "ENV_CONFIG_FIELDS": "scmarl.envs.irrigation:ENV_CONFIG_FIELDS",
 }
 
 #: Flags of :class:`~scmarl.evaluation.season.SeasonConfig`

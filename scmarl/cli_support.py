@@ -3,7 +3,8 @@
 * :class:`UserError`: a mistake in what the user asked for; ``scmarl`` prints it as one line
   ``scmarl: error: ...`` and exits 2 (``scmarl --debug ...`` shows the traceback).
 * :func:`check_output_dir`: refuse an output folder that cannot be written, before any compute.
-* :func:`positive_int`, :func:`positive_int_or_none`: ``argparse`` types of counts.
+* :func:`positive_int`, :func:`positive_int_or_none`, :func:`non_negative_int`: ``argparse``
+  types of counts; :func:`seed_int` of seeds; :func:`device_name` of ``--device`` flags.
 * :func:`lazy_handler`: a sub-command handler that imports its (heavy) module when it runs, so
   building the parsers imports nothing heavy.
 
@@ -48,6 +49,88 @@ def positive_int(text: str) -> int:
 
 
 positive_int.__name__ = "integer >= 1"
+
+
+def non_negative_int(text: str) -> int:
+    """An ``argparse`` type: an integer ≥ 0.
+
+    Examples:
+        >>> non_negative_int("0")
+        0
+    """
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+non_negative_int.__name__ = "integer >= 0"
+
+
+#: The seeds torch accepts (``torch.manual_seed``, ``torch.Generator.manual_seed``).
+SEED_RANGE = (-(2**63), 2**64 - 1)
+
+
+def seed_int(text: str) -> int:
+    """An ``argparse`` type: an integer seed that torch accepts (:data:`SEED_RANGE`).
+
+    Examples:
+        >>> seed_int("7")
+        7
+    """
+    lo, hi = SEED_RANGE
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer in [-2**63, 2**64 - 1] (a seed), got {text!r}"
+        )
+    return value
+
+
+seed_int.__name__ = "seed"
+
+
+def device_name(text: str) -> str:
+    """An ``argparse`` type: a torch device of this machine, ``cpu``, ``cuda``, ``cuda:N`` or
+    ``mps`` (kept as text). Imports torch, only when the flag is given.
+
+    Examples:
+        >>> device_name("cpu")
+        'cpu'
+    """
+    import torch
+
+    try:
+        dev = torch.device(text)
+    except (RuntimeError, ValueError, TypeError):
+        raise argparse.ArgumentTypeError(
+            f"not a device: {text!r} (cpu, cuda, cuda:N or mps)"
+        ) from None
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise argparse.ArgumentTypeError(f"{text!r}: no CUDA device on this machine")
+        if dev.index is not None and dev.index >= count:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: this machine has {count} CUDA device(s), cuda:0..cuda:{count - 1}"
+            )
+    elif dev.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise argparse.ArgumentTypeError(f"{text!r}: MPS is not available on this machine")
+    elif dev.type != "cpu":
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: device type {dev.type!r} is not supported (cpu, cuda, cuda:N or mps)"
+        )
+    return text
+
+
+device_name.__name__ = "device"
 
 
 def positive_int_or_none(text: str) -> int | None:

@@ -409,7 +409,9 @@ class Field:
         Raises:
             ValueError: naming the file, the line and the column: a missing or unknown column,
                 an empty or non-numeric value, a duplicate zone name, or a soil / band that
-                :class:`Zone` rejects.
+                :class:`Zone` rejects; a file that is not UTF-8 text or not CSV (file and
+                line). A UTF-8 byte-order mark at the start is accepted; a row is named by the
+                line it starts on.
 
         Examples:
             >>> import tempfile, os
@@ -418,43 +420,43 @@ class Field:
             >>> Field.from_csv(path) == Field.lethbridge()
             True
         """
+        from scmarl.weather.readers import numbered_csv_rows  # one strict CSV reader
+
         path = Path(path)
-        with open(path, newline="") as f:
-            reader = csv.reader(f)
-            header = next(reader, None)
-            if header is None:
+        rows = numbered_csv_rows(path, what="field file")
+        if not rows:
+            raise ValueError(
+                f"{path}: empty file; expected a header row with the columns "
+                f"{', '.join(CSV_REQUIRED_COLUMNS)}"
+            )
+        header_line, header = rows[0]
+        header = [h.strip() for h in header]
+        known = CSV_REQUIRED_COLUMNS + CSV_OPTIONAL_COLUMNS
+        where = f"{path}, line {header_line}"
+        missing = [c for c in CSV_REQUIRED_COLUMNS if c not in header]
+        if missing:
+            raise ValueError(f"{where}: missing column(s) {', '.join(map(repr, missing))}")
+        unknown = [c for c in header if c not in known]
+        if unknown:
+            raise ValueError(
+                f"{where}: unknown column(s) {', '.join(map(repr, unknown))}; valid: "
+                f"{', '.join(known)}"
+            )
+        dupes = sorted({c for c in header if header.count(c) > 1})
+        if dupes:
+            raise ValueError(f"{where}: duplicate column(s) {', '.join(map(repr, dupes))}")
+        zones, first_line = [], {}
+        for line, row in rows[1:]:
+            if not any(cell.strip() for cell in row):
+                continue  # blank line
+            zone = _zone_from_row(row, header, f"{path}, line {line}")
+            if zone.name in first_line:
                 raise ValueError(
-                    f"{path}: empty file; expected a header row with the columns "
-                    f"{', '.join(CSV_REQUIRED_COLUMNS)}"
+                    f"{path}, line {line}, column 'name': duplicate zone name {zone.name!r} "
+                    f"(first on line {first_line[zone.name]})"
                 )
-            header = [h.strip() for h in header]
-            known = CSV_REQUIRED_COLUMNS + CSV_OPTIONAL_COLUMNS
-            where = f"{path}, line {reader.line_num}"
-            missing = [c for c in CSV_REQUIRED_COLUMNS if c not in header]
-            if missing:
-                raise ValueError(f"{where}: missing column(s) {', '.join(map(repr, missing))}")
-            unknown = [c for c in header if c not in known]
-            if unknown:
-                raise ValueError(
-                    f"{where}: unknown column(s) {', '.join(map(repr, unknown))}; valid: "
-                    f"{', '.join(known)}"
-                )
-            dupes = sorted({c for c in header if header.count(c) > 1})
-            if dupes:
-                raise ValueError(f"{where}: duplicate column(s) {', '.join(map(repr, dupes))}")
-            zones, first_line = [], {}
-            for row in reader:
-                if not any(cell.strip() for cell in row):
-                    continue  # blank line
-                line = reader.line_num
-                zone = _zone_from_row(row, header, f"{path}, line {line}")
-                if zone.name in first_line:
-                    raise ValueError(
-                        f"{path}, line {line}, column 'name': duplicate zone name {zone.name!r} "
-                        f"(first on line {first_line[zone.name]})"
-                    )
-                first_line[zone.name] = line
-                zones.append(zone)
+            first_line[zone.name] = line
+            zones.append(zone)
         if not zones:
             raise ValueError(f"{path}: no zone rows after the header")
         return cls(zones=tuple(zones), grid=grid or Grid())
@@ -462,9 +464,13 @@ class Field:
     def to_csv(self, path: str | Path) -> None:
         """Write the zones in the format of :meth:`from_csv` (every column).
 
+        The file is UTF-8.
+
         Raises:
-            ValueError: a zone that the format cannot hold (a per-node initial head, or a
-                non-default ``l``, ``ss`` or ``anaerobic_head``).
+            ValueError: a zone that the format cannot hold (a per-node initial head, a
+                non-default ``l``, ``ss`` or ``anaerobic_head``, or a name that
+                :meth:`from_csv` would not read back: empty, with surrounding whitespace or
+                a NUL character).
 
         Examples:
             >>> import tempfile, os
@@ -476,6 +482,13 @@ class Field:
         rows = []
         for z in self.zones:
             s = z.soil
+            if not isinstance(z.name, str) or not z.name.strip() or z.name != z.name.strip():
+                raise ValueError(
+                    f"zone name {z.name!r}: the CSV format needs a non-empty name without "
+                    "surrounding whitespace"
+                )
+            if "\x00" in z.name:
+                raise ValueError(f"zone name {z.name!r}: a NUL character has no CSV form")
             if not isinstance(z.initial_head, int | float):
                 raise ValueError(f"zone {z.name!r}: a per-node initial head has no CSV column")
             defaults = (
@@ -493,7 +506,7 @@ class Field:
                 initial_head=z.initial_head,
             )
             rows.append(values)
-        with open(path, "w", newline="") as f:
+        with open(path, "w", newline="", encoding="utf-8") as f:
             writer = csv.DictWriter(f, fieldnames=CSV_REQUIRED_COLUMNS + CSV_OPTIONAL_COLUMNS)
             writer.writeheader()
             for values in rows:

@@ -8,7 +8,8 @@ Nested dataclass fields whose own fields are plain values become dotted flags
 namespace (``argparse.SUPPRESS``), so :func:`given_values` returns exactly what the user typed and
 callers can layer defaults < profile < JSON file < flags.
 
-Types understood (:func:`converter`): ``int``, ``float``, ``str``, ``bool`` (``--x`` /
+Types understood (:func:`converter`): ``int``, ``float`` (finite: ``nan`` and ``inf`` are
+refused, :func:`finite_float`), ``str``, ``bool`` (``--x`` /
 ``--no-x``), ``X | None`` (the word ``none`` gives ``None``), ``tuple[int, ...]`` /
 ``list[int]`` (several values: ``--hidden 64 64``), ``tuple[int, int]`` (exactly two values) and
 ``dict[str, Any]`` (a JSON object). Other fields are skipped by :func:`dataclass_flag_specs`.
@@ -44,6 +45,7 @@ import argparse
 import ast
 import dataclasses
 import json
+import math
 import re
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -261,11 +263,36 @@ def _optional(base: Callable[[str], Any], name: str) -> Callable[[str], Any]:
     return _named(parse, f"{name} (or none)")
 
 
+def finite_float(text: str) -> float:
+    """The value of a ``float`` flag: a finite number (NaN and ±inf are never a setting).
+
+    Examples:
+        >>> finite_float("1e-3")
+        0.001
+        >>> finite_float("nan")
+        Traceback (most recent call last):
+        ...
+        argparse.ArgumentTypeError: must be a finite number, got 'nan'
+    """
+    value = float(text)  # ValueError: argparse's "invalid float value"
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+#: Parsers of one token of the base types (``bool`` flags are switches).
+_TOKEN_PARSERS: dict[str, Callable[[str], Any]] = {"int": int, "float": finite_float, "str": str}
+
+
 def _json_object(text: str) -> dict[str, Any]:
     try:
         value = json.loads(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"not a JSON object: {text!r} ({err})") from None
+    except RecursionError:  # nested deeper than the decoder's recursion limit
+        raise argparse.ArgumentTypeError(
+            f"not a JSON object: {text[:40]!r}... nests too deeply"
+        ) from None
     if not isinstance(value, dict):
         raise argparse.ArgumentTypeError(f"not a JSON object: {text!r}")
     return value
@@ -311,7 +338,7 @@ def converter(type_text: str) -> Converter | None:
     if text == "bool":
         return Converter(None)
     if text in _BASE_TYPES:
-        base = _BASE_TYPES[text]
+        base = _TOKEN_PARSERS[text]
         return Converter(_named(lambda s, b=base: b(s), text), metavar=text.upper())
     m = _TUPLE.match(text)
     if m:
@@ -325,7 +352,7 @@ def converter(type_text: str) -> Converter | None:
             nargs = len(args)
         if len(set(args)) != 1 or args[0] not in ("int", "float", "str"):
             return None
-        base = _BASE_TYPES[args[0]]
+        base = _TOKEN_PARSERS[args[0]]
         return Converter(
             _named(lambda s, b=base: b(s), args[0]),
             nargs=nargs,

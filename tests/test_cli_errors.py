@@ -84,6 +84,10 @@ def write_tiny_config(tmp_path: Path, **kw) -> Path:
         (["sweep", "--algo", "magic"], ["--algo", "invalid choice"]),
         (["train", "--lr", "fast"], ["--lr", "invalid float value: 'fast'"]),
         (["compare", "--mpc.method", "newton"], ["--mpc.method", "invalid choice"]),
+        (["train", "--seeds", "0-100000000000"], ["--seeds", "more than 10000 seeds"]),
+        (["train", "--field-zones", "2147483648"], ["TrainConfig.field_zones must be <= 4096"]),
+        (["train", "--lr", "-1"], ["lr must be a finite number in (0.0, 1.0]"]),
+        (["train", "--env-kwargs", '{"q_hj": 1}'], ["unknown IrrigationEnvConfig fields"]),
     ],
 )
 def test_bad_flag_values_are_one_line(tmp_path, argv, needles):

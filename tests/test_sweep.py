@@ -366,27 +366,27 @@ def test_two_worker_sweep_equals_sequential_train(ray_session, tmp_path, tiny_js
 
 def test_failing_run_is_reported_and_the_others_finish(ray_session, tmp_path, tiny_json, capsys):
     out = tmp_path / "sweep"
-    # "bogus" passes TrainConfig's checks and fails inside the task (torch.device("bogus")).
-    argv = ["sweep", "--config", tiny_json, "--set", "device=cpu,bogus", "--out", str(out)]
+    # "cuda:99" passes TrainConfig's checks and fails inside the task (no such device here).
+    argv = ["sweep", "--config", tiny_json, "--set", "device=cpu,cuda:99", "--out", str(out)]
     rc = main([*argv, "--seeds", "0-1", "--no-progress"])
     assert rc == 1
     text = capsys.readouterr()
-    assert "FAILED scmarl__device=bogus/seed_0: RuntimeError" in text.out + text.err
+    assert "FAILED scmarl__device=cuda_99/seed_0: ValueError" in text.out + text.err
     summary = json.loads((out / "sweep.json").read_text())
     status = {(r["tag"], r["seed"]): r["status"] for r in summary["runs"]}
     assert status == {
         ("scmarl__device=cpu", 0): TRAINED,
         ("scmarl__device=cpu", 1): TRAINED,
-        ("scmarl__device=bogus", 0): FAILED,
-        ("scmarl__device=bogus", 1): FAILED,
+        ("scmarl__device=cuda_99", 0): FAILED,
+        ("scmarl__device=cuda_99", 1): FAILED,
     }
     failed = summary["failed"]
     assert [f["run"] for f in failed] == [
-        "scmarl__device=bogus/seed_0",
-        "scmarl__device=bogus/seed_1",
+        "scmarl__device=cuda_99/seed_0",
+        "scmarl__device=cuda_99/seed_1",
     ]
     for f in failed:
-        assert f["error"].startswith("RuntimeError") and "bogus" in f["error"]
+        assert f["error"].startswith("ValueError") and "cuda:99" in f["error"]
         assert Path(f["run_dir"]) == out.resolve() / f["run"]
     assert summary["configurations"][0]["n_seeds"] == 2
     md = (out / "sweep.md").read_text()

@@ -91,7 +91,7 @@ def test_longer_run_resumes_and_config_records_what_ran(tmp_path):
     assert (saved["logger"], saved["checkpoint_every"], saved["num_threads"]) == ("csv", 1, 1)
     assert saved["profile"] is None
     ckpt = torch.load(result.run_dir / CHECKPOINT_FILE, weights_only=False)
-    assert ckpt["config"] == {**saved, "hidden": tuple(saved["hidden"])}
+    assert ckpt["config"] == saved  # JSON-safe: the same dict as config.json
     assert set(RESUME_GROWABLE_FIELDS) == {"episodes"}
     assert {"progress", "logger", "checkpoint_every", "num_threads"} <= set(RESUME_NEUTRAL_FIELDS)
 

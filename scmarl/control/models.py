@@ -27,6 +27,7 @@ from torch import Tensor
 from scmarl.field import Field
 from scmarl.physics.hydraulics import water_content
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
+from scmarl.physics.units import MM_PER_M
 
 #: Implicit-Euler steps per day of the physics MPC model. Measured against the default 48 on
 #: the Lethbridge field over 14 days: θ_RZ differs by ≈ 3e-4 at 12 steps/day (≈ 7e-4 at 6), while a
@@ -412,5 +413,5 @@ class BucketZoneModel:
         shape = (self.n_zones,) + (1,) * (u.dim() - 2)
         net = self.rain_mm - self.kc * self.et0_mm  # [M, H]
         net = net.reshape(*shape, self.horizon)
-        scale = (1000.0 * self.depth_m).reshape(*shape, 1)
+        scale = (MM_PER_M * self.depth_m).reshape(*shape, 1)
         return self.theta0.reshape(*shape, 1) + ((u + net) / scale).cumsum(-1)

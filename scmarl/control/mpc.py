@@ -49,6 +49,7 @@ from torch import Tensor
 from scmarl.control.models import ZoneModel
 from scmarl.envs.irrigation import DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U
 from scmarl.field import Field
+from scmarl.physics.units import MM_PER_M
 
 #: Prediction horizon N_p [days] (paper §6.3.4: the agents are rolled out over 14 days).
 DEFAULT_HORIZON = 14
@@ -67,7 +68,6 @@ DEFAULT_GTOL = 1e-6
 DEFAULT_WARM_START = "mid"
 #: Accepted warm-start rules.
 WARM_START_RULES = ("mid", "u_min", "u_max")
-_MM_PER_M = 1000.0
 
 #: Solve method: L-BFGS-B on the model's autograd gradient (the reference method).
 METHOD_LBFGSB = "lbfgsb"
@@ -297,7 +297,7 @@ def mpc_cost(
     over = torch.clamp(theta_rz - hi, min=0.0)
     under = torch.clamp(lo - theta_rz, min=0.0)
     track = q_hi * over.square() + q_lo * under.square()
-    return (track + (r_u / _MM_PER_M) * u_mm).sum(-1)
+    return (track + (r_u / MM_PER_M) * u_mm).sum(-1)
 
 
 def check_decisions(c, n_zones: int, horizon: int, device=None) -> Tensor:
@@ -518,7 +518,7 @@ class ZoneMPC:
         return float(v) if ok else DEFAULT_FD_STEP_MM
 
     def _j_ref(self) -> float:
-        j_ref = self.config.r_u * float(self.u_max.sum()) / _MM_PER_M
+        j_ref = self.config.r_u * float(self.u_max.sum()) / MM_PER_M
         return j_ref if j_ref > 0 else 1.0
 
     def _solve_scp(self, model: ZoneModel, cmask: Tensor, u_start: Tensor, t0: float):
@@ -630,7 +630,7 @@ class ZoneMPC:
         gg = g.detach().cpu().numpy()  # [M, H, F]
         lo_b, hi_b = self.nu_lo.cpu().numpy(), self.nu_hi.cpu().numpy()
         dl, dh = d_lo.cpu().numpy(), d_hi.cpu().numpy()
-        r = cfg.r_u / _MM_PER_M
+        r = cfg.r_u / MM_PER_M
         d = np.zeros((m, f))
         j_lin = j0.detach().cpu().numpy().astype(np.float64).copy()
         for i in range(m):

@@ -82,10 +82,6 @@ class SeasonalRamp:
         """A ramp from (month, day) ``start`` to ``end``."""
         return cls(float(start_value), float(end_value), day_of_year(*start), day_of_year(*end))
 
-    @property
-    def is_constant(self) -> bool:
-        return self.start_value == self.end_value
-
     def __call__(self, doy: Tensor, dtype: torch.dtype = torch.float64, device=None) -> Tensor:
         """Value on each day of year in ``doy`` (any shape)."""
         doy = torch.as_tensor(doy, device=device).to(dtype)

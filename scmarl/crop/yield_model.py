@@ -26,6 +26,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from scmarl.physics.units import MM_PER_M
 from scmarl.physics.uptake import StressParameters, stress_factor
 
 #: Maximum potential yield Y_m [kg/m²] (paper Appendix C).
@@ -211,7 +212,7 @@ def season_yield(
     if irrigation_mm is None:
         zeros = torch.zeros_like(fy)
         return SeasonYield(et_c, et_m, zy, fy, zeros, zeros, None, None)
-    irr_m = irrigation_mm.sum(-2) / 1000.0
+    irr_m = irrigation_mm.sum(-2) / MM_PER_M
     _check_irrigation(irr_m)
     total = irr_m.sum(-1)
     mean = field_mean(irr_m, area_weights)

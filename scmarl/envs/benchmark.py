@@ -21,6 +21,7 @@ from torchrl.envs.utils import step_mdp
 
 from scmarl.envs.irrigation import IrrigationEnv, IrrigationEnvConfig
 from scmarl.physics.solver import DailyForcing
+from scmarl.physics.units import MM_PER_M
 
 #: Batch sizes measured by default.
 DEFAULT_BATCH_SIZES = (1, 64, 1024)
@@ -83,7 +84,7 @@ def run_env_benchmark(
 
         env.solver.step = timed_step
         td = env.reset()
-        u_mm = torch.full_like(env._heads[..., 0], BENCH_AMOUNT_M * 1000.0)
+        u_mm = torch.full_like(env._heads[..., 0], BENCH_AMOUNT_M * MM_PER_M)
         env_s = solver_s = 0.0
         for i in range(warmup + steps):
             # Paired timing: the solver alone on the same columns and forcing right after the

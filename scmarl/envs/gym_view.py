@@ -36,6 +36,7 @@ from gymnasium import spaces
 from scmarl.envs.irrigation import DIAGNOSTICS_KEY, IrrigationEnv, IrrigationEnvConfig
 from scmarl.envs.weather_source import WeatherSource
 from scmarl.field import Field
+from scmarl.physics.units import MM_PER_M
 
 #: Registered id of the Gymnasium view.
 GYM_ENV_ID = "scmarl/Irrigation-v0"
@@ -146,11 +147,6 @@ class IrrigationGymEnv(gymnasium.Env):
             )
         self._td = None
 
-    @property
-    def torchrl_env(self) -> IrrigationEnv:
-        """The underlying one-field :class:`IrrigationEnv`."""
-        return self._env
-
     def decode_action(self, action) -> tuple[int, np.ndarray]:
         """The decision c ∈ {0, 1} and the M zone amounts [m/day] of an action of either layout.
 
@@ -202,7 +198,7 @@ class IrrigationGymEnv(gymnasium.Env):
         diag = nxt[DIAGNOSTICS_KEY]
         rz_key = "theta_rz" if cfg.reward_theta == "observed" else "theta_rz_true"
         r_z = env._band_reward(diag[rz_key][0])
-        applied_m = diag["irrigation_mm"][0] / 1000.0
+        applied_m = diag["irrigation_mm"][0] / MM_PER_M
         reward = (
             cfg.alpha_la * r_z.sum()
             - cfg.beta_la * cfg.r_u * applied_m.sum()

@@ -69,6 +69,8 @@ from scmarl.envs.weather_source import WeatherSource, weather_columns
 from scmarl.field import Field
 from scmarl.physics.hydraulics import water_content
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig, WaterBalance
+from scmarl.physics.units import MM_PER_M
+from scmarl.rng import randn
 from scmarl.weather.sampler import SamplerConfig, TrainingWeatherSampler, WeatherBatch
 
 #: Episode length [days] (paper §5.2: time horizon 30).
@@ -113,7 +115,6 @@ RESET_KEY = "_reset"
 DIAGNOSTICS_KEY = "diagnostics"
 #: Water-balance diagnostics [mm], in :class:`~scmarl.physics.solver.WaterBalance` order.
 BALANCE_KEYS = WaterBalance._fields
-_MM_PER_M = 1000.0
 
 
 @dataclass(frozen=True)
@@ -244,6 +245,19 @@ class IrrigationEnvConfig:
         return self.zone_groups
 
 
+#: Field names of :class:`IrrigationEnvConfig` (what ``TrainConfig.env_kwargs`` may set).
+ENV_CONFIG_FIELDS = tuple(f.name for f in dataclasses.fields(IrrigationEnvConfig))
+
+
+def _check_real_action(key: tuple[str, str], value) -> None:
+    """Refuse an action that is not a tensor of real numbers (a complex tensor would lose its
+    imaginary part in the cast to the physics dtype)."""
+    if not isinstance(value, Tensor):
+        raise ValueError(f"{key} must be a tensor, got {type(value).__name__}")
+    if value.is_complex():
+        raise ValueError(f"{key} must hold real numbers, got dtype {value.dtype}")
+
+
 class IrrigationEnv(EnvBase):
     """B fields of M management zones: a coordinator group and M zone groups, or one stacked.
 
@@ -340,7 +354,7 @@ class IrrigationEnv(EnvBase):
         self._stress = self.field.stress_parameters(dtype, dev)
         self._nu_lo, self._nu_hi = self.field.band(dtype, dev)
         _, u_max_mm = self.field.irrigation_bounds_mm(dtype, dev)
-        self._u_max_m = u_max_mm / _MM_PER_M
+        self._u_max_m = u_max_mm / MM_PER_M
         self._h0 = self.field.initial_heads(dtype, dev)
         self._make_specs()
         self._init_state()
@@ -585,8 +599,7 @@ class IrrigationEnv(EnvBase):
 
     def _randn(self, *shape: int) -> Tensor:
         """N(0, 1) draws from the env's CPU generator, moved to the env's device and dtype."""
-        x = torch.randn(shape, generator=self._generator, dtype=torch.float64)
-        return x.to(device=self.device, dtype=self.dtype)
+        return randn(shape, self._generator).to(device=self.device, dtype=self.dtype)
 
     def _draw_weather(self, k: int) -> dict[str, Tensor]:
         batch = self.weather.sample(k, self._generator)
@@ -744,6 +757,7 @@ class IrrigationEnv(EnvBase):
         c = tensordict.get((cg, "action"), None)
         if c is None:
             raise KeyError(f"missing the coordinator action {(cg, 'action')!r}")
+        _check_real_action((cg, "action"), c)
         c = c.reshape(self.batch_size[0], -1)
         if c.shape[-1] != 1:
             raise ValueError(f"{(cg, 'action')} must be [B, 1], got {tuple(c.shape)}")
@@ -761,6 +775,7 @@ class IrrigationEnv(EnvBase):
             a = tensordict.get((g, "action"), None)
             if a is None:
                 raise KeyError(f"missing the zone action {(g, 'action')!r}")
+            _check_real_action((g, "action"), a)
             if not a.is_floating_point():
                 a = a.to(self.dtype)
             a = a.reshape(self.batch_size[0], -1)
@@ -787,6 +802,7 @@ class IrrigationEnv(EnvBase):
         a = tensordict.get((g, "action"), None)
         if a is None:
             raise KeyError(f"missing the zone action {(g, 'action')!r}")
+        _check_real_action((g, "action"), a)
         if a.numel() != b * m:
             raise ValueError(f"{(g, 'action')} must be [B, {m}, 1], got {tuple(a.shape)}")
         a = a.reshape(b, m)
@@ -807,7 +823,7 @@ class IrrigationEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         cfg = self.config
         c, a = self._read_actions(tensordict)
-        u_mm = c.unsqueeze(-1) * a * _MM_PER_M  # [B, M]
+        u_mm = c.unsqueeze(-1) * a * MM_PER_M  # [B, M]
         day = self._day
         if bool((day >= cfg.episode_days).any()):
             raise RuntimeError("step() on a field whose episode is over: reset it first")

@@ -75,6 +75,23 @@ DEFAULT_KC_BOUNDS = (0.0, 1.3)
 DEFAULT_RAIN_BOUNDS_MM = (0.0, 100.0)
 
 
+def unwrap_irrigation_env(env: EnvBase) -> IrrigationEnv:
+    """The :class:`IrrigationEnv` below any ``TransformedEnv`` wrappers of ``env``."""
+    base = env
+    while not isinstance(base, IrrigationEnv) and hasattr(base, "base_env"):
+        base = base.base_env
+    if not isinstance(base, IrrigationEnv):
+        raise ValueError("expected an IrrigationEnv (or a TransformedEnv of one)")
+    return base
+
+
+def _exploration(exploration_type: ExplorationType | None):
+    """``set_exploration_type(exploration_type)``; no change for ``None``."""
+    if exploration_type is None:
+        return contextlib.nullcontext()
+    return set_exploration_type(exploration_type)
+
+
 class DecisionAugmentation(Transform):
     """Append the coordinator's decision c to every zone observation.
 
@@ -145,11 +162,7 @@ class DecisionAugmentation(Transform):
     @classmethod
     def from_env(cls, env: EnvBase, **kwargs) -> DecisionAugmentation:
         """Build with the group names of an :class:`IrrigationEnv` (or a TransformedEnv of it)."""
-        base = env
-        while not isinstance(base, IrrigationEnv) and hasattr(base, "base_env"):
-            base = base.base_env
-        if not isinstance(base, IrrigationEnv):
-            raise ValueError("from_env needs an IrrigationEnv or a TransformedEnv of one")
+        base = unwrap_irrigation_env(env)
         return cls(base.zone_groups, base.coordinator_group, **kwargs)
 
     # ----------------------------------------------------------------- core
@@ -184,12 +197,7 @@ class DecisionAugmentation(Transform):
         cg = self.coordinator_group
         sub = td.select(cg).copy()
         sub.get(cg).exclude(self.action_key, inplace=True)
-        ctx = (
-            set_exploration_type(self.exploration_type)
-            if self.exploration_type is not None
-            else contextlib.nullcontext()
-        )
-        with torch.no_grad(), ctx:
+        with torch.no_grad(), _exploration(self.exploration_type):
             out = policy(sub)
         return out.get((cg, self.action_key))
 
@@ -254,12 +262,7 @@ def augment_next_state(
     Returns:
         ``tensordict``, updated in place.
     """
-    ctx = (
-        set_exploration_type(exploration_type)
-        if exploration_type is not None
-        else contextlib.nullcontext()
-    )
-    with ctx:
+    with _exploration(exploration_type):
         return augmentation.augment_next(tensordict, coordinator_policy)
 
 

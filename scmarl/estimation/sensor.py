@@ -17,6 +17,7 @@ from torch import Tensor
 from scmarl.field import Field
 from scmarl.physics.grid import DEFAULT_SENSOR_DEPTH, Grid
 from scmarl.physics.hydraulics import SoilParameters, water_content
+from scmarl.rng import randn
 
 #: Sensor noise std on the observed top-25-cm mean θ [-] (paper §6.1.2).
 DEFAULT_SENSOR_NOISE_STD = 0.0008
@@ -125,11 +126,4 @@ class SoilMoistureSensor:
         y = self.expected(heads.detach())
         if self.config.noise_std == 0:
             return y
-        noise = torch.randn(
-            y.shape, generator=generator, dtype=y.dtype, device=_gen_device(generator)
-        )
-        return y + self.config.noise_std * noise.to(y.device)
-
-
-def _gen_device(generator: torch.Generator | None) -> torch.device:
-    return generator.device if generator is not None else torch.device("cpu")
+        return y + self.config.noise_std * randn(y.shape, generator, y.dtype, y.device)

@@ -89,13 +89,7 @@ class ActualField:
         if self.config.noise_std > 0:
             # drawn on the generator's device (CPU by default), so a seed gives the same noise
             # whatever device the state lives on
-            gen_dev = self.generator.device if self.generator is not None else "cpu"
-            noise = add_process_noise(
-                torch.zeros(h.shape, dtype=h.dtype, device=gen_dev),
-                self.config.noise_std,
-                self.generator,
-            )
-            h = h + noise.to(h.device)
+            h = add_process_noise(h, self.config.noise_std, self.generator)
         self.heads = h
         return result
 

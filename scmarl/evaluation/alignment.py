@@ -180,11 +180,6 @@ class AlignmentResult:
     config: AlignmentConfig
     algo: str = ""
 
-    @property
-    def primary(self) -> AlignmentCount:
-        """The headline count (first tolerance)."""
-        return self.counts[0]
-
     def as_dict(self) -> dict:
         """JSON-ready summary (no per-state tensors)."""
         return {

@@ -1,31 +1,39 @@
-"""``scmarl evaluate``, ``scmarl alignment`` and ``scmarl demo``: season-long closed-loop
-evaluations and the local-agent alignment study.
+"""``scmarl evaluate``, ``scmarl compare``, ``scmarl alignment`` and ``scmarl demo``: season-long
+closed-loop evaluations, the paper's comparison and the local-agent alignment study.
 
-Schedulers are chosen by name from :data:`RULE_SCHEDULERS` (no training needed) and, with
-``--checkpoint``, from trained agents (registered by :func:`register_scheduler_loader`;
-``scmarl``, ``dmarl`` and ``centralized`` are registered here, each checking that the run was
-trained with that algorithm). Without ``--scheduler`` a ``--checkpoint`` adds the run's own
-algorithm to the rule schedulers.
+Schedulers are chosen by name from the one registry, :mod:`scmarl.schedulers.registry`. The
+rules need nothing; ``evaluate --checkpoint DIR`` builds trained agents (``scmarl``,
+``dmarl``, ``centralized``, each checking that the run was trained with that algorithm) from
+one run, and a scheduler that needs more (a decentralized run, a surrogate, MPC settings) is
+refused with what it needs and the ``scmarl compare`` command that runs it. Without
+``--scheduler`` a ``--checkpoint`` adds the run's own algorithm to the rules.
+``scmarl compare`` (:func:`compare_command`) drives :mod:`scmarl.evaluation.compare`.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
+import time
 from collections.abc import Callable, Mapping, Sequence
 from datetime import date
 from pathlib import Path
+from typing import Any
 
 import torch
 
 from scmarl.cli_support import check_output_dir
+from scmarl.evaluation import compare
 from scmarl.evaluation.metrics import season_metrics, summarize
 from scmarl.evaluation.outputs import write_outputs
 from scmarl.evaluation.parsers import (  # re-exported: they used to live here
     DEFAULT_DEMO_OUT,  # noqa: F401
     DEFAULT_EVALUATE_OUT,
+    add_compare_parser,  # noqa: F401
     add_evaluate_parser,  # noqa: F401
+    mpc_config_from_args,
     season_config_from_args,
 )
 from scmarl.evaluation.season import (
@@ -36,15 +44,24 @@ from scmarl.evaluation.season import (
     load_evaluation_weather,
 )
 from scmarl.schedulers.base import Scheduler
-from scmarl.schedulers.rules import NeverIrrigate, TriggeredScheduler
+from scmarl.schedulers.context import SchedulerContext
+from scmarl.schedulers.registry import (
+    AGENTS,
+    RULE,
+    SchedulerEntry,
+    build_scheduler,
+    register_scheduler,
+    scheduler_entry,
+    scheduler_names,
+)
+from scmarl.tracking import check_available
 
-#: Schedulers that need no training, by CLI name.
+#: Trained schedulers built from one ``--checkpoint`` run (the registry's agents).
+RL_SCHEDULER_NAMES = scheduler_names(AGENTS)
+#: Re-export (the registry replaced it): schedulers that need no training, by CLI name.
 RULE_SCHEDULERS: dict[str, Callable[[], Scheduler]] = {
-    "triggered": TriggeredScheduler,
-    "never": NeverIrrigate,
+    name: functools.partial(build_scheduler, name) for name in scheduler_names(RULE)
 }
-#: Loaders of trained schedulers: name → f(checkpoint_dir) -> Scheduler.
-CHECKPOINT_SCHEDULERS: dict[str, Callable[[Path], Scheduler]] = {}
 #: Metrics printed in the summary table (label, key of :func:`season_metrics`).
 TABLE_METRICS = (
     ("total irrigation, sum of zones [m]", "irrigation_total_sum_zones_m"),
@@ -59,31 +76,35 @@ TABLE_METRICS = (
 )
 
 
-def register_scheduler_loader(name: str, loader: Callable[[Path], Scheduler]) -> None:
-    """Make ``scmarl evaluate --scheduler NAME --checkpoint DIR`` available."""
-    CHECKPOINT_SCHEDULERS[name] = loader
-
-
 def rl_scheduler_loader(algo: str) -> Callable[[Path], Scheduler]:
-    """A loader of trained ``algo`` agents (:class:`~scmarl.schedulers.rl.RLScheduler`) that
-    exits with a clear message when the run folder is missing or holds another algorithm."""
+    """A loader of the registry's scheduler ``algo`` (trained agents) from one run folder that
+    exits with a clear message when the folder is missing or holds another algorithm."""
 
     def load(checkpoint: Path) -> Scheduler:
-        from scmarl.schedulers.rl import RLScheduler
-
-        try:
-            return RLScheduler.from_run(checkpoint, algo=algo)
-        except (FileNotFoundError, ValueError) as err:
-            raise SystemExit(f"--scheduler {algo} --checkpoint {checkpoint}: {err}") from err
+        return _build_from_run(algo, checkpoint)
 
     load.__name__ = f"load_{algo}"
     return load
 
 
-#: Trained schedulers registered by default (the algorithms of :mod:`scmarl.training`).
-RL_SCHEDULER_NAMES = ("scmarl", "dmarl", "centralized")
-for _algo in RL_SCHEDULER_NAMES:
-    register_scheduler_loader(_algo, rl_scheduler_loader(_algo))
+#: Re-export (the registry replaced it): loaders of trained schedulers, name →
+#: f(checkpoint_dir) -> Scheduler.
+CHECKPOINT_SCHEDULERS: dict[str, Callable[[Path], Scheduler]] = {
+    name: rl_scheduler_loader(name) for name in RL_SCHEDULER_NAMES
+}
+
+
+def register_scheduler_loader(name: str, loader: Callable[[Path], Scheduler]) -> None:
+    """Make ``scmarl evaluate --scheduler NAME --checkpoint DIR`` available (kept for old
+    code: it registers trained agents of the algorithm ``name`` in the registry; new code calls
+    :func:`~scmarl.schedulers.registry.register_scheduler`)."""
+
+    def build(ctx: SchedulerContext) -> Scheduler:
+        return loader(ctx.run(name))
+
+    entry = SchedulerEntry(name, AGENTS, f"trained {name} agents", build, runs=(name,))
+    register_scheduler(entry, replace=True)
+    CHECKPOINT_SCHEDULERS[name] = loader
 
 
 def _checkpoint_algo(checkpoint: Path) -> str | None:
@@ -93,39 +114,68 @@ def _checkpoint_algo(checkpoint: Path) -> str | None:
         return None
 
 
+def _build_from_run(name: str, run: Path, device: str | None = None) -> Scheduler:
+    """The registry's scheduler ``name`` built from the one training run ``run``.
+
+    Raises:
+        SystemExit: it needs more than one run gives (a surrogate, MPC settings: ``scmarl
+            compare`` runs it), or the run is missing or of another algorithm.
+    """
+    entry = scheduler_entry(name)
+    if entry.kind != AGENTS:
+        raise SystemExit(
+            f"scheduler {name!r} needs {entry.requirements()}, more than --checkpoint "
+            f"gives: run it with scmarl compare --scheduler {name}"
+        )
+    ctx = SchedulerContext(device=device).with_run(entry.runs[0], run)
+    try:
+        return entry.build(ctx)
+    except (FileNotFoundError, ValueError) as err:
+        raise SystemExit(f"--scheduler {name} --checkpoint {run}: {err}") from err
+
+
 def _run_schedulers(runs: Path, algos: list[str]) -> dict[str, list[Scheduler]]:
     """One scheduler per finished run folder of each algorithm below ``runs``."""
     out: dict[str, list[Scheduler]] = {}
+    agents = scheduler_names(AGENTS)
     for algo in algos:
-        if algo not in CHECKPOINT_SCHEDULERS:
-            known = ", ".join(sorted(CHECKPOINT_SCHEDULERS))
-            raise SystemExit(f"--algo {algo!r} is not a trained scheduler; available: {known}")
+        if algo not in agents:
+            raise SystemExit(
+                f"--algo {algo!r} is not a trained scheduler; "
+                f"available: {', '.join(sorted(agents))}"
+            )
         dirs = find_run_dirs(runs, algo)
         if not dirs:
             raise SystemExit(f"--runs {runs}: no finished {algo!r} run folder below it")
-        out[algo] = [CHECKPOINT_SCHEDULERS[algo](d) for d in dirs]
+        out[algo] = [_build_from_run(algo, d) for d in dirs]
     return out
 
 
 def _schedulers(names: list[str] | None, checkpoint: Path | None) -> dict[str, Scheduler]:
-    available = sorted(RULE_SCHEDULERS)
+    """The schedulers of ``scmarl evaluate --scheduler NAMES [--checkpoint DIR]`` (default: the
+    rules, and with a checkpoint the agents of its algorithm)."""
+    available = list(scheduler_names(RULE))
     if checkpoint is not None:
-        # By default only the run's own algorithm: the loaders reject the others.
+        # By default only the run's own algorithm: the others refuse its run.
+        agents = scheduler_names(AGENTS)
         algo = _checkpoint_algo(checkpoint)
-        rl = [algo] if algo in CHECKPOINT_SCHEDULERS else sorted(CHECKPOINT_SCHEDULERS)
-        available += rl
-    names = names or available
+        available += [algo] if algo in agents else sorted(agents)
     out = {}
-    for name in names:
-        if name in RULE_SCHEDULERS:
-            out[name] = RULE_SCHEDULERS[name]()
-        elif name in CHECKPOINT_SCHEDULERS:
-            if checkpoint is None:
-                raise SystemExit(f"scheduler {name!r} needs --checkpoint DIR (a training run)")
-            out[name] = CHECKPOINT_SCHEDULERS[name](checkpoint)
+    for name in names or available:
+        try:
+            entry = scheduler_entry(name)
+        except ValueError:
+            known = ", ".join(scheduler_names())
+            raise SystemExit(f"unknown scheduler {name!r}; available: {known}") from None
+        if entry.kind == RULE:
+            out[name] = entry.build()
+        elif checkpoint is None:
+            raise SystemExit(
+                f"scheduler {name!r} needs --checkpoint DIR (a training run): it needs "
+                f"{entry.requirements()}"
+            )
         else:
-            known = sorted(RULE_SCHEDULERS) + sorted(CHECKPOINT_SCHEDULERS)
-            raise SystemExit(f"unknown scheduler {name!r}; available: {', '.join(known)}")
+            out[name] = _build_from_run(name, checkpoint)
     return out
 
 
@@ -149,6 +199,85 @@ def format_summary(per_scheduler: dict[str, list[dict]]) -> str:
         cells = [f"{_cell(summaries[n].get(key)):>22}" for n in names]
         lines.append(f"{label:<{width}}  " + "  ".join(cells))
     return "\n".join(lines)
+
+
+def season_table(per_scheduler: Mapping[str, list[dict]]) -> tuple[list[str], list[list]]:
+    """The metrics table for a tracker: one row per scheduler (the number of seasons, then the
+    mean over them of each :data:`TABLE_METRICS` key; per-zone means as ``zone1/zone2/...``).
+
+    Returns:
+        The column names and the rows.
+    """
+    keys = [key for _, key in TABLE_METRICS]
+    rows = []
+    for name, metrics in per_scheduler.items():
+        summary = summarize(metrics)
+        row: list = [name, len(metrics)]
+        for key in keys:
+            mean = (summary.get(key) or {}).get("mean")
+            row.append("/".join(f"{v:.4g}" for v in mean) if isinstance(mean, list) else mean)
+        rows.append(row)
+    return ["scheduler", "seasons", *keys], rows
+
+
+def season_scalars(per_scheduler: Mapping[str, list[dict]], prefix: str) -> dict[str, float]:
+    """``{prefix}/{scheduler}/{metric}`` → mean over the seasons, for every scalar metric of
+    :data:`TABLE_METRICS` (a tracker's summary values)."""
+    out = {}
+    for name, metrics in per_scheduler.items():
+        summary = summarize(metrics)
+        for _, key in TABLE_METRICS:
+            mean = (summary.get(key) or {}).get("mean")
+            if isinstance(mean, float | int):
+                out[f"{prefix}/{name}/{key}"] = float(mean)
+    return out
+
+
+def log_season_outputs(
+    kind: str,
+    out_dir: str | Path,
+    per_scheduler: Mapping[str, list[dict]],
+    settings: Mapping,
+    *,
+    job_type: str,
+    tags: Sequence[str] = (),
+    tables: Sequence[tuple[str, list[str], list[list]]] = (),
+    figures: Sequence[tuple[str, Path]] = (),
+) -> str | None:
+    """Log an evaluation to the tracker ``kind`` (:mod:`scmarl.tracking`), all at step 0.
+
+    Logged: the settings (config), ``{job_type}/{scheduler}/{metric}`` means
+    (:func:`season_scalars`), the table ``{job_type}/season_metrics`` (:func:`season_table`)
+    and the figure ``{job_type}/season`` (``out_dir/season.png``), then ``tables`` and
+    ``figures`` (key, ...). The files go to ``out_dir/logs``.
+
+    Returns:
+        A line saying where the run is (``None`` for ``"none"``).
+    """
+    from scmarl.evaluation.outputs import FIGURE_FILE
+    from scmarl.tracking import describe, finish, log_figure, log_scalars, log_table, make_logger
+
+    out = Path(out_dir)
+    logger = make_logger(
+        kind,
+        out,
+        name=out.name or job_type,
+        config=settings,
+        job_type=job_type,
+        tags=[f"scheduler={t}" for t in tags],
+    )
+    if logger is None:
+        return None
+    log_scalars(logger, season_scalars(per_scheduler, job_type), step=0)
+    log_table(logger, f"{job_type}/season_metrics", *season_table(per_scheduler), step=0)
+    for key, columns, rows in tables:
+        log_table(logger, key, columns, rows, step=0)
+    log_figure(logger, f"{job_type}/season", out / FIGURE_FILE, step=0)
+    for key, path in figures:
+        log_figure(logger, key, path, step=0)
+    where = describe(logger)
+    finish(logger)
+    return where
 
 
 def find_run_dirs(root: str | Path, algo: str) -> list[Path]:
@@ -223,6 +352,19 @@ def read_weather_file(path: str | Path, *, allow_extreme: bool = False):
     return read_weather_csv(path, allow_extreme=allow_extreme)
 
 
+def _print_or_check(args: argparse.Namespace, settings: dict[str, Any], logger_kind: str) -> bool:
+    """``--print-config``: print ``settings`` and return True. Else refuse an unusable ``--out``
+    and a missing tracker package before any season runs, and return False."""
+    if args.print_config:
+        from scmarl.training.cli import print_config
+
+        print_config(settings)
+        return True
+    check_output_dir(args.out, "--out")
+    check_available(logger_kind)
+    return False
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     config = season_config_from_args(args)
     if args.runs is not None:
@@ -230,25 +372,22 @@ def _evaluate(args: argparse.Namespace) -> int:
             raise SystemExit("give --runs DIR --algo A or --checkpoint DIR, not both")
         if not args.algo:
             raise SystemExit("--runs DIR needs --algo (e.g. --algo scmarl)")
-    if args.print_config:
-        from scmarl.training.cli import print_config
-
-        print_config(
-            {
-                "season": dataclasses.asdict(config),
-                "weather": args.weather or {"station": DEFAULT_STATION, "year": args.year},
-                "allow_extreme_weather": args.allow_extreme_weather,
-                "scheduler": args.scheduler,
-                "checkpoint": args.checkpoint,
-                "runs": args.runs,
-                "algo": args.algo,
-                "seeds": args.seeds,
-                "out": args.out,
-                "device": args.device,
-            }
-        )
+    logger_kind = getattr(args, "logger", "none")
+    settings = {
+        "season": dataclasses.asdict(config),
+        "weather": args.weather or {"station": DEFAULT_STATION, "year": args.year},
+        "allow_extreme_weather": args.allow_extreme_weather,
+        "scheduler": args.scheduler,
+        "checkpoint": args.checkpoint,
+        "runs": args.runs,
+        "algo": args.algo,
+        "seeds": args.seeds,
+        "out": args.out,
+        "device": args.device,
+        "logger": logger_kind,
+    }
+    if _print_or_check(args, settings, logger_kind):
         return 0
-    check_output_dir(args.out, "--out")
     torch.manual_seed(0)
     if args.weather is not None:
         weather = read_weather_file(args.weather, allow_extreme=args.allow_extreme_weather)
@@ -256,14 +395,15 @@ def _evaluate(args: argparse.Namespace) -> int:
         weather = load_evaluation_weather(DEFAULT_STATION, args.year)
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
     if args.runs is not None:
-        rules = [n for n in (args.scheduler or RULE_SCHEDULERS) if n not in args.algo]
-        unknown = sorted(set(rules) - set(RULE_SCHEDULERS))
+        all_rules = scheduler_names(RULE)
+        rules = [n for n in (args.scheduler or all_rules) if n not in args.algo]
+        unknown = sorted(set(rules) - set(all_rules))
         if unknown:
             raise SystemExit(
-                f"with --runs, --scheduler takes rules ({', '.join(sorted(RULE_SCHEDULERS))}) "
+                f"with --runs, --scheduler takes rules ({', '.join(sorted(all_rules))}) "
                 f"and the --algo names; got {', '.join(unknown)}"
             )
-        schedulers = {name: RULE_SCHEDULERS[name]() for name in rules}
+        schedulers = {name: build_scheduler(name) for name in rules}
         schedulers.update(_run_schedulers(Path(args.runs), args.algo))
     else:
         schedulers = _schedulers(args.scheduler, checkpoint)
@@ -282,6 +422,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     print(format_summary(per))
     print(f"outputs written to {args.out}/ (metrics.json, schedule.csv, season.png)")
+    where = log_season_outputs(
+        logger_kind, args.out, per, settings, job_type="evaluate", tags=list(schedulers)
+    )
+    if where:
+        print(where)
     return 0
 
 
@@ -300,7 +445,7 @@ def _demo(args: argparse.Namespace) -> int:
         station="generated",
         source=f"WeatherGenerator(seed={args.seed})",
     )
-    schedulers = {name: make() for name, make in RULE_SCHEDULERS.items()}
+    schedulers = {name: build_scheduler(name) for name in scheduler_names(RULE)}
     print(
         "demo: the Lethbridge field (3 zones) over 15 May - 4 Sep of a generated season, "
         "closed loop with the EKF, triggered rule vs never irrigating"
@@ -313,12 +458,22 @@ def _demo(args: argparse.Namespace) -> int:
 
 def _alignment(args: argparse.Namespace) -> int:
     from scmarl.evaluation.alignment import AlignmentConfig, evaluate_alignment, format_alignment
-    from scmarl.schedulers.rl import RLScheduler
 
     torch.manual_seed(0)
     tolerances = tuple(t if t == "u_min" else float(t) for t in args.tolerance)
+    checkpoint = Path(args.checkpoint)
+    agents = scheduler_names(AGENTS)
+    algo = _checkpoint_algo(checkpoint)
+    if algo is not None and algo not in agents:
+        raise SystemExit(
+            f"scmarl alignment: {checkpoint} is a {algo!r} run; the alignment study takes the "
+            f"trained agents of one run ({', '.join(agents)})"
+        )
+    ctx = SchedulerContext(device=args.device)
     try:
-        scheduler = RLScheduler.from_run(Path(args.checkpoint), device=args.device)
+        # An unreadable run (algo None) fails in the first agents' loader, naming what it lacks.
+        name = algo or agents[0]
+        scheduler = build_scheduler(name, ctx.with_run(name, checkpoint))
         config = AlignmentConfig(n_states=args.n, seed=args.seed, tolerances=tolerances)
     except (FileNotFoundError, ValueError) as err:
         raise SystemExit(f"scmarl alignment: {err}") from err
@@ -327,4 +482,92 @@ def _alignment(args: argparse.Namespace) -> int:
         print(json.dumps(result.as_dict(), indent=2))
     else:
         print(format_alignment(result))
+    return 0
+
+
+def compare_command(args: argparse.Namespace) -> int:
+    """``scmarl compare``: train what is missing, run the comparison, write and print it."""
+    names = args.scheduler or list(compare.DEFAULT_COMPARE_SCHEDULERS)
+    known = scheduler_names()
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise SystemExit(f"unknown scheduler(s) {unknown}; known: {', '.join(known)}")
+    config = season_config_from_args(args, SeasonConfig(forecast_horizon=args.horizon))
+    ctx = SchedulerContext(
+        runs_dir=Path(args.runs),
+        surrogate_path=Path(args.surrogate) if args.surrogate else None,
+        horizon=args.horizon,
+        unification=args.unification,
+        physics_steps_per_day=args.physics_steps_per_day,
+        device=args.device,
+        mpc=mpc_config_from_args(args),
+    )
+    train_overrides: dict[str, Any] = {}
+    if args.train_config:
+        from scmarl.training.cli import read_config_file
+
+        train_overrides = read_config_file(args.train_config, "--train-config")
+    if args.train_episodes is not None:
+        train_overrides["episodes"] = args.train_episodes
+    logger_kind = getattr(args, "logger", "none")
+    settings = {
+        "schedulers": names,
+        "season": dataclasses.asdict(config),
+        "mpc": dataclasses.asdict(ctx.mpc) if ctx.mpc is not None else None,
+        "context": {k: v for k, v in dataclasses.asdict(ctx).items() if k != "mpc"},
+        "weather": args.weather or {"station": DEFAULT_STATION, "year": args.year},
+        "allow_extreme_weather": args.allow_extreme_weather,
+        "seeds": args.seeds,
+        "jobs": args.jobs,
+        "train_overrides": train_overrides,
+        "out": args.out,
+        "logger": logger_kind,
+    }
+    if _print_or_check(args, settings, logger_kind):
+        return 0
+    # The weather first: a bad file must not wait for the training of missing inputs.
+    if args.weather is not None:
+        weather = read_weather_file(args.weather, allow_extreme=args.allow_extreme_weather)
+    else:
+        weather = load_evaluation_weather(DEFAULT_STATION, args.year)
+    # through compare's module attributes, so that tests can replace the compute
+    if compare.missing_inputs(names, ctx) and not args.no_train:
+        check_output_dir(ctx.runs_dir, "--runs")
+    compare.ensure_inputs(
+        names, ctx, train_overrides=train_overrides, allow_training=not args.no_train
+    )
+    src = weather.source or weather.station
+    title = f"{weather.station} {weather.start.year} ({src}), {args.seeds} seeds"
+    print(f"compare: {', '.join(names)} on {title}; trained inputs from {ctx.runs_dir}")
+    t0 = time.perf_counter()
+    results = compare.run_comparison(
+        names,
+        ctx,
+        seeds=args.seeds,
+        weather=weather,
+        config=config,
+        out_dir=args.out,
+        jobs=args.jobs,
+        resume=not args.fresh,
+    )
+    paths = compare.write_comparison(results, args.out, title)
+    print(paths["comparison_md"].read_text())
+    print(f"outputs written to {args.out}/ ({time.perf_counter() - t0:.0f} s)")
+    if logger_kind != "none":
+        doc = json.loads(paths["comparison_json"].read_text())
+        where = log_season_outputs(
+            logger_kind,
+            args.out,
+            {n: [season_metrics(r) for r in rs] for n, rs in results.items()},
+            settings,
+            job_type="compare",
+            tags=names,
+            tables=compare.comparison_tracker_tables(doc),
+            figures=[
+                (f"compare/{k.replace('figure_', 'season_')}", p)
+                for k, p in paths.items()
+                if k.startswith("figure_")
+            ],
+        )
+        print(where)
     return 0

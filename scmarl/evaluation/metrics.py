@@ -27,8 +27,7 @@ import numpy as np
 import torch
 
 from scmarl.crop.yield_model import season_yield
-
-_MM_PER_M = 1000.0
+from scmarl.physics.units import MM_PER_M
 
 
 class BandCounts(NamedTuple):
@@ -138,10 +137,10 @@ def season_metrics(result) -> dict[str, Any]:
         "last_day": result.dates[-1].isoformat(),
         "n_days": result.n_days,
         "irrigation_per_zone_mm": _f(per_zone_mm),
-        "irrigation_per_zone_m": _f(per_zone_mm / _MM_PER_M),
+        "irrigation_per_zone_m": _f(per_zone_mm / MM_PER_M),
         "irrigation_total_sum_zones_mm": _f(per_zone_mm.sum()),
-        "irrigation_total_sum_zones_m": _f(per_zone_mm.sum() / _MM_PER_M),
-        "irrigation_mean_depth_mm": _f(float(sy.irrigation_mean_m) * _MM_PER_M),
+        "irrigation_total_sum_zones_m": _f(per_zone_mm.sum() / MM_PER_M),
+        "irrigation_mean_depth_mm": _f(float(sy.irrigation_mean_m) * MM_PER_M),
         "irrigation_mean_depth_m": _f(sy.irrigation_mean_m),
         "irrigation_events": int(result.decision.sum()),
         "irrigation_events_per_zone": _f((irr > 0).sum(0)),
@@ -160,7 +159,6 @@ def season_metrics(result) -> dict[str, Any]:
         "water_balance_mm": balance,
         "ekf_rmse_theta_rz": _f(rmse_zone),
         "ekf_rmse_theta_rz_all": _f(np.sqrt((err**2).mean())),
-        "wall_s": _f(result.wall_s),
     }
 
 

@@ -1,6 +1,10 @@
-"""Season outputs: ``metrics.json``, ``schedule.csv``, ``metrics_table.csv``/``.md`` and a figure
-like the paper's Figs 8–9 (one row per zone, one column per scheduler: true and estimated θ_RZ
-with the target band shaded, irrigation and rain bars on a second axis)."""
+"""Season outputs: ``metrics.json``, ``schedule.csv``, ``metrics_table.csv``/``.md``,
+``timing.json`` and a figure like the paper's Figs 8–9 (one row per zone, one column per
+scheduler: true and estimated θ_RZ with the target band shaded, irrigation and rain bars on a
+second axis).
+
+``metrics.json`` and ``schedule.csv`` hold only what the seasons computed, so the same command
+and seeds give byte-identical files; the wall-clock times go to ``timing.json``."""
 
 from __future__ import annotations
 
@@ -20,6 +24,8 @@ SCHEDULE_FILE = "schedule.csv"
 TABLE_CSV_FILE = "metrics_table.csv"
 TABLE_MD_FILE = "metrics_table.md"
 FIGURE_FILE = "season.png"
+#: Wall-clock seconds of every season, scheduler → one value per seed (not in ``metrics.json``).
+TIMING_FILE = "timing.json"
 #: Figure resolution [dots per inch] and size per panel [inches].
 FIGURE_DPI = 120
 PANEL_SIZE_IN = (6.0, 2.6)
@@ -64,6 +70,9 @@ def write_outputs(results, out_dir: str | Path, *, figure: bool = True) -> dict[
     doc = {k: {"seeds": v, "summary": summarize(v)} for k, v in per.items()}
     paths = {"metrics": out / METRICS_FILE}
     paths["metrics"].write_text(json.dumps(doc, indent=2, allow_nan=False))
+    paths["timing"] = out / TIMING_FILE
+    timing = {k: {"wall_s": [float(r.wall_s) for r in v]} for k, v in groups.items()}
+    paths["timing"].write_text(json.dumps(timing, indent=2))
     paths["schedule"] = out / SCHEDULE_FILE
     _write_schedule({k: v[0] for k, v in groups.items()}, paths["schedule"])
     rows = _table_rows(per)

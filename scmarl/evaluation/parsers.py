@@ -41,8 +41,15 @@ from scmarl.cli_defaults import (
     SEASON_CONFIG_FLAGS,
     UNIFICATION_RULES,
 )
-from scmarl.cli_support import lazy_handler, positive_int, positive_int_or_none
+from scmarl.cli_support import (
+    device_name,
+    lazy_handler,
+    positive_int,
+    positive_int_or_none,
+    seed_int,
+)
 from scmarl.flags import FlagSpec, add_flags, build_nested, given_values
+from scmarl.tracking import LOGGERS
 
 #: Default output folder of ``scmarl evaluate``.
 DEFAULT_EVALUATE_OUT = "runs/evaluate"
@@ -96,7 +103,7 @@ def month_day(text: str) -> tuple[int, int]:
     try:
         month, day = (int(x) for x in text.split("-"))
         date(2001, month, day)
-    except ValueError as err:
+    except (ValueError, OverflowError) as err:  # OverflowError: beyond a C int
         raise argparse.ArgumentTypeError(f"expected MM-DD, got {text!r}") from err
     return month, day
 
@@ -180,6 +187,17 @@ def _add_weather_source(p: argparse.ArgumentParser, year_help: str) -> None:
     p.add_argument("--allow-extreme-weather", action="store_true", help=ALLOW_EXTREME_HELP)
 
 
+def add_logger_flag(p: argparse.ArgumentParser) -> None:
+    """``--logger``: the experiment tracker of the outputs (:mod:`scmarl.tracking`)."""
+    p.add_argument(
+        "--logger",
+        choices=LOGGERS,
+        default="none",
+        help="also log the settings, the metrics table and the figures to this tracker "
+        "(wandb: offline unless WANDB_MODE=online; files in OUT/logs; docs/dashboards.md)",
+    )
+
+
 def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``scmarl evaluate``, ``scmarl alignment`` and ``scmarl demo``."""
     ev = sub.add_parser(
@@ -210,7 +228,8 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     )
     ev.add_argument("--seeds", type=positive_int, default=1, help="noise seeds 0..N-1")
     ev.add_argument("--out", default=DEFAULT_EVALUATE_OUT)
-    ev.add_argument("--device", default=None)
+    ev.add_argument("--device", type=device_name, default=None)
+    add_logger_flag(ev)
     ev.add_argument(
         "--print-config",
         action="store_true",
@@ -225,7 +244,7 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     )
     al.add_argument("--checkpoint", required=True, help="training run folder")
     al.add_argument("--n", type=positive_int, default=ALIGNMENT_N_STATES, help="random states")
-    al.add_argument("--seed", type=int, default=ALIGNMENT_SEED, help="seed of the states")
+    al.add_argument("--seed", type=seed_int, default=ALIGNMENT_SEED, help="seed of the states")
     al.add_argument(
         "--tolerance",
         type=tolerance,
@@ -234,11 +253,11 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
         help="zero tolerances [mm/day] or 'u_min' (the first is the headline)",
     )
     al.add_argument("--json", action="store_true", help="print one JSON object")
-    al.add_argument("--device", default=None)
+    al.add_argument("--device", type=device_name, default=None)
     al.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "_alignment"))
 
     demo = sub.add_parser("demo", help="a season with built-in weather (no data, no training)")
-    demo.add_argument("--seed", type=int, default=0, help="seed of the generated weather")
+    demo.add_argument("--seed", type=seed_int, default=0, help="seed of the generated weather")
     demo.add_argument("--out", default=DEFAULT_DEMO_OUT)
     demo.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "_demo"))
 
@@ -296,7 +315,8 @@ def add_compare_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-config", default=None, help="JSON of TrainConfig fields for them")
     p.add_argument("--no-train", action="store_true", help="stop instead of training inputs")
     p.add_argument("--fresh", action="store_true", help="ignore stored seasons")
-    p.add_argument("--device", default=None)
+    p.add_argument("--device", type=device_name, default=None)
+    add_logger_flag(p)
     p.add_argument(
         "--print-config",
         action="store_true",
@@ -307,4 +327,4 @@ def add_compare_parser(sub: argparse._SubParsersAction) -> None:
         "MPC settings (MPCConfig)", "weights and solver of the per-zone MPC of the MPC schedulers"
     )
     add_flags(group, mpc_flag_specs(), choices=MPC_CHOICES)
-    p.set_defaults(func=lazy_handler("scmarl.evaluation.compare", "_compare"))
+    p.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "compare_command"))

@@ -26,6 +26,7 @@ Recorded values are end-of-day values (the state on the next morning) unless nam
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -46,8 +47,9 @@ from scmarl.estimation.sensor import (
     theta_profile,
 )
 from scmarl.evaluation.actual_field import ActualField, ActualFieldConfig
-from scmarl.field import Field
-from scmarl.physics.hydraulics import SoilParameters, pressure_head
+from scmarl.field import Field, Zone
+from scmarl.physics.grid import Grid
+from scmarl.physics.hydraulics import SoilParameters, VanGenuchten, pressure_head
 from scmarl.physics.solver import (
     ColumnGroup,
     DailyForcing,
@@ -196,6 +198,10 @@ class SeasonConfig:
             raise ValueError(f"initial_estimate must be one of {INITIAL_ESTIMATES}")
         if not (math.isfinite(self.initial_head_factor) and self.initial_head_factor > 0):
             raise ValueError("initial_head_factor must be > 0")
+        if not math.isfinite(self.initial_theta_offset):
+            raise ValueError(
+                f"initial_theta_offset must be a finite number, got {self.initial_theta_offset}"
+            )
         if self.n_days is not None and int(self.n_days) < 1:
             raise ValueError(f"n_days must be None or >= 1, got {self.n_days}")
         if self.forecast_horizon is not None and int(self.forecast_horizon) < 1:
@@ -268,6 +274,45 @@ class SeasonResult:
     @property
     def n_days(self) -> int:
         return len(self.dates)
+
+    def to_state(self) -> dict:
+        """The result as tensors and plain data (for ``torch.save``; see :meth:`from_state`).
+
+        Examples:
+            >>> from scmarl.schedulers import TriggeredScheduler
+            >>> cfg = SeasonConfig(n_days=2, estimator="perfect", progress=False)
+            >>> r = SeasonRunner(config=cfg).run(TriggeredScheduler(), seed=0)
+            >>> back = SeasonResult.from_state(r.to_state())
+            >>> back.dates == r.dates, bool((back.theta_rz_true == r.theta_rz_true).all())
+            (True, True)
+        """
+        state: dict = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "field":
+                v = dataclasses.asdict(v)
+            elif f.name == "dates":
+                v = [d.isoformat() for d in v]
+            elif f.name == "balance":
+                v = {k: torch.from_numpy(np.asarray(a).copy()) for k, a in v.items()}
+            elif isinstance(v, np.ndarray):
+                v = torch.from_numpy(v.copy())
+            state[f.name] = v
+        return state
+
+    @classmethod
+    def from_state(cls, state: dict) -> SeasonResult:
+        """Inverse of :meth:`to_state` (arrays back to float64 / bool numpy)."""
+        kw = dict(state)
+        fd = kw["field"]
+        zones = tuple(Zone(**{**z, "soil": VanGenuchten(**z["soil"])}) for z in fd["zones"])
+        kw["field"] = Field(zones=zones, grid=Grid(**fd["grid"]))
+        kw["dates"] = tuple(date.fromisoformat(d) for d in kw["dates"])
+        kw["balance"] = {k: t.numpy() for k, t in kw.get("balance", {}).items()}
+        for k, v in kw.items():
+            if isinstance(v, torch.Tensor):
+                kw[k] = v.numpy()
+        return cls(**kw)
 
 
 class SeasonRunner:

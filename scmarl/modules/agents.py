@@ -53,7 +53,7 @@ from torch import distributions as D
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, MultiAgentMLP, ProbabilisticActor, TanhNormal, ValueOperator
 
-from scmarl.envs.transforms import AUGMENTED_KEY, OBSERVATION_KEY
+from scmarl.envs.transforms import AUGMENTED_KEY, OBSERVATION_KEY, unwrap_irrigation_env
 
 #: Hidden layer sizes of every actor and critic (paper §5.2: 2 × 64).
 DEFAULT_HIDDEN = (64, 64)
@@ -71,16 +71,6 @@ DEFAULT_SCALE_LB = 1e-4
 DEFAULT_INIT_SCALE = 1.0
 #: Stacked zone layout: one network per zone (``False``) or one shared by all zones (``True``).
 DEFAULT_SHARE_ZONE_PARAMS = False
-
-
-def _unwrap(env: EnvBase):
-    """The IrrigationEnv below any TransformedEnv wrappers."""
-    base = env
-    while hasattr(base, "base_env"):
-        base = base.base_env
-    if not hasattr(base, "zone_groups"):
-        raise ValueError("expected an IrrigationEnv (or a TransformedEnv of one)")
-    return base
 
 
 def _mlp(n_in: int, n_out: int, hidden: Sequence[int], activation, device) -> nn.Module:
@@ -113,7 +103,7 @@ def is_stacked_group(env: EnvBase, group: str) -> bool:
         >>> is_stacked_group(env, "zones"), is_stacked_group(env, "coordinator")
         (True, False)
     """
-    base = _unwrap(env)
+    base = unwrap_irrigation_env(env)
     return bool(getattr(base, "stacked", False)) and group in base.zone_groups
 
 
@@ -179,7 +169,7 @@ def make_coordinator_actor(
         >>> td["coordinator", "action_log_prob"].shape
         torch.Size([2, 1])
     """
-    group = group or _unwrap(env).coordinator_group
+    group = group or unwrap_irrigation_env(env).coordinator_group
     device = device if device is not None else env.device
     net = _mlp(observation_size(env, group), 2, hidden, activation, device)
     module = TensorDictModule(
@@ -423,7 +413,7 @@ def make_centralized_actor(
         >>> actor(env.reset())["coordinator", "joint_action"].shape
         torch.Size([2, 1, 4])
     """
-    base = _unwrap(env)
+    base = unwrap_irrigation_env(env)
     if getattr(base, "stacked", False):
         raise ValueError(_STACKED_UNSUPPORTED.format(algo="centralized"))
     cg, zones = base.coordinator_group, base.zone_groups
@@ -450,7 +440,7 @@ def make_centralized_actor(
 
 def make_centralized_policy(env: EnvBase, actor: ProbabilisticActor) -> TensorDictSequential:
     """``actor → SplitHybridAction``: a policy the env (and a Collector) can run."""
-    base = _unwrap(env)
+    base = unwrap_irrigation_env(env)
     return TensorDictSequential(actor, SplitHybridAction(base.coordinator_group, base.zone_groups))
 
 
@@ -575,7 +565,7 @@ def make_agents(
     """
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r}; choose one of {ALGORITHMS}")
-    base = _unwrap(env)
+    base = unwrap_irrigation_env(env)
     stacked = bool(getattr(base, "stacked", False))
     if stacked and algo not in STACKED_ALGORITHMS:
         raise ValueError(_STACKED_UNSUPPORTED.format(algo=algo))

@@ -2,6 +2,7 @@
 
 Modules: ``hydraulics`` (van Genuchten–Mualem θ(h), K(h), C(h)), ``uptake`` (stress factor
 ρ(θ), root uptake), ``grid`` (nodes, θ_RZ and sensor weights), ``solver`` (``RichardsSolver``),
-``column_integrator`` (the compiled CPU integrator), ``reference`` (the NumPy/LSODA oracle) and
-``benchmark`` (``scmarl bench solver``). The model is described in ``docs/physics.md``.
+``column_integrator`` (the compiled CPU integrator), ``reference`` (the NumPy/LSODA oracle),
+``units`` (``MM_PER_M``) and ``benchmark`` (``scmarl bench solver``). The model is described
+in ``docs/physics.md``.
 """

@@ -175,12 +175,6 @@ def capacity(h: Tensor, theta_r: Tensor, theta_s: Tensor, alpha: Tensor, n: Tens
     )[2]
 
 
-def total_capacity(h: Tensor, soil: SoilParameters) -> Tensor:
-    """C(h) = dθ/dh + Ss·Se [1/m] as in docs/physics.md (``soil`` already nodal-shaped)."""
-    se = effective_saturation(h, soil.alpha, soil.n)
-    return capacity(h, soil.theta_r, soil.theta_s, soil.alpha, soil.n) + soil.ss * se
-
-
 def hydraulic_functions(
     h: Tensor,
     ks: Tensor,

@@ -90,6 +90,7 @@ BALANCE_KEYS = (
     "storage_change_ss",
     "balance_error",
 )
+# = scmarl.physics.units.MM_PER_M; the oracle imports only NumPy and SciPy (its tests check).
 _MM_PER_M = 1000.0
 # A node this close to a quarter boundary (relative to dz) counts as lying on it.
 _ON_BOUNDARY = 1e-9

@@ -43,7 +43,7 @@ the water balance is returned in mm per column-day.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -58,7 +58,9 @@ from scmarl.physics.hydraulics import (
     hydraulic_functions,
     saturation_band,
 )
+from scmarl.physics.units import MM_PER_M
 from scmarl.physics.uptake import StressParameters, root_uptake_weights, stress_factor_and_slope
+from scmarl.rng import randn
 
 #: Implicit-Euler steps per day of the fixed time stepping (paper §5.1: 30-minute steps).
 DEFAULT_STEPS_PER_DAY = 48
@@ -121,7 +123,6 @@ RECORD_CAPACITY = 256
 DENSE_SOLVE_MAX_COLUMNS = 1
 DENSE_SOLVE_MAX_NODES = 64
 
-_MM_PER_M = 1000.0
 _TICKS = 1 << 20  # sub-step bookkeeping in integer ticks per nominal step (exact halving)
 # Top-boundary modes: the potential flux, h = 0 (ponding excess runs off), h = h_crit
 # (evaporation reduced), and the supply alone (no evaporation: the surface is drier than h_crit
@@ -205,8 +206,10 @@ class SolverConfig:
             raise ValueError(f"h_crit must be negative, got {self.h_crit}")
         if self.max_newton_iter < 1 or self.max_halvings < 0 or self.max_bc_switches < 1:
             raise ValueError("max_newton_iter, max_bc_switches must be >= 1, max_halvings >= 0")
-        if self.newton_tol is not None and not self.newton_tol > 0:
-            raise ValueError(f"newton_tol must be > 0, got {self.newton_tol}")
+        if self.newton_tol is not None and not (
+            math.isfinite(self.newton_tol) and self.newton_tol > 0
+        ):
+            raise ValueError(f"newton_tol must be a finite number > 0, got {self.newton_tol}")
         if not (math.isfinite(self.dt_max) and 0 < self.dt_max <= 1):
             raise ValueError(f"dt_max must lie in (0, 1] day, got {self.dt_max}")
         if not (math.isfinite(self.error_tol) and self.error_tol > 0):
@@ -297,24 +300,33 @@ class _Columns(NamedTuple):
     bottom_head: Tensor | None  # [C], NaN where the bottom drains freely
     band: tuple[Tensor, Tensor]  # [1, C] each: K and dK/dx at the saturation-band edge
 
-    def take(self, idx: Tensor | None) -> _Columns:
-        if idx is None:
-            return self
+    def map(self, fn: Callable[[Tensor], Tensor]) -> _Columns:
+        """``fn`` applied to every tensor (``None`` entries stay ``None``)."""
 
-        def pick(t):
-            return None if t is None else t[..., idx]
+        def f(t):
+            return None if t is None else fn(t)
 
         return _Columns(
-            SoilParameters(*[pick(t) for t in self.soil]),
-            StressParameters(*[pick(t) for t in self.stress]),
-            pick(self.weights),
-            pick(self.tp),
-            pick(self.ep),
-            pick(self.supply),
-            pick(self.top_head),
-            pick(self.bottom_head),
-            (pick(self.band[0]), pick(self.band[1])),
+            SoilParameters(*[f(t) for t in self.soil]),
+            StressParameters(*[f(t) for t in self.stress]),
+            f(self.weights),
+            f(self.tp),
+            f(self.ep),
+            f(self.supply),
+            f(self.top_head),
+            f(self.bottom_head),
+            (f(self.band[0]), f(self.band[1])),
         )
+
+    def take(self, idx: Tensor | None) -> _Columns:
+        """The columns ``idx`` (all of them for ``None``)."""
+        if idx is None:
+            return self
+        return self.map(lambda t: t[..., idx])
+
+    def detach(self) -> _Columns:
+        """Every tensor detached from the autograd graph."""
+        return self.map(Tensor.detach)
 
 
 class _StepRecord(NamedTuple):
@@ -463,11 +475,11 @@ class RichardsSolver:
         with torch.no_grad():
             if self.config.uses_numba(flat_h.device):
                 h_end, sums, substeps, solves, records, jac = self._integrate_numba(
-                    flat_h.detach(), _detach(cols), dtype, keep=need_grad, jac_mask=jac_mask
+                    flat_h.detach(), cols.detach(), dtype, keep=need_grad, jac_mask=jac_mask
                 )
             else:
                 h_end, sums, substeps, solves, records = self._integrate(
-                    flat_h.detach(), _detach(cols), dtype, keep=need_grad
+                    flat_h.detach(), cols.detach(), dtype, keep=need_grad
                 )
         if need_grad:
             h_end, sums = self._reattach(flat_h, cols, records, dtype)
@@ -479,7 +491,7 @@ class RichardsSolver:
         if jac is not None:
             jac = jac.reshape(*batch, n, n)
         heads_out = h_end.transpose(0, 1).reshape(*batch, n)
-        bal = WaterBalance(*[(s * _MM_PER_M).reshape(batch) for s in sums])
+        bal = WaterBalance(*[(s * MM_PER_M).reshape(batch) for s in sums])
         return DayResult(heads_out, bal, substeps.reshape(batch), solves.reshape(batch), jac)
 
     @staticmethod
@@ -543,23 +555,6 @@ class RichardsSolver:
         jac[idx] = g.permute(1, 0, 2)
         return jac
 
-    def simulate(
-        self,
-        heads: Tensor,
-        soil: SoilParameters,
-        stress: StressParameters,
-        forcings: list[DailyForcing],
-        **kwargs,
-    ) -> tuple[Tensor, list[WaterBalance]]:
-        """Run several days in sequence; returns the heads ``[n_days + 1, *batch, N]`` and the
-        list of daily balances."""
-        out, balances = [heads], []
-        for f in forcings:
-            r = self.step(out[-1], soil, stress, f, **kwargs)
-            out.append(r.heads)
-            balances.append(r.balance)
-        return torch.stack(out), balances
-
     # ------------------------------------------------------------------ preparation
     def _prepare(self, heads, soil, stress, forcing, top_head, bottom_head):
         if not isinstance(heads, Tensor):
@@ -617,7 +612,7 @@ class RichardsSolver:
         if validate:
             soil_c.validate()
             stress_c.validate()
-        to_m = 1.0 / _MM_PER_M
+        to_m = 1.0 / MM_PER_M
         et_c = f["kc"] * f["et0_mm"] * to_m
         depths = self.grid.depths_tensor(dtype, device)
         volumes = self.grid.volumes_tensor(dtype, device)
@@ -1184,7 +1179,7 @@ class RichardsSolver:
                     rec.dt,
                     q_pot.detach(),
                     rec.mode,
-                    _detach(sub),
+                    sub.detach(),
                     True,
                 )
             h_new = h_star - tridiagonal_solve(jac.lower, jac.diag, jac.upper, res)
@@ -1337,23 +1332,6 @@ def _assembly_core(
     return res, lower, diag, upper, scaled.amax(0), res_norm
 
 
-def _detach(cols: _Columns) -> _Columns:
-    def d(t):
-        return None if t is None else t.detach()
-
-    return _Columns(
-        SoilParameters(*[d(t) for t in cols.soil]),
-        StressParameters(*[d(t) for t in cols.stress]),
-        d(cols.weights),
-        d(cols.tp),
-        d(cols.ep),
-        d(cols.supply),
-        d(cols.top_head),
-        d(cols.bottom_head),
-        (d(cols.band[0]), d(cols.band[1])),
-    )
-
-
 class ColumnGroup(NamedTuple):
     """A group of columns for :func:`step_column_groups`: heads ``[m, N]``, per-column (or
     scalar) soil, stress and forcing values, and whether its Jacobian is wanted."""
@@ -1435,8 +1413,9 @@ def add_process_noise(
 ) -> Tensor:
     """Heads plus i.i.d. N(0, std²) per node (process noise ω, paper §5.1; 0.0002 in training).
 
-    The noise is drawn on the generator's device (so a CPU generator works with CUDA heads)
-    and moved to the heads. Noise is not water: apply it after a day's balance is recorded.
+    The noise is drawn on the generator's device (CPU without one; :func:`scmarl.rng.randn`)
+    and moved to the heads, so a seed gives the same noise whatever device the heads live on.
+    Noise is not water: apply it after a day's balance is recorded.
 
     Examples:
         >>> h = torch.zeros(2, 21, dtype=torch.float64)
@@ -1448,11 +1427,4 @@ def add_process_noise(
         raise ValueError(f"noise std must be a finite number >= 0, got {std!r}")
     if std == 0:
         return heads
-    device = generator.device if generator is not None else heads.device
-    noise = torch.randn(heads.shape, generator=generator, dtype=heads.dtype, device=device)
-    return heads + std * noise.to(heads.device)
-
-
-def add_output_noise(theta: Tensor, std: float, generator: torch.Generator | None = None) -> Tensor:
-    """Water contents plus i.i.d. N(0, std²) per node (output noise v, paper §5.1; 0.0005)."""
-    return add_process_noise(theta, std, generator)
+    return heads + std * randn(heads.shape, generator, heads.dtype, heads.device)

@@ -42,9 +42,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from scmarl.envs.irrigation import WEATHER_FEATURES
 from scmarl.envs.transforms import ACTION_KEY, OBSERVATION_KEY
+from scmarl.physics.units import MM_PER_M
 from scmarl.schedulers.base import Decision, SchedulerInput
 
-_MM_PER_M = 1000.0
 #: Dtype the features are assembled in before the cast (the env's physics dtype).
 ASSEMBLY_DTYPE = torch.float64
 #: Default observation dtype of the networks (the env's ``observation_dtype``).
@@ -243,7 +243,7 @@ class RLScheduler:
         a = torch.stack([td.get((z, ACTION_KEY)).reshape(b) for z in self.zone_groups], -1).to(
             ASSEMBLY_DTYPE
         )
-        return td, PolicyOutput(c, a * _MM_PER_M)
+        return td, PolicyOutput(c, a * MM_PER_M)
 
     def act_batch(self, theta: Tensor, et0_mm: Tensor, kc: Tensor, rain_mm: Tensor) -> PolicyOutput:
         """Deterministic c and raw a_i [mm/day] on ``B`` states (``theta`` ``[B, M, N]``)."""

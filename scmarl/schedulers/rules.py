@@ -7,9 +7,9 @@ from dataclasses import dataclass, replace
 
 import torch
 
+from scmarl.physics.units import MM_PER_M
 from scmarl.schedulers.base import Decision, SchedulerInput, _zeros
 
-_MM_PER_M = 1000.0
 #: Treatment of zones at or above ν_hi on an irrigation day: ``"zero"`` (default: they need no
 #: water, and u_min would push them above the band) or ``"u_min"`` (every zone gets at least u_min,
 #: the literal reading of "clipped to [u_min, u_max]").
@@ -64,7 +64,7 @@ class TriggeredScheduler(_Spawnable):
         u_min, u_max = state.field.irrigation_bounds_mm(th.dtype, th.device)
         if not bool(torch.any(th < lo)):
             return Decision(False, _zeros(state))
-        deficit = (hi - th) * state.root_depth * _MM_PER_M
+        deficit = (hi - th) * state.root_depth * MM_PER_M
         u = torch.minimum(torch.maximum(deficit, u_min), u_max)
         if self.surplus == "zero":
             u = torch.where(deficit > 0, u, torch.zeros_like(u))

@@ -38,6 +38,7 @@ from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
 from scmarl.field import Field
 from scmarl.physics.hydraulics import pressure_head, water_content
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
+from scmarl.physics.units import MM_PER_M
 from scmarl.surrogate.model import (
     DEFAULT_DATA_END,
     DEFAULT_DATA_START,
@@ -283,7 +284,7 @@ def generate_surrogate_data(
     col = (slice(None), None, None)  # [S] -> [S, 1, 1]
     for t in days:
         th_now = theta[..., t]
-        refill = (target - th_now).clamp(min=0.0) * zr[:, t][col] * 1000.0 * factor
+        refill = (target - th_now).clamp(min=0.0) * zr[:, t][col] * MM_PER_M * factor
         trig = trigger_on & (th_now < threshold)
         event = torch.rand(shape, generator=g, dtype=f64) < p_event
         amount_event = uni(u_min, u_max)

@@ -29,6 +29,7 @@ the stacked weights are read 9 times per window), about 35 ms at 2 × 128.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -99,6 +100,10 @@ MIN_DELTA_SCALE = 1e-5
 SAVE_FORMAT = "scmarl.surrogate/1"
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+#: Devices a surrogate config may name (whether the machine has it is checked when it runs).
+_DEVICE_PATTERN = re.compile(r"cpu|cuda(:\d+)?|mps")
 
 
 @dataclass(frozen=True)
@@ -193,6 +198,10 @@ class SurrogateConfig:
             raise ValueError(f"SurrogateConfig.weather must be one of {WEATHER_SOURCES}")
         if self.dtype not in _DTYPES:
             raise ValueError(f"SurrogateConfig.dtype must be one of {tuple(_DTYPES)}")
+        if not isinstance(self.device, str) or not _DEVICE_PATTERN.fullmatch(self.device):
+            raise ValueError(
+                f"SurrogateConfig.device must be cpu, cuda, cuda:N or mps, got {self.device!r}"
+            )
         object.__setattr__(self, "data_start", tuple(int(v) for v in self.data_start))
         object.__setattr__(self, "data_end", tuple(int(v) for v in self.data_end))
         object.__setattr__(self, "validation_years", tuple(int(v) for v in self.validation_years))
@@ -460,7 +469,17 @@ class FieldSurrogate(nn.Module):
         Raises:
             ValueError: if the file is not a surrogate file.
         """
-        data = torch.load(Path(path), map_location="cpu", weights_only=True)
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no surrogate file {path}")
+        try:
+            data = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as err:  # damaged bytes, another format, a pickled object
+            lines = [x.strip() for x in str(err).splitlines() if x.strip()]
+            raise ValueError(
+                f"{path} is not a readable {SAVE_FORMAT} file ({type(err).__name__}"
+                f"{': ' + lines[-1] if lines else ''})"
+            ) from None
         if not isinstance(data, dict) or data.get("format") != SAVE_FORMAT:
             raise ValueError(f"{path} is not a {SAVE_FORMAT} file")
         config = SurrogateConfig.from_dict(data["config"])

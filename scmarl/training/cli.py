@@ -31,7 +31,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from scmarl.cli_support import UserError, check_output_dir
+from scmarl.cli_support import SEED_RANGE, UserError, check_output_dir, seed_int
 from scmarl.flags import (
     FlagSpec,
     add_flags,
@@ -40,7 +40,7 @@ from scmarl.flags import (
     format_default,
     given_values,
 )
-from scmarl.training.config import TRAIN_CHOICES, TrainConfig
+from scmarl.training.config import MAX_SEEDS, TRAIN_CHOICES, TrainConfig
 from scmarl.training.profiles import (
     DEFAULT_PROFILE,
     PROFILE_FIELDS,
@@ -72,6 +72,10 @@ def parse_seeds(text: str) -> list[int]:
                 lo, hi = (int(v) for v in part.split("-"))
                 if hi < lo:
                     raise ValueError
+                if hi - lo + 1 + len(seeds) > MAX_SEEDS:
+                    raise argparse.ArgumentTypeError(
+                        f"{text!r} lists more than {MAX_SEEDS} seeds (one run each)"
+                    )
                 seeds.extend(range(lo, hi + 1))
             elif part:
                 seeds.append(int(part))
@@ -81,6 +85,11 @@ def parse_seeds(text: str) -> list[int]:
         ) from None
     if not seeds:
         raise argparse.ArgumentTypeError("no seeds given")
+    lo, hi = SEED_RANGE
+    if len(seeds) > MAX_SEEDS or not all(lo <= s <= hi for s in seeds):
+        raise argparse.ArgumentTypeError(
+            f"seeds must be at most {MAX_SEEDS} integers in [-2**63, 2**64 - 1]; got {text!r}"
+        )
     return seeds
 
 
@@ -177,7 +186,7 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         help="print the resolved TrainConfig as JSON and exit (trains nothing)",
     )
     seeds = p.add_mutually_exclusive_group()
-    seeds.add_argument("--seed", type=int, default=None, help="one run (default 0)")
+    seeds.add_argument("--seed", type=seed_int, default=None, help="one run (default 0)")
     seeds.add_argument(
         "--seeds", type=parse_seeds, default=None, help="sequential runs, e.g. 0-9 or 0,3,7"
     )

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,9 +35,11 @@ from scmarl.cli_defaults import (
     ALGORITHMS,
     DEFAULT_SHARE_ZONE_PARAMS,
     DEFAULT_ZONE_LAYOUT,
+    ENV_CONFIG_FIELDS,
     STACKED_ALGORITHMS,
     ZONE_LAYOUTS,
 )
+from scmarl.cli_support import SEED_RANGE
 from scmarl.losses.defaults import CRITIC_LOSSES, NEXT_DECISIONS, SCHEDULES
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 
@@ -103,6 +106,29 @@ TRAIN_CHOICES: dict[str, tuple[str, ...]] = {
     "logger": LOGGERS,
     "profile": PROFILE_NAMES,
 }
+
+
+#: Allowed ranges of the float settings: name → (low, high, low excluded).
+FLOAT_RANGES = {
+    "lr": (0.0, 1.0, True),
+    "subsampling_fraction": (0.0, 1.0, True),
+    "gamma": (0.0, 1.0, False),
+    "lmbda": (0.0, 1.0, False),
+    "clip_epsilon": (0.0, 1.0, True),
+    "entropy_coeff": (0.0, math.inf, False),
+    "critic_coeff": (0.0, math.inf, False),
+    "max_grad_norm": (0.0, math.inf, True),
+    "reward_scale": (0.0, math.inf, True),
+    "init_scale": (0.0, math.inf, True),
+}
+#: Float settings that may be ``None`` (off).
+OPTIONAL_FLOATS = ("max_grad_norm",)
+#: Devices a config may name (whether the machine has it is checked when the run starts).
+DEVICE_PATTERN = re.compile(r"cpu|cuda(:\d+)?|mps")
+#: Most zones of a synthetic training field (each zone is a column of the batched solver).
+MAX_FIELD_ZONES = 4096
+#: Most seeds of one ``seeds`` list (one run each).
+MAX_SEEDS = 10_000
 
 
 @dataclass
@@ -223,6 +249,10 @@ class TrainConfig:
             int(self.field_zones) != self.field_zones or self.field_zones < 1
         ):
             raise ValueError(f"field_zones must be a positive integer, got {self.field_zones!r}")
+        if self.field_zones is not None and self.field_zones > MAX_FIELD_ZONES:
+            raise ValueError(
+                f"TrainConfig.field_zones must be <= {MAX_FIELD_ZONES}, got {self.field_zones}"
+            )
         if self.field_zones is not None and self.field_csv is not None:
             raise ValueError("give field_zones (a synthetic field) or field_csv, not both")
         if int(self.field_seed) != self.field_seed:
@@ -258,9 +288,52 @@ class TrainConfig:
             )
         if self.next_decision not in NEXT_DECISIONS:
             raise ValueError(f"next_decision must be one of {NEXT_DECISIONS}")
+        self._check_numbers()
         self.hidden = tuple(int(h) for h in self.hidden)
         if self.seeds is not None:
             self.seeds = [int(s) for s in self.seeds]
+
+    def _check_numbers(self) -> None:
+        """Settings that could not train: non-finite or out-of-range numbers, an unknown device
+        or env field, seeds torch cannot take (all refused before anything is built)."""
+        for name, (lo, hi, lo_open) in FLOAT_RANGES.items():
+            v = getattr(self, name)
+            if v is None and name in OPTIONAL_FLOATS:
+                continue
+            if (
+                not isinstance(v, int | float)
+                or not math.isfinite(v)
+                or not (lo < v if lo_open else lo <= v)
+                or v > hi
+            ):
+                where = f"({lo}, {hi}]" if lo_open else f"[{lo}, {hi}]"
+                raise ValueError(
+                    f"TrainConfig.{name} must be a finite number in {where}, got {v!r}"
+                )
+        if not self.hidden or any(int(h) != h or h < 1 for h in self.hidden):
+            raise ValueError(f"TrainConfig.hidden must be layer sizes >= 1, got {self.hidden!r}")
+        for name in ("num_threads", "steps_per_day"):
+            v = getattr(self, name)
+            if v is not None and (int(v) != v or v < 1):
+                raise ValueError(f"TrainConfig.{name} must be None or an integer >= 1, got {v!r}")
+        if not isinstance(self.device, str) or not DEVICE_PATTERN.fullmatch(self.device):
+            raise ValueError(
+                f"TrainConfig.device must be cpu, cuda, cuda:N or mps, got {self.device!r}"
+            )
+        unknown = sorted(set(self.env_kwargs) - set(ENV_CONFIG_FIELDS))
+        if unknown:
+            raise ValueError(
+                f"TrainConfig.env_kwargs has unknown IrrigationEnvConfig fields {unknown}; "
+                f"known: {', '.join(ENV_CONFIG_FIELDS)}"
+            )
+        lo, hi = SEED_RANGE
+        for s in [self.seed, self.field_seed, *(self.seeds or [])]:
+            if int(s) != s or not lo <= s <= hi:
+                raise ValueError(f"seeds must be integers in [-2**63, 2**64 - 1], got {s!r}")
+        if self.seeds is not None and len(self.seeds) > MAX_SEEDS:
+            raise ValueError(
+                f"TrainConfig.seeds lists {len(self.seeds)} seeds; at most {MAX_SEEDS}"
+            )
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:

@@ -53,6 +53,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
+from scmarl.io import atomic_write_text
 from scmarl.training.config import SWEEP_MANAGED_FIELDS
 from scmarl.training.profiles import DEFAULT_PROFILE
 from scmarl.training.trainer import (
@@ -573,9 +574,7 @@ def _ray_task(config_data: dict[str, Any]) -> dict[str, Any]:
         "pid": os.getpid(),
         "finished_at": time.time(),
     }
-    tmp = run_dir / (RUN_RECORD_FILE + ".tmp")
-    tmp.write_text(json.dumps(record, indent=2))
-    os.replace(tmp, run_dir / RUN_RECORD_FILE)
+    atomic_write_text(run_dir / RUN_RECORD_FILE, json.dumps(record, indent=2))
     return record
 
 
@@ -901,18 +900,12 @@ def write_summary(
             if r["status"] == FAILED
         ],
     }
-    _atomic_text(out / SUMMARY_JSON, json.dumps(summary, indent=2, default=str) + "\n")
-    _atomic_text(out / SUMMARY_MD, format_markdown(summary))
+    atomic_write_text(out / SUMMARY_JSON, json.dumps(summary, indent=2, default=str) + "\n")
+    atomic_write_text(out / SUMMARY_MD, format_markdown(summary))
     figure = None
     if any(o.status != FAILED for o in outcomes):
         figure = plot_sweep_rewards(outcomes, out / SUMMARY_FIGURE)
     return summary, figure
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def format_interval(mean: float | None, half: float | None) -> str:
@@ -978,6 +971,74 @@ def format_markdown(summary: Mapping[str, Any]) -> str:
         lines += [f"- `{f['run']}` (`{f['run_dir']}`): {f['error']}" for f in summary["failed"]]
     lines += ["", f"Reward curves: `{SUMMARY_FIGURE}`; per-run details: `{SUMMARY_JSON}`.", ""]
     return "\n".join(lines)
+
+
+def summary_table(summary: Mapping[str, Any]) -> tuple[list[str], list[list[Any]]]:
+    """``sweep.json``'s configurations as one table for an experiment tracker: per
+    configuration its tag, algorithm, seeds, failed seeds, final reward per group (mean and
+    half-width of the interval) and the mean wall time per run.
+
+    Examples:
+        >>> summary = {"configurations": [{"tag": "scmarl", "algo": "scmarl", "n_seeds": 2,
+        ...     "failed_seeds": [], "wall_s_per_run": {"mean": 3.0},
+        ...     "final_reward": {"zone_1": {"mean": -5.0, "ci95": 1.0}}}]}
+        >>> columns, rows = summary_table(summary)
+        >>> columns[4:]
+        ['zone_1/final_reward', 'zone_1/final_reward_ci95', 'wall_s_per_run']
+        >>> rows
+        [['scmarl', 'scmarl', 2, 0, -5.0, 1.0, 3.0]]
+    """
+    configs = summary["configurations"]
+    groups = list(dict.fromkeys(g for c in configs for g in c["final_reward"]))
+    columns = ["configuration", "algo", "seeds", "failed_seeds"]
+    columns += [f"{g}/final_reward{s}" for g in groups for s in ("", "_ci95")]
+    rows = []
+    for c in configs:
+        row = [c["tag"], c["algo"], c["n_seeds"], len(c["failed_seeds"])]
+        for g in groups:
+            r = c["final_reward"].get(g, {})
+            row += [r.get("mean"), r.get("ci95")]
+        rows.append([*row, c["wall_s_per_run"]["mean"]])
+    return [*columns, "wall_s_per_run"], rows
+
+
+def log_summary(kind: str, result: SweepResult) -> str | None:
+    """Log a sweep's summary to the tracker ``kind`` (:mod:`scmarl.tracking`): its settings
+    (config), ``sweep/{tag}/{group}/final_reward`` per configuration, the table
+    ``sweep/summary`` (:func:`summary_table`) and the figure ``sweep/reward_curves``, in a run
+    of job type ``"sweep"`` whose files go to ``out_dir/logs`` (each training run has its own,
+    grouped by configuration tag).
+
+    Returns:
+        A line saying where the run is (``None`` for ``"none"``).
+    """
+    from scmarl.tracking import describe, finish, log_figure, log_scalars, log_table, make_logger
+
+    summary = result.summary
+    config = {k: v for k, v in summary.items() if k not in ("configurations", "runs", "failed")}
+    algos = dict.fromkeys(c["algo"] for c in summary["configurations"])
+    logger = make_logger(
+        kind,
+        result.out_dir,
+        name=f"sweep/{result.out_dir.name}",
+        config=config,
+        job_type="sweep",
+        tags=[f"algo={a}" for a in algos],
+    )
+    if logger is None:
+        return None
+    finals = {
+        f"sweep/{c['tag']}/{g}/final_reward": r["mean"]
+        for c in summary["configurations"]
+        for g, r in c["final_reward"].items()
+        if r.get("mean") is not None
+    }
+    log_scalars(logger, finals, step=0)
+    log_table(logger, "sweep/summary", *summary_table(summary), step=0)
+    log_figure(logger, "sweep/reward_curves", result.figure, step=0)
+    where = describe(logger)
+    finish(logger)
+    return where
 
 
 def plot_sweep_rewards(outcomes: Sequence[RunOutcome], path: Path) -> Path:

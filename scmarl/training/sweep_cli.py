@@ -110,6 +110,10 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             print(f"{run.name}\t{state}")
         return 0
     check_output_dir(args.out, "--out")
+    from scmarl.tracking import MEDIA_LOGGERS, check_available
+
+    logger = runs[0].config.logger  # --logger, else the --config file's, else csv
+    check_available(logger)  # before Ray starts: a missing package would fail every run
     meta = {
         "profile": runs[0].config.profile,
         "config_file": args.config,
@@ -136,6 +140,8 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     print(f"summary: {out / sweep.SUMMARY_MD} ({sweep.SUMMARY_JSON})")
     if result.figure is not None:
         print(f"reward curves: {result.figure}")
+    if logger in MEDIA_LOGGERS:  # the summary table and figure; csv keeps scalars only
+        print(sweep.log_summary(logger, result))
     if result.failed:
         print(f"{len(result.failed)} of {len(runs)} runs failed:", file=sys.stderr)
         for o in result.failed:

@@ -25,8 +25,10 @@ default to the values of :data:`~scmarl.training.profiles.DEFAULT_PROFILE`;
 :meth:`TrainConfig.from_profile` starts from another profile and records its name.
 
 Run folder (``out_dir/run_name``): ``config.json`` (the settings that were run),
-``metrics.jsonl`` (one row per update), ``logs/`` (the torchrl logger's files),
-``checkpoints/last.pt`` (atomic: written to a temporary file, then ``os.replace``) and
+``metrics.jsonl`` (one row per update; byte-identical for the same seed and command),
+``timing.jsonl`` (the rows' wall-clock ``time/...`` keys), ``logs/`` (the torchrl logger's files),
+``checkpoints/last.pt`` (atomic: written to a temporary file, then ``os.replace``; tensors and
+plain data only, loaded with ``weights_only=True``: :mod:`scmarl.training.checkpoint`) and
 ``reward_curves.png``. With ``resume=True`` a run folder holding a checkpoint continues exactly
 where it stopped: weights, optimisers, the torch, env and minibatch / subsampling generators and
 the update counter are restored, so the continued run reproduces the uninterrupted one. Only a
@@ -61,9 +63,17 @@ from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
 from scmarl.envs import IrrigationEnv, IrrigationEnvConfig, make_observation_scaling
+from scmarl.io import atomic_write_text
 from scmarl.losses import ppo as ppo_lib
 from scmarl.modules import CENTRALIZED_GROUP, Agents, make_agents
 from scmarl.physics.solver import SolverConfig
+from scmarl.physics.units import MM_PER_M
+from scmarl.training.checkpoint import (  # re-exported: they used to live here
+    CHECKPOINT_KEYS,  # noqa: F401
+    json_safe,
+    load_checkpoint,
+    save_checkpoint,
+)
 from scmarl.training.config import (  # re-exported: they used to live here
     DEFAULT_FIELD_SEED,  # noqa: F401
     LOGGERS,  # noqa: F401
@@ -84,11 +94,14 @@ CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, FIGURE_FILE = (
     "checkpoints/last.pt",
     "reward_curves.png",
 )
+#: Wall-clock times per update (``time/...`` keys with their ``update``), kept out of
+#: ``metrics.jsonl`` so that the same seed and command give a byte-identical ``metrics.jsonl``.
+TIMING_FILE = "timing.jsonl"
+#: Prefix of the metrics keys that are wall-clock times (written to :data:`TIMING_FILE`).
+TIMING_PREFIX = "time/"
 #: Folder of the CSV logger's scalar files inside a run folder (torchrl's ``CSVLogger`` with
 #: experiment name ``logs``: one ``step,value`` line per logged update in ``{name}.csv``).
 CSV_SCALARS_DIR = "logs/scalars"
-#: Keys every checkpoint of :func:`train_run` holds.
-CHECKPOINT_KEYS = ("update", "config", "agents", "optimisers", "rng", "history")
 #: Algorithm each zone's run of a ``"decentralized"`` run uses (the hybrid agent on a one-zone
 #: field: reward r^z_i − R_u·a_i − β_ca·R_c·c_i).
 DECENTRALIZED_ZONE_ALGO = "centralized"
@@ -168,13 +181,13 @@ def episode_metrics(batch, agents: Agents, base: IrrigationEnv) -> dict[str, flo
         (z,) = agents.zone_groups
         out[f"train/{z}/band_violation_frac"] = float(outside.mean())
         out[f"train/{z}/irrigation_mm"] = float(irr.mean())
-        amount = batch.get((z, "action")).to(torch.float64).sum(1) * 1000.0  # [B, M, 1]
+        amount = batch.get((z, "action")).to(torch.float64).sum(1) * MM_PER_M  # [B, M, 1]
         out[f"train/{z}/prescribed_mm"] = float(amount.mean())
     else:
         for i, z in enumerate(agents.zone_groups):
             out[f"train/{z}/band_violation_frac"] = float(outside[..., i].mean())
             out[f"train/{z}/irrigation_mm"] = float(irr[:, i].mean())
-            amount = batch.get((z, "action")).to(torch.float64).sum(1) * 1000.0
+            amount = batch.get((z, "action")).to(torch.float64).sum(1) * MM_PER_M
             out[f"train/{z}/prescribed_mm"] = float(amount.mean())
     out["train/field/band_violation_frac"] = float(outside.mean())
     out["train/field/irrigation_mm"] = float(irr.sum(-1).mean())
@@ -185,35 +198,21 @@ def episode_metrics(batch, agents: Agents, base: IrrigationEnv) -> dict[str, flo
 
 
 def _make_logger(config: TrainConfig, run_dir: Path):
-    if config.logger == "none":
-        return None
-    from torchrl.record.loggers import get_logger
+    # W&B offline unless WANDB_MODE=online; grouped by configuration, tagged algo / seed.
+    from scmarl.tracking import make_train_logger
 
-    kwargs = {}
-    if config.logger == "wandb":
-        # Offline unless the user asks for online logging with WANDB_MODE=online.
-        os.environ.setdefault("WANDB_MODE", "offline")
-        kwargs["wandb_kwargs"] = {
-            "offline": os.environ["WANDB_MODE"] != "online",
-            "project": "scmarl",
-            "save_dir": str(run_dir),
-            "config": asdict(config),
-        }
-    try:
-        return get_logger(config.logger, str(run_dir), "logs", **kwargs)
-    except ImportError as err:  # tensorboard / wandb not installed
-        raise RuntimeError(f"logger {config.logger!r} needs a missing package: {err}") from err
+    return make_train_logger(asdict(config), run_dir)
 
 
-def _atomic_write_bytes(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
+def _write_rows(row: dict[str, float], metrics, timing) -> None:
+    """One update's row: its wall-clock times to ``timing``, everything else to ``metrics``."""
+    times = {k: v for k, v in row.items() if k.startswith(TIMING_PREFIX)}
+    metrics.write(json.dumps({k: v for k, v in row.items() if k not in times}) + "\n")
+    timing.write(json.dumps({"update": row["update"], **times}) + "\n")
 
 
 def _write_json(path: Path, data) -> None:
-    _atomic_write_bytes(path, lambda p: p.write_text(json.dumps(data, indent=2)))
+    atomic_write_text(path, json.dumps(data, indent=2))
 
 
 def _rng_state(env: TransformedEnv, mb_gen: torch.Generator) -> dict:
@@ -233,44 +232,6 @@ def _set_rng_state(state: dict, env: TransformedEnv, mb_gen: torch.Generator) ->
     mb_gen.set_state(state["minibatch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def save_checkpoint(path: Path, **state) -> None:
-    """``torch.save`` to ``path`` atomically (temporary file, then ``os.replace``)."""
-    _atomic_write_bytes(path, lambda p: torch.save(state, p))
-
-
-def load_checkpoint(
-    path: str | Path,
-    map_location: str | torch.device | None = None,
-    required: tuple[str, ...] = CHECKPOINT_KEYS,
-) -> dict[str, Any]:
-    """``torch.load`` a checkpoint of :func:`save_checkpoint`.
-
-    Args:
-        path: the checkpoint file.
-        map_location: passed to ``torch.load``.
-        required: keys the checkpoint must hold.
-
-    Raises:
-        FileNotFoundError: no such file.
-        ValueError: the file is not a readable checkpoint (e.g. damaged or truncated), naming it.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint {path}")
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as err:  # torch raises several types for a damaged file
-        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ValueError(
-            f"{path} is not a readable checkpoint ({type(err).__name__}: {reason}); the file is "
-            "damaged or incomplete: delete it to train the run again from the start"
-        ) from err
-    missing = [k for k in required if not isinstance(ckpt, dict) or k not in ckpt]
-    if missing:
-        raise ValueError(f"{path} is not a scmarl training checkpoint (no {', '.join(missing)})")
-    return ckpt
 
 
 def truncate_csv_logs(run_dir: str | Path, last_step: int) -> list[Path]:
@@ -314,7 +275,7 @@ def truncate_csv_logs(run_dir: str | Path, last_step: int) -> list[Path]:
                 continue
         new = "".join(rows[k] for k in sorted(rows))
         if new != text:
-            _atomic_write_bytes(path, lambda p, new=new: p.write_text(new))
+            atomic_write_text(path, new)
             changed.append(path)
     return changed
 
@@ -418,8 +379,10 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
             opt.load_state_dict(checkpoint["optimisers"][g])
         start, history = int(checkpoint["update"]), list(checkpoint["history"])
     _write_json(run_dir / CONFIG_FILE, recorded)
-    with open(run_dir / METRICS_FILE, "w") as f:  # rewritten from the checkpoint on resume
-        f.writelines(json.dumps(row) + "\n" for row in history)
+    # Both rewritten from the checkpoint on resume.
+    with open(run_dir / METRICS_FILE, "w") as f, open(run_dir / TIMING_FILE, "w") as g:
+        for row in history:
+            _write_rows(row, f, g)
     truncate_csv_logs(run_dir, start)  # rows of updates after the checkpoint are trained again
     logger = _make_logger(config, run_dir)
 
@@ -492,8 +455,8 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
             )
             t_last = t2
             history.append(row)
-            with open(run_dir / METRICS_FILE, "a") as f:
-                f.write(json.dumps(row) + "\n")
+            with open(run_dir / METRICS_FILE, "a") as f, open(run_dir / TIMING_FILE, "a") as g:
+                _write_rows(row, f, g)
             if logger is not None:
                 for k, v in row.items():
                     if k != "update":
@@ -522,8 +485,33 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     if history:
         title = f"{config.algo} seed {config.seed}"
         figure = plot_reward_curves([history], run_dir / FIGURE_FILE, title)
+    from scmarl.tracking import finish, log_figure
+
+    last = history[-1]["update"] if history else None
+    log_figure(logger, "train/reward_curves", figure, step=last)
+    finish(logger)
     env.close(raise_if_closed=False)
     return RunResult(run_dir, history, figure)
+
+
+def check_device(device: str) -> None:
+    """Refuse a device this machine does not have, before anything is built.
+
+    Raises:
+        ValueError: naming the device and what the machine has.
+
+    Examples:
+        >>> check_device("cpu")
+    """
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0 or (dev.index is not None and dev.index >= count):
+            raise ValueError(
+                f"TrainConfig.device {device!r}: this machine has {count} CUDA device(s)"
+            )
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"TrainConfig.device {device!r}: this machine has no MPS device")
 
 
 def train(config: TrainConfig) -> RunResult:
@@ -538,6 +526,10 @@ def train(config: TrainConfig) -> RunResult:
         >>> len(result.history), (result.run_dir / "checkpoints" / "last.pt").exists()
         (1, True)
     """
+    from scmarl.tracking import check_available
+
+    check_available(config.logger)  # a missing tracker package: refused before any file is written
+    check_device(config.device)
     out = Path(config.out_dir)
     if not config.seeds:
         return _train_seed(config, out / (config.run_name or f"{config.algo}_seed{config.seed}"))
@@ -607,8 +599,50 @@ def _read_config(path: Path) -> dict[str, Any]:
     return data
 
 
+def _check_config_matches(data: dict[str, Any], saved: dict[str, Any] | None, path: Path) -> None:
+    """``config.json`` must describe the agents of the checkpoint beside it.
+
+    Raises:
+        ValueError: it differs in a field that changes the agents or their training.
+
+    Warns:
+        UserWarning: it differs only in fields that change nothing computed (e.g. ``out_dir``).
+    """
+    if saved is None:  # a bare checkpoint without settings: config.json is all there is
+        return
+    try:
+        config = TrainConfig.from_dict(data)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{path}: {err}") from None
+    diffs = resume_differences(saved, config)  # a larger episodes: a resume under way
+    if diffs:
+        raise ValueError(
+            f"{path} does not match the checkpoint beside it ({'; '.join(diffs)}): the agents "
+            "were trained with the checkpoint's settings. Restore config.json, or train the run "
+            "again"
+        )
+    neutral = [
+        k
+        for k in RESUME_NEUTRAL_FIELDS
+        if k in saved and k in data and json_safe(data[k]) != json_safe(saved[k])
+    ]
+    if neutral:
+        import warnings
+
+        warnings.warn(
+            f"{path} differs from its checkpoint in {', '.join(neutral)} (harmless: these "
+            "settings change nothing the agents compute)",
+            stacklevel=3,
+        )
+
+
 def load_trained_agents(run_dir: str | Path, device: str | None = None) -> TrainedAgents:
-    """Rebuild the agents of a run folder from its ``config.json`` and last checkpoint."""
+    """Rebuild the agents of a run folder from its ``config.json`` and last checkpoint.
+
+    The checkpoint is loaded without running code (``weights_only=True``,
+    :func:`~scmarl.training.checkpoint.load_checkpoint`); ``config.json`` must match the settings
+    stored in it (:func:`_check_config_matches`).
+    """
     run_dir = Path(run_dir)
     cfg_file, ckpt_file = run_dir / CONFIG_FILE, run_dir / CHECKPOINT_FILE
     data = _read_config(cfg_file) if cfg_file.exists() else {}
@@ -619,6 +653,8 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
         )
     if not cfg_file.exists() or not ckpt_file.exists():
         raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE} and {CHECKPOINT_FILE}")
+    ckpt = load_checkpoint(ckpt_file, map_location="cpu", required=("update", "agents"))
+    _check_config_matches(data, ckpt.get("config"), cfg_file)
     if device is not None:
         data["device"] = device
     config = TrainConfig.from_dict(data)
@@ -631,7 +667,6 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
         share_zone_params=config.share_zone_params,
         device=config.device,
     )
-    ckpt = load_checkpoint(ckpt_file, map_location=config.device, required=("update", "agents"))
     agents.load_state_dict(ckpt["agents"])
     agents.eval()
     transform = make_observation_scaling(env.base_env) if config.observation_scaling else None

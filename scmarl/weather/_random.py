@@ -2,7 +2,7 @@
 
 Draws are made on the generator's device (CPU when no generator is given) and then moved to the
 requested device, so a CPU :class:`torch.Generator` gives the same numbers whatever device the
-result lives on.
+result lives on. :func:`rand` and :func:`randn` are those of :mod:`scmarl.rng`.
 """
 
 from __future__ import annotations
@@ -10,24 +10,12 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from scmarl.rng import draw_device, rand, randn
+
+__all__ = ["rand", "randint", "randn", "standard_gamma"]
+
 #: Safety bound on rejection rounds of the gamma sampler (acceptance is above 95 % per round).
 _MAX_GAMMA_ROUNDS = 200
-
-
-def _draw_device(generator: torch.Generator | None) -> torch.device:
-    return generator.device if generator is not None else torch.device("cpu")
-
-
-def rand(shape, generator, dtype=torch.float64, device=None) -> Tensor:
-    """U(0, 1) draws of ``shape``."""
-    x = torch.rand(shape, generator=generator, dtype=dtype, device=_draw_device(generator))
-    return x.to(device) if device is not None else x
-
-
-def randn(shape, generator, dtype=torch.float64, device=None) -> Tensor:
-    """N(0, 1) draws of ``shape``."""
-    x = torch.randn(shape, generator=generator, dtype=dtype, device=_draw_device(generator))
-    return x.to(device) if device is not None else x
 
 
 def randint(high: Tensor | int, shape, generator, device=None) -> Tensor:
@@ -43,7 +31,7 @@ def standard_gamma(shape_param: Tensor, generator, dtype=torch.float64, device=N
 
     For k < 1 the draw for k + 1 is multiplied by U^(1/k).
     """
-    k = shape_param.to(dtype=dtype, device=_draw_device(generator))
+    k = shape_param.to(dtype=dtype, device=draw_device(generator))
     if not bool(torch.all(k > 0)):
         raise ValueError("gamma shape parameters must be > 0")
     boost = k < 1

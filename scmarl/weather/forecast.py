@@ -26,12 +26,13 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from scmarl.physics.units import MM_PER_M
 from scmarl.weather import _random
 
 #: ET0 forecast noise std per lead step [m/s] (group's code).
 FORECAST_ET0_STD_PER_LEAD_M_S = 0.02e-9
 #: The same in mm/day.
-FORECAST_ET0_STD_PER_LEAD_MM = FORECAST_ET0_STD_PER_LEAD_M_S * 1000.0 * 86400.0
+FORECAST_ET0_STD_PER_LEAD_MM = FORECAST_ET0_STD_PER_LEAD_M_S * MM_PER_M * 86400.0
 #: Rain forecast noise std per lead step on rainy days [mm] (group's code).
 FORECAST_RAIN_STD_PER_LEAD_MM = 1.0 / 14.0
 #: Forecast rain below this is set to 0 [mm] (group's code).

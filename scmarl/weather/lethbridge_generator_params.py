@@ -6,7 +6,7 @@ evaluation seasons). Rerun the script with ``--write`` to refresh. The data file
 not part of the repository.
 """
 
-from scmarl.weather.generator import WeatherGeneratorParams
+from scmarl.weather.generator_params import WeatherGeneratorParams
 
 #: The default parameters of :class:`scmarl.weather.generator.WeatherGenerator`.
 LETHBRIDGE_GENERATOR_PARAMS = WeatherGeneratorParams(

@@ -12,7 +12,10 @@ Every problem is reported as a :class:`ValueError` naming the file, the 1-based 
 column: a wrong header, a bad date, a non-numeric value, a missing day, a duplicate date, a
 negative rain or ET0, an implausible temperature, or (under the default ``missing="refuse"``
 policy) a missing value. An empty cell or one of :data:`MISSING_TOKENS` counts as missing. A file
-that is not text (not UTF-8, or holding NUL bytes) is a :class:`ValueError` naming the file.
+that is not text (not UTF-8, or holding NUL bytes) or not CSV (an unterminated quote, a field
+above the ``csv`` module's size limit) is a :class:`ValueError` naming the file and the line.
+A UTF-8 byte-order mark at the start of the file is accepted; line numbers count physical lines
+(a quoted cell may span several; a row is named by the line it starts on).
 
 Plausibility bounds: an ET0 above :data:`EXTREME_ET0_MM`, a rain above :data:`EXTREME_RAIN_MM`
 or a temperature beyond ±:data:`EXTREME_TEMPERATURE_C` is refused (file, line, column) as a
@@ -25,9 +28,12 @@ finite temperature; rain and ET0 must still be ≥ 0).
 
 from __future__ import annotations
 
+import codecs
 import csv
+import io
 import itertools
 import math
+import re
 from collections.abc import Sequence
 from datetime import date
 from pathlib import Path
@@ -117,7 +123,10 @@ def parse_acis_date(text: str) -> date:
     parts = text.strip().split("-")
     if len(parts) != 3 or parts[1].lower() not in _MONTHS:
         raise ValueError(f"not a DD-Month-YYYY date: {text!r}")
-    return date(int(parts[2]), _MONTHS[parts[1].lower()], int(parts[0]))
+    try:
+        return date(int(parts[2]), _MONTHS[parts[1].lower()], int(parts[0]))
+    except OverflowError:  # a day or year of more digits than a C long holds
+        raise ValueError(f"not a DD-Month-YYYY date: {text!r} (out of range)") from None
 
 
 def _number(text: str, where: str) -> float:
@@ -134,22 +143,55 @@ def _number(text: str, where: str) -> float:
     return v
 
 
-def _rows(path: Path, limit: int | None = None) -> list[list[str]]:
-    """The CSV rows of ``path`` (the first ``limit`` only, if given).
+#: A line break as the ``csv`` module counts lines (``open(..., newline="")``).
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")
+_LINE_BREAK_BYTES = re.compile(rb"\r\n|\r|\n")
+
+
+def numbered_csv_rows(
+    path: str | Path, limit: int | None = None, *, what: str = "weather file"
+) -> list[tuple[int, list[str]]]:
+    """The CSV rows of ``path`` with the 1-based line each starts on (the first ``limit`` only).
+
+    A UTF-8 byte-order mark at the start is skipped. The ``csv`` module reads strictly (an
+    unterminated quote or a stray character after a closing quote is an error).
+
+    Args:
+        path: the file.
+        limit: read only this many rows.
+        what: how messages name the file's kind (``"not a text weather file"``).
 
     Raises:
-        ValueError: the file is not UTF-8 text or not CSV (e.g. a binary file), naming it.
+        ValueError: the file is not UTF-8 text (or holds NUL bytes) or not CSV, naming it and
+            the line (of the row, for a CSV error).
     """
+    path = Path(path)
+    data = path.read_bytes()
     try:
-        with open(path, encoding="utf-8-sig", newline="") as fh:
-            reader = csv.reader(fh)
-            if limit is not None:
-                return list(itertools.islice(reader, limit))
-            return list(reader)
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: not a text weather file (not UTF-8: {e})") from None
+        offset = e.start + (len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0)
+        line = len(_LINE_BREAK_BYTES.findall(data, 0, offset)) + 1
+        raise ValueError(f"{path}, line {line}: not a text {what} (not UTF-8: {e})") from None
+    nul = text.find("\x00")
+    if nul >= 0:
+        line = len(_LINE_BREAK.findall(text, 0, nul)) + 1
+        raise ValueError(f"{path}, line {line}: not a text {what} (holds NUL bytes)")
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    out: list[tuple[int, list[str]]] = []
+    start = 1
+    try:
+        for row in itertools.islice(reader, limit):
+            out.append((start, row))
+            start = reader.line_num + 1
     except csv.Error as e:
-        raise ValueError(f"{path}: not a CSV weather file ({e})") from None
+        raise ValueError(f"{path}, line {start}: not a CSV {what} ({e})") from None
+    return out
+
+
+def _rows(path: Path, limit: int | None = None) -> list[tuple[int, list[str]]]:
+    """The CSV rows of a weather file with their lines (see :func:`numbered_csv_rows`)."""
+    return numbered_csv_rows(path, limit, what="weather file")
 
 
 def check_plausible(
@@ -214,10 +256,12 @@ def _check_header(path: Path, got: Sequence[str], expected: Sequence[str]) -> No
         )
 
 
-def _body(path: Path, rows: list[list[str]], n_cols: int) -> list[tuple[int, list[str]]]:
+def _body(
+    path: Path, rows: list[tuple[int, list[str]]], n_cols: int
+) -> list[tuple[int, list[str]]]:
     """Data rows with their 1-based line numbers; blank lines skipped; widths checked."""
     out = []
-    for k, row in enumerate(rows[1:], start=2):
+    for k, row in rows[1:]:
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != n_cols:
@@ -262,7 +306,7 @@ def read_acis_csv(
     rows = _rows(path)
     if not rows:
         raise ValueError(f"{path}: empty file")
-    _check_header(path, rows[0], ACIS_COLUMNS)
+    _check_header(path, rows[0][1], ACIS_COLUMNS)
     body = _body(path, rows, len(ACIS_COLUMNS))
     col = {name: j for j, name in enumerate(ACIS_COLUMNS)}
     lines, dates = [], []
@@ -345,7 +389,7 @@ def read_tidy_csv(
     rows = _rows(path)
     if not rows:
         raise ValueError(f"{path}: empty file")
-    _check_header(path, rows[0], TIDY_COLUMNS)
+    _check_header(path, rows[0][1], TIDY_COLUMNS)
     body = _body(path, rows, len(TIDY_COLUMNS))
     lines, dates = [], []
     values = {k: [] for k in TIDY_COLUMNS[1:]}
@@ -386,7 +430,10 @@ def read_weather_csv(path: str | Path, *, allow_extreme: bool = False, **kwargs)
         ValueError: an unrecognised header, a file that is not text, or what the reader raises.
     """
     path = Path(path)
-    header = (_rows(path, limit=1) or [[]])[0]
+    rows = _rows(path, limit=1)
+    if not rows:
+        raise ValueError(f"{path}: empty file")
+    header = rows[0][1]
     kwargs["allow_extreme"] = allow_extreme
     if [c.strip() for c in header[:1]] == ["Station Name"]:
         kwargs.pop("station", None)

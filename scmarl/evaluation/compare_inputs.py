@@ -1,0 +1,93 @@
+"""The trained inputs of a comparison: which a set of schedulers needs and lacks, and training
+them (``scmarl compare`` trains what is missing before any season runs).
+
+A scheduler's needs come from its :mod:`scmarl.schedulers.registry` entry: training runs
+(algorithm names, sub-folders of the runs folder, each one run or several ``seed_*`` runs) and
+``"surrogate"`` (the field surrogate file).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from scmarl.schedulers.context import SchedulerContext
+from scmarl.schedulers.registry import SURROGATE, scheduler_entry
+
+
+def missing_inputs(names: Sequence[str], ctx: SchedulerContext) -> list[str]:
+    """The runs (algorithm names) and ``"surrogate"`` the schedulers ``names`` need and lack."""
+    needed: list[str] = []
+    for n in names:
+        for need in scheduler_entry(n).needs:
+            if need not in needed:
+                needed.append(need)
+    out = []
+    for need in needed:
+        if need == SURROGATE:
+            if not ctx.surrogate_file.exists():
+                out.append(need)
+        elif not ctx.training_runs(need):
+            out.append(need)
+    return out
+
+
+def ensure_inputs(
+    names: Sequence[str],
+    ctx: SchedulerContext,
+    *,
+    train_overrides: dict[str, Any] | None = None,
+    surrogate_overrides: dict[str, Any] | None = None,
+    allow_training: bool = True,
+    log: Callable[[str], None] = print,
+) -> None:
+    """Train what the schedulers ``names`` need and ``ctx.runs_dir`` lacks.
+
+    Args:
+        names: scheduler names.
+        ctx: where the inputs live.
+        train_overrides: :class:`~scmarl.training.TrainConfig` fields for missing agents
+            (default: the paper's settings).
+        surrogate_overrides: ``SurrogateConfig`` fields for a missing surrogate.
+        allow_training: if false, raise ``SystemExit`` naming the commands to run instead.
+        log: where the messages go.
+    """
+    missing = missing_inputs(names, ctx)
+    if not missing:
+        return
+    if not allow_training:
+        cmds = []
+        for need in missing:
+            if need == SURROGATE:
+                cmds.append(f"scmarl surrogate train --out {ctx.surrogate_file.parent}")
+            else:
+                cmds.append(f"scmarl train --algo {need} --out {ctx.runs_dir} --name {need}")
+        raise SystemExit(
+            f"scmarl compare: missing trained inputs in {ctx.runs_dir}: {', '.join(missing)}; "
+            "train them with: " + "; ".join(cmds)
+        )
+    for need in missing:
+        if need == SURROGATE:
+            from scmarl.surrogate import SurrogateConfig, train_surrogate
+
+            cfg = SurrogateConfig(**(surrogate_overrides or {}))
+            log(
+                f"[compare] no surrogate at {ctx.surrogate_file}: training one now "
+                f"({cfg.layers} x {cfg.hidden} LSTM per zone, {cfg.lookback}-day look-back)"
+            )
+            train_surrogate(cfg, out_dir=ctx.surrogate_file.parent)
+        else:
+            from scmarl.training import TrainConfig, train
+
+            data = dict(train_overrides or {})
+            data.update(algo=need, out_dir=str(ctx.runs_dir), run_name=need, seeds=None)
+            cfg = TrainConfig.from_dict(data)
+            log(
+                f"[compare] no trained {need} agents in {ctx.run(need)}: training them now "
+                f"({cfg.episodes} episodes, {cfg.num_envs} fields per update, "
+                f"{cfg.steps_per_day or 48} solver steps/day)"
+            )
+            train(cfg)
+
+
+__all__ = ["ensure_inputs", "missing_inputs"]
