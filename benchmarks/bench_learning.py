@@ -149,7 +149,7 @@ def _baseline_actor(name: str, base, gen: torch.Generator):
     cg = base.coordinator_group
     b, m = base.batch_size[0], base.n_zones
     odt = base.observation_dtype
-    u_max_m = base._u_max_m.to(odt)  # [M] m/day
+    u_max_m = base.u_max_m.to(odt)  # [M] m/day
     lo, hi = base.field.band(base.dtype)
     u_min_mm, u_max_mm = base.field.irrigation_bounds_mm(base.dtype)
 
@@ -165,7 +165,7 @@ def _baseline_actor(name: str, base, gen: torch.Generator):
             a = u_max_m.expand(b, m).clone()
         else:  # triggered rules on the current true θ_RZ
             th = diag.get("theta_rz_true")  # [B, M]
-            zr = base._weather_at("rooting_depth_m", None, base._day)  # [B]
+            zr = base.weather_at("rooting_depth_m")  # [B]
             trig = (th < lo).any(-1)  # [B]
             deficit = (hi - th) * zr.unsqueeze(-1) * 1000.0
             u = torch.minimum(torch.maximum(deficit, u_min_mm), u_max_mm)

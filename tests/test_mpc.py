@@ -72,7 +72,7 @@ def test_cost_matches_hand_computation():
 
 
 def test_mpc_cost_default_weights_are_the_env_rewards():
-    from scmarl.envs.irrigation import DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U
+    from scmarl.envs.rewards import DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U
 
     cfg = MPCConfig()
     assert (cfg.q_hi, cfg.q_lo, cfg.r_u) == (DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U)

@@ -12,6 +12,7 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from scmarl.cli import main
+from scmarl.envs.observations import WEATHER_FEATURES, group_observations
 from scmarl.evaluation import SeasonConfig, SeasonRunner
 from scmarl.evaluation.cli import CHECKPOINT_SCHEDULERS, RL_SCHEDULER_NAMES, _schedulers
 from scmarl.field import Field
@@ -65,15 +66,25 @@ def test_observation_and_decision_equal_the_env_and_policy(runs, algo):
     env = make_env(sched.trained.config, batch_size=1)
     td = env.reset()
     base = env.base_env
-    wx = {k: float(base._weather_at("obs_" + k, None, base._day)[0]) for k in ("et0_mm", "kc")}
-    rain = float(base._weather_at("obs_rain_mm", None, base._day)[0])
-    state = _state(base._theta_obs[0].clone(), wx["et0_mm"], wx["kc"], rain)
+    wx = {k: base.weather_at("obs_" + k) for k in WEATHER_FEATURES}  # what the agents saw
+    theta = base._theta_obs.clone()  # the observed profile (the env has no accessor for it)
+    state = _state(theta[0], float(wx["et0_mm"][0]), float(wx["kc"][0]), float(wx["rain_mm"][0]))
     d = sched.decide(state)
-    raw_env = base._observations()  # the env's unscaled observations of the same state
+    # The env's unscaled observations of the same state, through the builder the env uses.
+    raw_env = group_observations(
+        theta,
+        wx["et0_mm"],
+        wx["kc"],
+        wx["rain_mm"],
+        coordinator_group=base.coordinator_group,
+        zone_groups=base.zone_groups,
+        zone_layout=base.zone_layout,
+        dtype=base.observation_dtype,
+    )
     for g in ("coordinator", *sched.zone_groups):
         mine = sched.last_observation[g, "observation"]
         assert mine.dtype == torch.float32
-        assert torch.equal(mine[0], raw_env[g]["observation"][0])
+        assert torch.equal(mine[0], raw_env[g][0])
         assert torch.equal(
             sched.scale(sched.last_observation)[g, "observation"], td[g, "observation"]
         )

@@ -48,7 +48,9 @@ def test_rule_seasons_batched_equal_alone(runner):
         _assert_same(a, b)
     # the seeds differ, so the noise does
     assert not np.array_equal(batched[0].sensor, batched[1].sensor)
-    assert batched[0].irrigation_mm.sum() > 0 and batched[2].irrigation_mm.sum() == 0
+    # the fixed schedule irrigates on days 1 and 5 whatever the weather (the triggered rule
+    # may not within 12 days of a moist generated season); never-irrigate does not
+    assert batched[3].irrigation_mm.sum() > 0 and batched[2].irrigation_mm.sum() == 0
 
 
 def test_rl_seasons_batched_equal_alone(runner, tiny_runs):

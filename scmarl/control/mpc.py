@@ -47,7 +47,7 @@ from scipy.optimize import minimize
 from torch import Tensor
 
 from scmarl.control.models import ZoneModel
-from scmarl.envs.irrigation import DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U
+from scmarl.envs.rewards import DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U
 from scmarl.field import Field
 from scmarl.physics.units import MM_PER_M
 

@@ -84,14 +84,14 @@ def run_env_benchmark(
 
         env.solver.step = timed_step
         td = env.reset()
-        u_mm = torch.full_like(env._heads[..., 0], BENCH_AMOUNT_M * MM_PER_M)
+        u_mm = torch.full_like(env.heads[..., 0], BENCH_AMOUNT_M * MM_PER_M)
         env_s = solver_s = 0.0
         for i in range(warmup + steps):
             # Paired timing: the solver alone on the same columns and forcing right after the
             # env step, so both see the same machine load.
-            heads, day = env._heads.clone(), env._day.clone()
+            heads, day = env.heads, env.day
             wx = {
-                k: env._weather_at(k, None, day).unsqueeze(-1)
+                k: env.weather_at(k, day).unsqueeze(-1)
                 for k in ("rain_mm", "et0_mm", "kc", "rooting_depth_m", "canopy_fraction")
             }
             forcing = DailyForcing(
@@ -105,7 +105,7 @@ def run_env_benchmark(
             t0 = time.perf_counter()
             td = step_mdp(env.step(_action_td(env, td)))
             t1 = time.perf_counter()
-            solver_step(heads, env._soil, env._stress, forcing)
+            solver_step(heads, env.soil_parameters, env.stress_parameters, forcing)
             t2 = time.perf_counter()
             if i == warmup - 1:
                 inner[0] = 0.0

@@ -20,8 +20,10 @@ Stable-Baselines3 clips its Gaussian samples to the ``Box`` bounds itself.
 Reward (one scalar): the band rewards of all zones, the fixed cost of an irrigation event and the
 cost of the water actually applied,
 ``Σ_i α_la r^z_i − β_la R_u Σ_i c·a_i − β_ca R_c c`` (the amounts are charged only when applied,
-since one agent chooses both). The per-group rewards of the multi-agent env and the diagnostics
-are in ``info``.
+since one agent chooses both). It is :func:`scmarl.envs.rewards.single_agent_reward` with
+``charge="applied"`` (:data:`GYM_AMOUNT_CHARGE`); the multi-agent env's zone rewards, and the
+centralized trainer's reward built from them, charge the prescribed a_i instead. The per-group
+rewards of the multi-agent env and the diagnostics are in ``info``.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import torch
 from gymnasium import spaces
 
 from scmarl.envs.irrigation import DIAGNOSTICS_KEY, IrrigationEnv, IrrigationEnvConfig
+from scmarl.envs.rewards import single_agent_reward
 from scmarl.envs.weather_source import WeatherSource
 from scmarl.field import Field
 from scmarl.physics.units import MM_PER_M
@@ -50,6 +53,9 @@ ACTION_LAYOUTS = ("dict", "box")
 DEFAULT_ACTION_LAYOUT = "dict"
 #: Box layout: the decision component at or above this value means irrigate (c = 1).
 IRRIGATE_THRESHOLD = 0.5
+#: What the view's reward charges R_u for (:func:`scmarl.envs.rewards.single_agent_reward`):
+#: the applied c·a_i, not the prescribed a_i the multi-agent env's zone rewards charge.
+GYM_AMOUNT_CHARGE = "applied"
 
 
 def observation_box(env: IrrigationEnv, extra: int = 0) -> spaces.Box:
@@ -131,7 +137,7 @@ class IrrigationGymEnv(gymnasium.Env):
         )
         env = self._env
         self.observation_space = observation_box(env)
-        u_max = env._u_max_m.to(torch.float32).numpy()
+        u_max = env.u_max_m.to(torch.float32).numpy()
         if action_layout == "box":
             low = np.zeros(1 + u_max.size, dtype=np.float32)
             high = np.concatenate([np.ones(1, dtype=np.float32), u_max])
@@ -197,12 +203,20 @@ class IrrigationGymEnv(gymnasium.Env):
         cfg = env.config
         diag = nxt[DIAGNOSTICS_KEY]
         rz_key = "theta_rz" if cfg.reward_theta == "observed" else "theta_rz_true"
-        r_z = env._band_reward(diag[rz_key][0])
+        r_z = env.band_reward(diag[rz_key][0])
+        # The depths the env applied (c·a_i, clamped); charge="applied" is this view's
+        # documented reward, where the multi-agent env charges the prescribed a_i.
         applied_m = diag["irrigation_mm"][0] / MM_PER_M
-        reward = (
-            cfg.alpha_la * r_z.sum()
-            - cfg.beta_la * cfg.r_u * applied_m.sum()
-            - cfg.beta_ca * cfg.r_c * c
+        reward = single_agent_reward(
+            r_z,
+            applied_m,
+            c,
+            charge=GYM_AMOUNT_CHARGE,
+            r_u=cfg.r_u,
+            r_c=cfg.r_c,
+            alpha_la=cfg.alpha_la,
+            beta_la=cfg.beta_la,
+            beta_ca=cfg.beta_ca,
         )
         info = {
             "irrigate": c,

@@ -65,6 +65,20 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import _update_during_reset
 
+from scmarl.envs.observations import WEATHER_FEATURES, group_observations
+from scmarl.envs.rewards import (  # re-exported: irrigation.DEFAULT_Q_HI etc. keep working
+    DEFAULT_ALPHA_CA,
+    DEFAULT_ALPHA_LA,
+    DEFAULT_BETA_CA,
+    DEFAULT_BETA_LA,
+    DEFAULT_Q_HI,
+    DEFAULT_Q_LO,
+    DEFAULT_R_C,
+    DEFAULT_R_U,
+    band_reward,
+    coordinator_reward,
+    zone_reward,
+)
 from scmarl.envs.weather_source import WeatherSource, weather_columns
 from scmarl.field import Field
 from scmarl.physics.hydraulics import water_content
@@ -75,18 +89,6 @@ from scmarl.weather.sampler import SamplerConfig, TrainingWeatherSampler, Weathe
 
 #: Episode length [days] (paper §5.2: time horizon 30).
 DEFAULT_EPISODE_DAYS = 30
-#: Weight of the band reward above the band, Q_hi (paper §5.2).
-DEFAULT_Q_HI = 1.2e6
-#: Weight of the band reward below the band, Q_lo (paper §5.2).
-DEFAULT_Q_LO = 1.0e6
-#: Fixed cost of an irrigation event, R_c (paper §5.2).
-DEFAULT_R_C = 1000.0
-#: Cost per m/day of prescribed irrigation, R_u (paper §5.2).
-DEFAULT_R_U = 9000.0
-#: Local agents' reward weights α_la, β_la (paper §5.2).
-DEFAULT_ALPHA_LA, DEFAULT_BETA_LA = 1.0, 1.0
-#: Coordinator's reward weights α_ca, β_ca (paper §5.2).
-DEFAULT_ALPHA_CA, DEFAULT_BETA_CA = 0.1, 1.0
 #: Process noise std on the heads per node per day [m] (paper §5.1: ω, 0.0002).
 DEFAULT_PROCESS_NOISE_STD = 0.0002
 #: Output noise std on the observed θ per node per day (paper §5.1: v, 0.0005).
@@ -107,8 +109,6 @@ DEFAULT_ZONE_LAYOUT = "groups"
 DEFAULT_STACKED_ZONE_GROUP = "zones"
 #: Which successor θ_RZ the rewards use: ``"observed"`` (with output noise, paper) or ``"true"``.
 REWARD_THETA_CHOICES = ("observed", "true")
-#: Weather features appended to every observation, in this order.
-WEATHER_FEATURES = ("et0_mm", "kc", "rain_mm")
 #: Name of the partial-reset mask, at the root and in every group (TorchRL's ``"_reset"``).
 RESET_KEY = "_reset"
 #: Root key of the diagnostics sub-tensordict.
@@ -376,6 +376,62 @@ class IrrigationEnv(EnvBase):
         """Whether the zones form one group with an agent dimension (``"stacked"`` layout)."""
         return self.zone_layout == "stacked"
 
+    # ------------------------------------------------------------------ read-only state
+    @property
+    def u_max_m(self) -> Tensor:
+        """Largest irrigation amount of each zone, ``[M]`` m/day (a copy; env dtype and device).
+
+        It is the ``high`` bound of the zone action specs (cast to ``observation_dtype``).
+
+        Examples:
+            >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0)
+            >>> env.u_max_m.shape, env.u_max_m.dtype
+            (torch.Size([3]), torch.float64)
+        """
+        return self._u_max_m.clone()
+
+    @property
+    def heads(self) -> Tensor:
+        """Current nodal pressure heads of every column, ``[B, M, N]`` m (a copy)."""
+        return self._heads.clone()
+
+    @property
+    def day(self) -> Tensor:
+        """Current day of each field's episode, ``[B]`` int64 (0 after a reset; a copy)."""
+        return self._day.clone()
+
+    @property
+    def soil_parameters(self):
+        """The zones' :class:`~scmarl.physics.hydraulics.SoilParameters`, as the solver takes
+        them (env dtype and device; shared with the env: do not modify in place)."""
+        return self._soil
+
+    @property
+    def stress_parameters(self):
+        """The zones' :class:`~scmarl.physics.uptake.StressParameters`, as the solver takes
+        them (env dtype and device; shared with the env: do not modify in place)."""
+        return self._stress
+
+    def weather_at(self, key: str, day: Tensor | None = None) -> Tensor:
+        """Weather ``key`` of each field's episode window on ``day`` (default: the current
+        day), ``[B]`` in the env dtype.
+
+        ``key`` is one of ``rain_mm``, ``et0_mm``, ``kc``, ``rooting_depth_m``,
+        ``canopy_fraction`` (true values) or ``obs_rain_mm``, ``obs_et0_mm``, ``obs_kc`` (what
+        the agents observe). The windows are drawn at reset, so call it after :meth:`reset`.
+
+        Examples:
+            >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0)
+            >>> _ = env.reset()
+            >>> env.weather_at("rooting_depth_m").shape
+            torch.Size([1])
+        """
+        if self._weather is None:
+            raise RuntimeError("the weather windows are drawn at reset; call reset() first")
+        if key not in self._weather:
+            raise KeyError(f"unknown weather key {key!r}; the env has {tuple(self._weather)}")
+        return self._weather_at(key, None, self._day if day is None else day)
+
     @property
     def group_map(self) -> dict[str, list[str]]:
         """Group name → agent names (one agent per group, or the M zones of the stacked group)."""
@@ -597,6 +653,25 @@ class IrrigationEnv(EnvBase):
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self._generator = torch.Generator().manual_seed(int(seed))
 
+    def get_rng_state(self) -> Tensor:
+        """State of the env's own generator (weather windows, noise, perturbations), a uint8
+        tensor as :meth:`torch.Generator.get_state` gives it; checkpoints store it.
+
+        Examples:
+            >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0)
+            >>> state = env.get_rng_state()
+            >>> a = env.reset()["coordinator", "observation"]
+            >>> env.set_rng_state(state)
+            >>> bool((env.reset()["coordinator", "observation"] == a).all())
+            True
+        """
+        return self._generator.get_state()
+
+    def set_rng_state(self, state: Tensor) -> None:
+        """Restore the env's generator to ``state``, a uint8 tensor of :meth:`get_rng_state`;
+        the draws that follow are those that followed when the state was taken."""
+        self._generator.set_state(state)
+
     def _randn(self, *shape: int) -> Tensor:
         """N(0, 1) draws from the env's CPU generator, moved to the env's device and dtype."""
         return randn(shape, self._generator).to(device=self.device, dtype=self.dtype)
@@ -650,29 +725,20 @@ class IrrigationEnv(EnvBase):
         return theta, obs
 
     def _observations(self) -> dict:
-        """Group observations of the current state (all fields)."""
-        b = self.batch_size[0]
-        wx = torch.stack(
-            [self._weather_at("obs_" + k, None, self._day) for k in WEATHER_FEATURES], -1
-        )  # [B, 3]
-        odt = self.observation_dtype
-        out = {
-            self.coordinator_group: {
-                "observation": torch.cat([self._theta_obs.reshape(b, -1), wx], -1)
-                .unsqueeze(1)
-                .to(odt)
-            }
-        }
-        if self.stacked:
-            m = self.n_zones
-            zone = torch.cat([self._theta_obs, wx.unsqueeze(1).expand(b, m, wx.shape[-1])], -1)
-            out[self.zone_groups[0]] = {"observation": zone.to(odt)}
-            return out
-        for i, g in enumerate(self.zone_groups):
-            out[g] = {
-                "observation": torch.cat([self._theta_obs[:, i], wx], -1).unsqueeze(1).to(odt)
-            }
-        return out
+        """Group observations of the current state (all fields), as ``{group: {key: value}}``."""
+        # The one layout shared with the RL scheduler (scmarl.envs.observations).
+        wx = {k: self._weather_at("obs_" + k, None, self._day) for k in WEATHER_FEATURES}
+        obs = group_observations(
+            self._theta_obs,
+            wx["et0_mm"],
+            wx["kc"],
+            wx["rain_mm"],
+            coordinator_group=self.coordinator_group,
+            zone_groups=self.zone_groups,
+            zone_layout=self.zone_layout,
+            dtype=self.observation_dtype,
+        )
+        return {g: {"observation": o} for g, o in obs.items()}
 
     def _flags(self, truncated: Tensor) -> dict:
         """Root and per-group done/terminated/truncated from a ``[B]`` truncation mask."""
@@ -689,13 +755,20 @@ class IrrigationEnv(EnvBase):
             }
         return out
 
-    def _band_reward(self, theta_rz: Tensor) -> Tensor:
+    def band_reward(self, theta_rz: Tensor) -> Tensor:
+        """The band reward r^z of θ_RZ ``[..., M]`` with this env's bands and Q weights.
+
+        :func:`scmarl.envs.rewards.band_reward` with the field's ν_lo, ν_hi and the config's
+        Q_lo, Q_hi (what the zone and coordinator rewards are made of).
+
+        Examples:
+            >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0)
+            >>> lo, hi = env.field.band(torch.float64)
+            >>> env.band_reward((lo + hi) / 2).tolist()
+            [0.0, 0.0, 0.0]
+        """
         cfg = self.config
-        lo, hi = self._nu_lo, self._nu_hi
-        below = -cfg.q_lo * (theta_rz - lo).abs()
-        above = -cfg.q_hi * (theta_rz - hi).abs()
-        zero = torch.zeros_like(theta_rz)
-        return torch.where(theta_rz < lo, below, torch.where(theta_rz > hi, above, zero))
+        return band_reward(theta_rz, self._nu_lo, self._nu_hi, q_lo=cfg.q_lo, q_hi=cfg.q_hi)
 
     # ------------------------------------------------------------------ reset / step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -853,10 +926,14 @@ class IrrigationEnv(EnvBase):
         self._day = day + 1
 
         rz_theta = self._theta_rz if cfg.reward_theta == "observed" else self._theta_rz_true
-        r_z = self._band_reward(rz_theta)  # [B, M]
+        # The rewards are written once, in scmarl.envs.rewards (the Gymnasium view and the
+        # centralized trainer use the same functions).
+        r_z = self.band_reward(rz_theta)  # [B, M]
         odt = self.observation_dtype
-        r_zone = cfg.alpha_la * r_z + cfg.beta_la * (-cfg.r_u * a)
-        r_coord = cfg.alpha_ca * r_z.sum(-1) + cfg.beta_ca * (-cfg.r_c * c)
+        r_zone = zone_reward(r_z, a, r_u=cfg.r_u, alpha_la=cfg.alpha_la, beta_la=cfg.beta_la)
+        r_coord = coordinator_reward(
+            r_z, c, r_c=cfg.r_c, alpha_ca=cfg.alpha_ca, beta_ca=cfg.beta_ca
+        )
 
         out = self._observations()
         out[self.coordinator_group]["reward"] = r_coord.reshape(-1, 1, 1).to(odt)

@@ -116,7 +116,7 @@ class IrrigationParallelEnv(ParallelEnv):
         self.possible_agents = [self.coordinator, *self.zone_agents]
         self.agents: list[str] = []
         self.state_space = observation_box(env)
-        u_max = env._u_max_m.to(torch.float32).numpy()
+        u_max = env.u_max_m.to(torch.float32).numpy()
         zone_obs = self._zone_observation_box(env)
         self.observation_spaces = {self.coordinator: self.state_space}
         self.action_spaces: dict[str, spaces.Space] = {self.coordinator: spaces.Discrete(2)}

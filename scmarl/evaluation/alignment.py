@@ -47,9 +47,9 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from scmarl import rng
 from scmarl.field import Field
 from scmarl.physics.hydraulics import water_content
-from scmarl.weather import _random
 from scmarl.weather.generator import WeatherGeneratorParams
 from scmarl.weather.lethbridge_generator_params import LETHBRIDGE_GENERATOR_PARAMS
 
@@ -266,13 +266,13 @@ def alignment_counts(
 
 def _rain(n: int, params: WeatherGeneratorParams, g: torch.Generator) -> Tensor:
     f64 = torch.float64
-    month = _random.randint(len(params.months), (n,), g)
+    month = rng.randint(len(params.months), (n,), g)
     p01 = torch.tensor(params.p_wet_after_dry, dtype=f64)[month]
     p11 = torch.tensor(params.p_wet_after_wet, dtype=f64)[month]
-    wet = _random.rand((n,), g) < p01 / (1.0 - p11 + p01)
+    wet = rng.rand((n,), g) < p01 / (1.0 - p11 + p01)
     shape = torch.tensor(params.rain_gamma_shape, dtype=f64)[month]
     scale = torch.tensor(params.rain_gamma_scale_mm, dtype=f64)[month]
-    amount = params.wet_threshold_mm + scale * _random.standard_gamma(shape, g)
+    amount = params.wet_threshold_mm + scale * rng.standard_gamma(shape, g)
     return torch.where(wet, amount, torch.zeros_like(amount))
 
 
@@ -291,15 +291,15 @@ def sample_states(f: Field | None = None, config: AlignmentConfig | None = None)
     g = torch.Generator().manual_seed(int(cfg.seed))
     n, m, nodes = int(cfg.n_states), f.n_zones, f.grid.n_nodes
     lo, hi = (math.log(v) for v in cfg.head_magnitude_range_m)
-    ends = lo + (hi - lo) * _random.rand((n, m, 2), g)  # log|h| at the surface and the bottom
+    ends = lo + (hi - lo) * rng.rand((n, m, 2), g)  # log|h| at the surface and the bottom
     w = torch.linspace(0.0, 1.0, nodes, dtype=torch.float64)
     heads = -torch.exp(ends[..., :1] * (1.0 - w) + ends[..., 1:] * w)  # [N, M, nodes]
     s = f.soil_parameters(torch.float64).nodal()
     theta = water_content(heads, s.theta_r, s.theta_s, s.alpha, s.n)
     e_lo, e_hi = cfg.et0_range_mm
     k_lo, k_hi = cfg.kc_range
-    et0 = e_lo + (e_hi - e_lo) * _random.rand((n,), g)
-    kc = k_lo + (k_hi - k_lo) * _random.rand((n,), g)
+    et0 = e_lo + (e_hi - e_lo) * rng.rand((n,), g)
+    kc = k_lo + (k_hi - k_lo) * rng.rand((n,), g)
     rain = _rain(n, cfg.rain_params, g)
     return AlignmentStates(theta, heads, et0, kc, rain)
 

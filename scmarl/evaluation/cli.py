@@ -365,7 +365,8 @@ def _print_or_check(args: argparse.Namespace, settings: dict[str, Any], logger_k
     return False
 
 
-def _evaluate(args: argparse.Namespace) -> int:
+def evaluate_command(args: argparse.Namespace) -> int:
+    """``scmarl evaluate``: run the seasons of the named schedulers and write their outputs."""
     config = season_config_from_args(args)
     if args.runs is not None:
         if args.checkpoint is not None:
@@ -430,8 +431,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _demo(args: argparse.Namespace) -> int:
-    """A season on the Lethbridge field with built-in (generated) weather, no data files."""
+def demo_command(args: argparse.Namespace) -> int:
+    """``scmarl demo``: a season on the Lethbridge field with built-in (generated) weather, no
+    data files."""
     check_output_dir(args.out, "--out")
     from scmarl.weather.generator import WeatherGenerator
     from scmarl.weather.series import WeatherSeries
@@ -456,7 +458,8 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _alignment(args: argparse.Namespace) -> int:
+def alignment_command(args: argparse.Namespace) -> int:
+    """``scmarl alignment``: local agents against the coordinator (paper Table 3)."""
     from scmarl.evaluation.alignment import AlignmentConfig, evaluate_alignment, format_alignment
 
     torch.manual_seed(0)

@@ -236,7 +236,7 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
         help="print the resolved settings as JSON and exit (runs nothing)",
     )
     add_season_flags(ev)
-    ev.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "_evaluate"))
+    ev.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "evaluate_command"))
 
     al = sub.add_parser(
         "alignment",
@@ -254,12 +254,12 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     )
     al.add_argument("--json", action="store_true", help="print one JSON object")
     al.add_argument("--device", type=device_name, default=None)
-    al.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "_alignment"))
+    al.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "alignment_command"))
 
     demo = sub.add_parser("demo", help="a season with built-in weather (no data, no training)")
     demo.add_argument("--seed", type=seed_int, default=0, help="seed of the generated weather")
     demo.add_argument("--out", default=DEFAULT_DEMO_OUT)
-    demo.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "_demo"))
+    demo.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "demo_command"))
 
 
 def add_compare_parser(sub: argparse._SubParsersAction) -> None:

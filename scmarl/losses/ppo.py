@@ -51,6 +51,7 @@ from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from scmarl.envs.rewards import DEFAULT_BETA_CA, DEFAULT_R_C, centralized_reward
 from scmarl.envs.transforms import augment_next_state
 from scmarl.losses.defaults import (  # re-exported: ppo.DEFAULT_LR etc. keep working
     CRITIC_LOSSES,  # noqa: F401
@@ -274,12 +275,21 @@ def make_optimisers(
     }
 
 
-def central_reward(batch: TensorDictBase, agents: Agents, r_c: float, beta_ca: float) -> None:
-    """Write ``("next", coordinator, "central_reward")`` = Σ_i r_la,i − β_ca·R_c·c in place."""
+def central_reward(
+    batch: TensorDictBase,
+    agents: Agents,
+    r_c: float = DEFAULT_R_C,
+    beta_ca: float = DEFAULT_BETA_CA,
+) -> None:
+    """Write ``("next", coordinator, "central_reward")`` = Σ_i r_la,i − β_ca·R_c·c in place.
+
+    The sum is :func:`scmarl.envs.rewards.centralized_reward` of the zone rewards the env wrote.
+    """
     cg = agents.coordinator_group
     c = batch.get((cg, "action")).to(batch.get(("next", cg, "reward")).dtype)
-    total = sum(batch.get(("next", z, "reward")) for z in agents.zone_groups)
-    batch.set(("next", cg, CENTRAL_REWARD_KEY), total - beta_ca * r_c * c.unsqueeze(-1))
+    zone_rewards = [batch.get(("next", z, "reward")) for z in agents.zone_groups]
+    reward = centralized_reward(zone_rewards, c.unsqueeze(-1), r_c=r_c, beta_ca=beta_ca)
+    batch.set(("next", cg, CENTRAL_REWARD_KEY), reward)
 
 
 def prepare_batch(
@@ -289,8 +299,8 @@ def prepare_batch(
     *,
     reward_scale: float = DEFAULT_REWARD_SCALE,
     next_decision: str = "mode",
-    r_c: float = 1000.0,
-    beta_ca: float = 1.0,
+    r_c: float = DEFAULT_R_C,
+    beta_ca: float = DEFAULT_BETA_CA,
 ) -> TensorDictBase:
     """Successor augmentation (SCMARL), training rewards and per-group GAE, in place.
 

@@ -84,5 +84,6 @@ def scheduler_name(scheduler: Scheduler) -> str:
     return str(getattr(scheduler, "name", None) or type(scheduler).__name__)
 
 
-def _zeros(state: SchedulerInput) -> Tensor:
+def zero_amounts(state: SchedulerInput) -> Tensor:
+    """Amounts ``[M]`` of a day without irrigation: zeros like ``state.theta_rz``."""
     return torch.zeros_like(state.theta_rz)

@@ -3,13 +3,13 @@
 :class:`RLScheduler` wraps the agents of a training run (:func:`load_trained_agents`) behind the
 :class:`~scmarl.schedulers.base.Scheduler` protocol. Each day it
 
-1. builds the observations exactly as :class:`~scmarl.envs.IrrigationEnv` does
-   (:func:`build_observations`): the coordinator sees every zone's 21-node θ profile (zone 1
-   first, surface node first) then ET0 [mm], Kc, rain [mm]; zone i sees its θ profile, ET0, Kc,
-   rain. θ is the profile of the state *estimate* (``SchedulerInput.theta``, the EKF's in the
-   season runner) and the weather is the day's *noisy* observation (``SchedulerInput``); the
-   features are concatenated in float64 and cast to the env's observation dtype (float32), as
-   the env does;
+1. builds the observations with the env's own builder (:func:`build_observations`, which
+   wraps :func:`scmarl.envs.observations.group_observations`): the coordinator sees every
+   zone's 21-node θ profile (zone 1 first, surface node first) then ET0 [mm], Kc, rain [mm];
+   zone i sees its θ profile, ET0, Kc, rain. θ is the profile of the state *estimate*
+   (``SchedulerInput.theta``, the EKF's in the season runner) and the weather is the day's
+   *noisy* observation (``SchedulerInput``); the features are concatenated in float64 and cast
+   to the env's observation dtype (float32), which gives the env's values;
 2. applies the run's own observation scaling (``TrainedAgents.transform``, the very
    ``ObservationNorm`` objects the env of the run used; nothing is re-derived);
 3. runs the joint policy under ``ExplorationType.DETERMINISTIC`` (the coordinator's most likely
@@ -40,7 +40,8 @@ from tensordict import TensorDict
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from scmarl.envs.irrigation import WEATHER_FEATURES
+from scmarl.envs.irrigation import DEFAULT_COORDINATOR_GROUP, IrrigationEnvConfig
+from scmarl.envs.observations import WEATHER_FEATURES, group_observations
 from scmarl.envs.transforms import ACTION_KEY, OBSERVATION_KEY
 from scmarl.physics.units import MM_PER_M
 from scmarl.schedulers.base import Decision, SchedulerInput
@@ -57,12 +58,17 @@ def build_observations(
     kc: Tensor,
     rain_mm: Tensor,
     *,
-    coordinator_group: str = "coordinator",
+    coordinator_group: str = DEFAULT_COORDINATOR_GROUP,
     zone_groups: Sequence[str] | None = None,
+    zone_layout: str = "groups",
     dtype: torch.dtype = DEFAULT_OBSERVATION_DTYPE,
     device: torch.device | str | None = None,
 ) -> TensorDict:
     """Raw (unscaled) group observations of ``B`` states, laid out as the env lays them out.
+
+    The layout is :func:`scmarl.envs.observations.group_observations`, the env's own builder;
+    this wraps its result in a tensordict, with the features concatenated in float64
+    (:data:`ASSEMBLY_DTYPE`) before the cast to ``dtype``.
 
     Args:
         theta: nodal water contents ``[B, M, N]`` (zone first, surface node first).
@@ -70,13 +76,17 @@ def build_observations(
         kc: crop coefficient ``[B]``.
         rain_mm: rain ``[B]`` [mm/day].
         coordinator_group: the coordinator's group name.
-        zone_groups: the M zone group names (default ``zone_1 … zone_M``).
+        zone_groups: the zone group names (default: the env config's,
+            :meth:`~scmarl.envs.irrigation.IrrigationEnvConfig.zone_group_names`, i.e.
+            ``zone_1 … zone_M``, or ``zones`` when stacked).
+        zone_layout: ``"groups"`` or ``"stacked"``.
         dtype: dtype of the observations (the env's ``observation_dtype``).
         device: device of the result (default: ``theta``'s).
 
     Returns:
         A tensordict ``[B]`` with ``(coordinator, "observation")`` ``[B, 1, M·N + 3]`` and
-        ``(zone_i, "observation")`` ``[B, 1, N + 3]``; groups have batch size ``[B, 1]``.
+        ``(zone_i, "observation")`` ``[B, 1, N + 3]`` (groups have batch size ``[B, 1]``), or
+        with the stacked layout ``(zones, "observation")`` ``[B, M, N + 3]`` (batch ``[B, M]``).
 
     Examples:
         >>> th = torch.full((2, 3, 21), 0.25, dtype=torch.float64)
@@ -86,35 +96,32 @@ def build_observations(
         (torch.Size([2, 1, 66]), torch.Size([2, 1, 24]))
         >>> td["zone_2", "observation"][1, 0, -3:].tolist()
         [6.0, 0.8999999761581421, 2.0]
+        >>> build_observations(th, w, torch.ones(2), torch.zeros(2), zone_layout="stacked")[
+        ...     "zones", "observation"].shape
+        torch.Size([2, 3, 24])
     """
     if theta.dim() != 3:
         raise ValueError(f"theta must be [B, M, N], got {tuple(theta.shape)}")
     b, m, _ = theta.shape
-    zones = (
-        tuple(zone_groups) if zone_groups is not None else tuple(f"zone_{i + 1}" for i in range(m))
-    )
-    if len(zones) != m:
-        raise ValueError(f"{len(zones)} zone groups for a field of {m} zones")
+    if zone_groups is None:
+        zone_groups = IrrigationEnvConfig(zone_layout=zone_layout).zone_group_names(m)
     device = theta.device if device is None else torch.device(device)
-    th = theta.to(device=device, dtype=ASSEMBLY_DTYPE)
-    values = {"et0_mm": et0_mm, "kc": kc, "rain_mm": rain_mm}
-    cols = []
-    for name in WEATHER_FEATURES:  # the env's order
-        v = torch.as_tensor(values[name], dtype=ASSEMBLY_DTYPE, device=device).reshape(-1)
-        if v.numel() != b:
-            raise ValueError(f"{name} must have {b} values (one per state), got {v.numel()}")
-        cols.append(v)
-    wx = torch.stack(cols, -1)  # [B, 3]
+    obs = group_observations(
+        theta,
+        et0_mm,
+        kc,
+        rain_mm,
+        coordinator_group=coordinator_group,
+        zone_groups=zone_groups,
+        zone_layout=zone_layout,
+        dtype=dtype,
+        assembly_dtype=ASSEMBLY_DTYPE,
+        device=device,
+    )
     out = {
-        coordinator_group: TensorDict(
-            {OBSERVATION_KEY: torch.cat([th.reshape(b, -1), wx], -1).unsqueeze(1).to(dtype)},
-            batch_size=(b, 1),
-            device=device,
-        )
+        g: TensorDict({OBSERVATION_KEY: o}, batch_size=o.shape[:2], device=device)
+        for g, o in obs.items()
     }
-    for i, z in enumerate(zones):
-        obs = torch.cat([th[:, i], wx], -1).unsqueeze(1).to(dtype)
-        out[z] = TensorDict({OBSERVATION_KEY: obs}, batch_size=(b, 1), device=device)
     return TensorDict(out, batch_size=(b,), device=device)
 
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 import torch
 
 from scmarl.physics.units import MM_PER_M
-from scmarl.schedulers.base import Decision, SchedulerInput, _zeros
+from scmarl.schedulers.base import Decision, SchedulerInput, zero_amounts
 
 #: Treatment of zones at or above ν_hi on an irrigation day: ``"zero"`` (default: they need no
 #: water, and u_min would push them above the band) or ``"u_min"`` (every zone gets at least u_min,
@@ -63,7 +63,7 @@ class TriggeredScheduler(_Spawnable):
         lo, hi = state.field.band(th.dtype, th.device)
         u_min, u_max = state.field.irrigation_bounds_mm(th.dtype, th.device)
         if not bool(torch.any(th < lo)):
-            return Decision(False, _zeros(state))
+            return Decision(False, zero_amounts(state))
         deficit = (hi - th) * state.root_depth * MM_PER_M
         u = torch.minimum(torch.maximum(deficit, u_min), u_max)
         if self.surplus == "zero":
@@ -83,7 +83,7 @@ class NeverIrrigate(_Spawnable):
     name: str = "never"
 
     def decide(self, state: SchedulerInput) -> Decision:
-        return Decision(False, _zeros(state))
+        return Decision(False, zero_amounts(state))
 
 
 @dataclass
@@ -130,7 +130,7 @@ class FixedSchedule(_Spawnable):
 
     def decide(self, state: SchedulerInput) -> Decision:
         if state.day not in self.days:
-            return Decision(False, _zeros(state))
+            return Decision(False, zero_amounts(state))
         u = torch.as_tensor(
             self.amount_mm, dtype=state.theta_rz.dtype, device=state.theta_rz.device
         )

@@ -218,7 +218,7 @@ def _write_json(path: Path, data) -> None:
 def _rng_state(env: TransformedEnv, mb_gen: torch.Generator) -> dict:
     state = {
         "torch": torch.get_rng_state(),
-        "env": env.base_env._generator.get_state(),
+        "env": env.base_env.get_rng_state(),
         "minibatch": mb_gen.get_state(),
     }
     if torch.cuda.is_available():
@@ -228,7 +228,7 @@ def _rng_state(env: TransformedEnv, mb_gen: torch.Generator) -> dict:
 
 def _set_rng_state(state: dict, env: TransformedEnv, mb_gen: torch.Generator) -> None:
     torch.set_rng_state(state["torch"])
-    env.base_env._generator.set_state(state["env"])
+    env.base_env.set_rng_state(state["env"])
     mb_gen.set_state(state["minibatch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])

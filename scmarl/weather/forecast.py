@@ -26,8 +26,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from scmarl import rng
 from scmarl.physics.units import MM_PER_M
-from scmarl.weather import _random
 
 #: ET0 forecast noise std per lead step [m/s] (group's code).
 FORECAST_ET0_STD_PER_LEAD_M_S = 0.02e-9
@@ -136,7 +136,7 @@ def forecast_weather(
     scale = (lead + 1).to(rain.dtype)
 
     def gauss(like: Tensor) -> Tensor:
-        return _random.randn(like.shape, generator, like.dtype, like.device)
+        return rng.randn(like.shape, generator, like.dtype, like.device)
 
     et0_f = torch.clamp(et0 + noise.et0_std_per_lead_mm * scale * gauss(et0), min=0.0)
     rainy = rain > 0

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from scmarl.weather import _random
+from scmarl import rng
 from scmarl.weather.generator_params import WET_DAY_THRESHOLD_MM, WeatherGeneratorParams
 from scmarl.weather.lethbridge_generator_params import LETHBRIDGE_GENERATOR_PARAMS
 from scmarl.weather.series import WeatherSeries
@@ -148,19 +148,19 @@ class WeatherGenerator:
         doy = torch.as_tensor(self._doy, dtype=f64)
 
         # Draw order is fixed: occurrence, amounts, temperature, ET0.
-        u = _random.rand((n, nd), generator)
+        u = rng.rand((n, nd), generator)
         pi0 = p01[0] / (1.0 - p11[0] + p01[0])
         wet = torch.empty((n, nd), dtype=torch.bool)
         wet[:, 0] = u[:, 0] < pi0
         for t in range(1, nd):
             prob = torch.where(wet[:, t - 1], p11[t], p01[t])
             wet[:, t] = u[:, t] < prob
-        amount = p.wet_threshold_mm + scale * _random.standard_gamma(shape.expand(n, nd), generator)
+        amount = p.wet_threshold_mm + scale * rng.standard_gamma(shape.expand(n, nd), generator)
         precip = torch.where(wet, amount, torch.zeros_like(amount))
 
         design = torch.as_tensor(_harmonic_design(self._doy, len(p.temperature_mean_coeffs) // 2))
         t_mean = design @ torch.tensor(p.temperature_mean_coeffs, dtype=f64)
-        eps = _random.randn((n, nd), generator)
+        eps = rng.randn((n, nd), generator)
         phi, sig = p.temperature_ar1, p.temperature_noise_std_c
         r = torch.empty((n, nd), dtype=f64)
         r[:, 0] = eps[:, 0] * sig / math.sqrt(1.0 - phi * phi)
@@ -177,7 +177,7 @@ class WeatherGenerator:
             + cs * torch.sin(ANNUAL_OMEGA * doy)
         )
         noise_sd = torch.where(wet, p.et0_noise_std_wet_mm, p.et0_noise_std_dry_mm)
-        et0 = torch.clamp(et0_mean + noise_sd * _random.randn((n, nd), generator), min=0.0)
+        et0 = torch.clamp(et0_mean + noise_sd * rng.randn((n, nd), generator), min=0.0)
 
         to = {"dtype": dtype, "device": device}
         return GeneratedSeasons(

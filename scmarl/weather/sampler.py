@@ -38,9 +38,9 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from scmarl import rng
 from scmarl.crop.kc import DEFAULT_CROP, DEFAULT_GDD_START, KcPolynomial, crop_coefficient
 from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
-from scmarl.weather import _random
 from scmarl.weather.generator import WeatherGenerator, WeatherGeneratorParams
 from scmarl.weather.series import WeatherSeries
 
@@ -179,7 +179,7 @@ class WeatherBatch(NamedTuple):
 
 def _lognormal_factor(shape, rel_std: float, generator) -> Tensor:
     s = math.sqrt(math.log1p(rel_std * rel_std))
-    return torch.exp(s * _random.randn(shape, generator) - 0.5 * s * s)
+    return torch.exp(s * rng.randn(shape, generator) - 0.5 * s * s)
 
 
 def observe(
@@ -201,7 +201,7 @@ def observe(
         return rain_mm.clone(), et0_mm.clone(), kc.clone()
     shape = rain_mm.shape
     f_e = _lognormal_factor(shape, noise.et0_relative_std, generator).to(et0_mm)
-    k_n = (noise.kc_std * _random.randn(shape, generator)).to(kc)
+    k_n = (noise.kc_std * rng.randn(shape, generator)).to(kc)
     f_r = _lognormal_factor(shape, noise.rain_relative_std, generator).to(rain_mm)
     return rain_mm * f_r, et0_mm * f_e, torch.clamp(kc + k_n, min=0.0)
 
@@ -329,10 +329,10 @@ class TrainingWeatherSampler:
         elif self.source == "historical":
             use_gen = torch.zeros(b, dtype=torch.bool)
         else:
-            use_gen = _random.rand((b,), generator) < cfg.generated_fraction
+            use_gen = rng.rand((b,), generator) < cfg.generated_fraction
         season = torch.full((b,), GENERATED_SEASON, dtype=torch.int64)
         if self._hist is not None:
-            pick = _random.randint(self.n_historical, (b,), generator)
+            pick = rng.randint(self.n_historical, (b,), generator)
             season = torch.where(use_gen, season, pick)
         data = {}
         if bool(use_gen.any()):
@@ -348,12 +348,12 @@ class TrainingWeatherSampler:
             else:
                 data[key] = torch.where(use_gen.unsqueeze(-1), gen[key], hist[key])
 
-        start = _random.randint(n_days - width + 1, (b,), generator)
+        start = rng.randint(n_days - width + 1, (b,), generator)
         cols = start.unsqueeze(-1) + torch.arange(width)
         win = {k: torch.gather(v, 1, cols) for k, v in data.items()}
         if cfg.et0_mode == "uniform":
             lo, hi = cfg.et0_range_mm
-            win["et0_mm"] = lo + (hi - lo) * _random.rand((b, width), generator)
+            win["et0_mm"] = lo + (hi - lo) * rng.rand((b, width), generator)
         obs_rain, obs_et0, obs_kc = observe(
             win["rain_mm"], win["et0_mm"], win["kc"], cfg.noise, generator
         )
