@@ -104,29 +104,11 @@ def device_name(text: str) -> str:
         >>> device_name("cpu")
         'cpu'
     """
-    import torch
+    from scmarl.devices import device_problem
 
-    try:
-        dev = torch.device(text)
-    except (RuntimeError, ValueError, TypeError):
-        raise argparse.ArgumentTypeError(
-            f"not a device: {text!r} (cpu, cuda, cuda:N or mps)"
-        ) from None
-    if dev.type == "cuda":
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if count == 0:
-            raise argparse.ArgumentTypeError(f"{text!r}: no CUDA device on this machine")
-        if dev.index is not None and dev.index >= count:
-            raise argparse.ArgumentTypeError(
-                f"{text!r}: this machine has {count} CUDA device(s), cuda:0..cuda:{count - 1}"
-            )
-    elif dev.type == "mps":
-        if not torch.backends.mps.is_available():
-            raise argparse.ArgumentTypeError(f"{text!r}: MPS is not available on this machine")
-    elif dev.type != "cpu":
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: device type {dev.type!r} is not supported (cpu, cuda, cuda:N or mps)"
-        )
+    problem = device_problem(text)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
     return text
 
 

@@ -1,7 +1,14 @@
-"""Atomic file writes: a reader sees the old file or the new one, never a half-written one.
+"""File helpers shared across the package: atomic writes, JSON-safe values and loading torch
+files that may only hold plain data.
 
-The content is written to ``<name>.tmp`` beside the target and then moved over it with
-:func:`os.replace` (atomic on POSIX and Windows within one file system).
+Atomic writes: the content is written to ``<name>.tmp`` beside the target and then moved over it
+with :func:`os.replace` (atomic on POSIX and Windows within one file system), so a reader sees the
+old file or the new one, never a half-written one.
+
+:func:`load_plain` is ``torch.load(weights_only=True)``: torch's restricted unpickler builds
+tensors, plain containers, numbers and strings only and refuses every other object before any of
+it runs. Its failures are one exception type, :class:`PlainLoadError`, that says whether the file
+held an object (``holds_objects``) or was damaged, with the line of torch's message that matters.
 
 Examples:
     >>> import tempfile
@@ -9,15 +16,32 @@ Examples:
     >>> atomic_write_text(p, "hello")
     >>> p.read_text(), sorted(x.name for x in p.parent.iterdir())
     ('hello', ['a.txt'])
+    >>> json_safe({"hidden": (64, 64), "lr": 1e-5, "zone": None})
+    {'hidden': [64, 64], 'lr': 1e-05, 'zone': None}
 """
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-__all__ = ["atomic_write", "atomic_write_text"]
+__all__ = [
+    "PlainLoadError",
+    "atomic_write",
+    "atomic_write_text",
+    "first_line",
+    "json_safe",
+    "load_plain",
+]
+
+#: Phrases of torch's restricted unpickler that mean "this file holds an object" (anything else
+#: it raises means the bytes are damaged).
+OBJECT_REFUSAL_MARKERS = ("unsupported global", "unsupported class", "trying to call reduce")
+#: Lines of torch's restricted-unpickler message that say nothing about the file.
+TORCH_BOILERPLATE = ("Weights only load failed", "Please file an issue", "Check the documentation")
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], object]) -> None:
@@ -35,3 +59,61 @@ def atomic_write(path: str | Path, write: Callable[[Path], object]) -> None:
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (:func:`atomic_write`)."""
     atomic_write(path, lambda p: p.write_text(text))
+
+
+def json_safe(value: Any, default: Callable[[Any], Any] | None = None) -> Any:
+    """``value`` as JSON would give it back: tuples → lists, mapping keys → str.
+
+    Args:
+        value: nested dicts, lists, tuples, numbers, strings, booleans, ``None``.
+        default: what to make of any other object (e.g. ``str``); ``None``: refuse it.
+
+    Raises:
+        TypeError: an object JSON cannot hold, without ``default``.
+    """
+    return json.loads(json.dumps(value, allow_nan=True, default=default))
+
+
+def first_line(err: BaseException) -> str:
+    """The first line of an exception's message (its type name when it has none)."""
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
+
+
+class PlainLoadError(ValueError):
+    """:func:`load_plain` could not read a file.
+
+    Attributes:
+        path: the file.
+        detail: what torch said, in one line.
+        holds_objects: the file holds objects other than tensors and plain data (refused unread);
+            otherwise its bytes are damaged or not a torch file.
+    """
+
+    def __init__(self, path: Path, detail: str, holds_objects: bool):
+        super().__init__(f"{path}: {detail}")
+        self.path, self.detail, self.holds_objects = path, detail, holds_objects
+
+
+def load_plain(path: str | Path, map_location: Any = None) -> Any:
+    """``torch.load(path, weights_only=True)``: tensors and plain data, never code.
+
+    Raises:
+        PlainLoadError: the file holds another object, or cannot be read.
+    """
+    import pickle
+
+    import torch
+
+    path = Path(path)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as err:
+        lines = [x.strip() for x in str(err).splitlines() if x.strip()]
+        refusal = [x for x in lines if any(m in x.lower() for m in OBJECT_REFUSAL_MARKERS)]
+        if refusal:
+            raise PlainLoadError(path, refusal[0], holds_objects=True) from None
+        detail = [x for x in lines if not x.startswith(TORCH_BOILERPLATE)] or lines
+        raise PlainLoadError(path, detail[0] if detail else repr(err), False) from None
+    except Exception as err:  # torch raises several types for a damaged file
+        raise PlainLoadError(path, f"{type(err).__name__}: {first_line(err)}", False) from err

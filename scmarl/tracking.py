@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from scmarl.cli_support import UserError
+from scmarl.io import json_safe
 
 #: Logger kinds (the ``--logger`` choices of ``evaluate`` and ``compare``; ``train`` and
 #: ``sweep`` use :data:`scmarl.training.config.LOGGERS`, the same names).
@@ -140,11 +141,6 @@ def run_identity(run_dir: str | Path, algo: str) -> tuple[str, str]:
     return name, algo
 
 
-def _jsonable(config: Mapping[str, Any]) -> dict[str, Any]:
-    """``config`` as plain JSON values (paths, tuples, ... as JSON writes them)."""
-    return json.loads(json.dumps(dict(config), default=str))
-
-
 @functools.cache
 def _wandb_logger_class() -> type:
     """torchrl's ``WandbLogger`` with one history row per step (imported on first use)."""
@@ -200,7 +196,7 @@ def make_logger(
     if kind == "none":
         return None
     run_dir = Path(run_dir)
-    config = _jsonable(config)
+    config = json_safe(dict(config), default=str)  # paths, tuples as JSON writes them
     if kind == "wandb":
         import wandb
 

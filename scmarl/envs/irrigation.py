@@ -65,7 +65,11 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import _update_during_reset
 
-from scmarl.envs.observations import WEATHER_FEATURES, group_observations
+from scmarl.envs.observations import (  # ZONE_LAYOUTS: re-exported, it used to live here
+    WEATHER_FEATURES,
+    ZONE_LAYOUTS,
+    group_observations,
+)
 from scmarl.envs.rewards import (  # re-exported: irrigation.DEFAULT_Q_HI etc. keep working
     DEFAULT_ALPHA_CA,
     DEFAULT_ALPHA_LA,
@@ -101,8 +105,6 @@ DEFAULT_ACTION_TOLERANCE = 1e-6
 #: Default group names.
 DEFAULT_COORDINATOR_GROUP = "coordinator"
 DEFAULT_ZONE_GROUP_PREFIX = "zone_"
-#: Zone layouts: one group per zone, or every zone in one group with an agent dimension.
-ZONE_LAYOUTS = ("groups", "stacked")
 #: The default zone layout (one group per zone, the paper's field of 3 zones).
 DEFAULT_ZONE_LAYOUT = "groups"
 #: Default name of the one zone group of the ``"stacked"`` layout.

@@ -21,8 +21,9 @@ from torch import Tensor
 
 #: Weather features appended to every observation, in this order.
 WEATHER_FEATURES = ("et0_mm", "kc", "rain_mm")
-#: The zone layouts this builder knows (the env's ``ZONE_LAYOUTS``).
-OBSERVATION_LAYOUTS = ("groups", "stacked")
+#: The zone layouts: one group per zone (``"groups"``) or one group with an agent dimension
+#: (``"stacked"``); the env's ``ZONE_LAYOUTS``.
+ZONE_LAYOUTS = ("groups", "stacked")
 
 
 def group_observations(
@@ -77,8 +78,8 @@ def group_observations(
         >>> stacked["zones"].shape, bool((stacked["zones"][:, 1:2] == obs["zone_2"]).all())
         (torch.Size([2, 3, 24]), True)
     """
-    if zone_layout not in OBSERVATION_LAYOUTS:
-        raise ValueError(f"zone_layout must be one of {OBSERVATION_LAYOUTS}, got {zone_layout!r}")
+    if zone_layout not in ZONE_LAYOUTS:
+        raise ValueError(f"zone_layout must be one of {ZONE_LAYOUTS}, got {zone_layout!r}")
     if theta.dim() != 3:
         raise ValueError(f"theta must be [B, M, N], got {tuple(theta.shape)}")
     b, m, _ = theta.shape

@@ -32,7 +32,6 @@ The command itself (``scmarl compare``) lives in :mod:`scmarl.evaluation.cli`.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
@@ -66,6 +65,7 @@ from scmarl.evaluation.season import (
     SeasonRunner,
     load_evaluation_weather,
 )
+from scmarl.io import PlainLoadError, atomic_write, first_line, load_plain
 from scmarl.schedulers.context import DEFAULT_RUNS_DIR, SURROGATE_DIR, SchedulerContext
 from scmarl.schedulers.registry import SCHEDULERS, SchedulerEntry, build_scheduler, scheduler_entry
 
@@ -99,21 +99,21 @@ def _season_path(out_dir: Path, name: str, seed: int, run: int | None = None) ->
 
 def _store(result: SeasonResult, path: Path) -> None:
     """Tensors and plain data only, so that :func:`_load_season` never unpickles code."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save(result.to_state(), tmp)
-    os.replace(tmp, path)
+    state = result.to_state()
+    atomic_write(path, lambda p: torch.save(state, p))
 
 
 def _load_season(path: Path) -> SeasonResult:
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        return SeasonResult.from_state(state)
-    except Exception as err:
+        return SeasonResult.from_state(load_plain(path, map_location="cpu"))
+    except Exception as err:  # unreadable file, or a state without the result's fields
+        if isinstance(err, PlainLoadError):
+            detail = err.detail
+        else:
+            detail = f"{type(err).__name__}: {first_line(err)}"
         raise ValueError(
-            f"{path} is not a readable stored season ({type(err).__name__}: "
-            f"{str(err).strip().splitlines()[0] if str(err).strip() else ''}); delete it and "
-            "compare runs that season again"
+            f"{path} is not a readable stored season ({detail}); delete it and compare runs "
+            "that season again"
         ) from None
 
 

@@ -29,12 +29,14 @@ the stacked weights are read 9 times per window), about 35 ms at 2 × 128.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import torch
 from torch import Tensor, nn
+
+from scmarl.devices import DEVICE_CHOICES, DEVICE_PATTERN
+from scmarl.io import PlainLoadError, load_plain
 
 #: Feature names of one day, in window order (see the module docstring for the convention).
 SURROGATE_FEATURES = ("theta_rz", "water_mm", "kc", "et0_mm", "root_depth")
@@ -100,10 +102,6 @@ MIN_DELTA_SCALE = 1e-5
 SAVE_FORMAT = "scmarl.surrogate/1"
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
-
-
-#: Devices a surrogate config may name (whether the machine has it is checked when it runs).
-_DEVICE_PATTERN = re.compile(r"cpu|cuda(:\d+)?|mps")
 
 
 @dataclass(frozen=True)
@@ -198,9 +196,9 @@ class SurrogateConfig:
             raise ValueError(f"SurrogateConfig.weather must be one of {WEATHER_SOURCES}")
         if self.dtype not in _DTYPES:
             raise ValueError(f"SurrogateConfig.dtype must be one of {tuple(_DTYPES)}")
-        if not isinstance(self.device, str) or not _DEVICE_PATTERN.fullmatch(self.device):
+        if not isinstance(self.device, str) or not DEVICE_PATTERN.fullmatch(self.device):
             raise ValueError(
-                f"SurrogateConfig.device must be cpu, cuda, cuda:N or mps, got {self.device!r}"
+                f"SurrogateConfig.device must be {DEVICE_CHOICES}, got {self.device!r}"
             )
         object.__setattr__(self, "data_start", tuple(int(v) for v in self.data_start))
         object.__setattr__(self, "data_end", tuple(int(v) for v in self.data_end))
@@ -473,12 +471,10 @@ class FieldSurrogate(nn.Module):
         if not path.is_file():
             raise FileNotFoundError(f"no surrogate file {path}")
         try:
-            data = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as err:  # damaged bytes, another format, a pickled object
-            lines = [x.strip() for x in str(err).splitlines() if x.strip()]
+            data = load_plain(path, map_location="cpu")
+        except PlainLoadError as err:  # damaged bytes, another format, a pickled object
             raise ValueError(
-                f"{path} is not a readable {SAVE_FORMAT} file ({type(err).__name__}"
-                f"{': ' + lines[-1] if lines else ''})"
+                f"{path} is not a readable {SAVE_FORMAT} file ({err.detail})"
             ) from None
         if not isinstance(data, dict) or data.get("format") != SAVE_FORMAT:
             raise ValueError(f"{path} is not a {SAVE_FORMAT} file")

@@ -9,8 +9,9 @@ only tensors, plain containers (dict, list, tuple), numbers, strings, booleans a
 * ``format`` (:data:`CHECKPOINT_FORMAT`), ``scmarl_version`` and ``config_sha256``
   (:func:`config_hash` of ``config``).
 
-:func:`load_checkpoint` reads it with ``torch.load(weights_only=True)``: torch's restricted
-unpickler, which builds tensors and plain containers only and refuses every other global, so a
+:func:`load_checkpoint` reads it with :func:`scmarl.io.load_plain`, i.e.
+``torch.load(weights_only=True)``: torch's restricted unpickler, which builds tensors and plain
+containers only and refuses every other global, so a
 file carrying a malicious pickle (an object whose ``__reduce__`` calls ``os.system``, say) is
 refused before anything of it runs. Then it checks what the file says about itself:
 
@@ -42,7 +43,6 @@ import argparse
 import hashlib
 import json
 import os
-import pickle
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -51,36 +51,23 @@ from typing import Any
 import torch
 
 import scmarl
-from scmarl.io import atomic_write
+from scmarl.io import (  # json_safe: re-exported, it used to live here
+    PlainLoadError,
+    atomic_write,
+    json_safe,
+    load_plain,
+)
 
 #: Keys every checkpoint of the trainer holds.
 CHECKPOINT_KEYS = ("update", "config", "agents", "optimisers", "rng", "history")
 #: Layout version written by :func:`save_checkpoint` (1: scmarl 0.1.0, without this key).
 CHECKPOINT_FORMAT = 2
-#: Phrases of torch's restricted unpickler that mean "this file holds an object" (anything else
-#: it raises means the bytes are damaged).
-OBJECT_REFUSAL_MARKERS = ("unsupported global", "unsupported class", "trying to call reduce")
-#: Lines of torch's restricted-unpickler message that say nothing about this file.
-_TORCH_BOILERPLATE = ("Weights only load failed", "Please file an issue", "Check the documentation")
 #: Keys :func:`save_checkpoint` adds to every checkpoint.
 FORMAT_KEY, VERSION_KEY, HASH_KEY = "format", "scmarl_version", "config_sha256"
 
 
 class CheckpointVersionWarning(UserWarning):
     """A checkpoint written by another scmarl version (same layout; results may differ)."""
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` as JSON would give it back: tuples → lists, mapping keys → str.
-
-    Raises:
-        TypeError: a value JSON cannot hold (an arbitrary object).
-
-    Examples:
-        >>> json_safe({"hidden": (64, 64), "lr": 1e-5, "zone": None})
-        {'hidden': [64, 64], 'lr': 1e-05, 'zone': None}
-    """
-    return json.loads(json.dumps(value, allow_nan=True))
 
 
 def config_hash(config: Mapping[str, Any]) -> str:
@@ -108,11 +95,6 @@ def save_checkpoint(path: str | Path, **state: Any) -> None:
     atomic_write(path, lambda p: torch.save(state, p))
 
 
-def _first_line(err: BaseException) -> str:
-    text = str(err).strip()
-    return text.splitlines()[0] if text else type(err).__name__
-
-
 def load_checkpoint(
     path: str | Path,
     map_location: str | torch.device | None = None,
@@ -138,27 +120,19 @@ def load_checkpoint(
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint {path}")
     try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as err:
-        lines = [x.strip() for x in str(err).splitlines() if x.strip()]
-        refusal = [x for x in lines if any(m in x.lower() for m in OBJECT_REFUSAL_MARKERS)]
-        if not refusal:
-            detail = [x for x in lines if not x.startswith(_TORCH_BOILERPLATE)] or lines
+        ckpt = load_plain(path, map_location=map_location)
+    except PlainLoadError as err:
+        if err.holds_objects:
             raise ValueError(
-                f"{path} is not a readable checkpoint ({detail[0] if detail else err!r}); the "
-                "file is damaged or incomplete: delete it to train the run again from the start"
+                f"{path} holds objects other than tensors and plain data, which loading could "
+                f"run as code ({err.detail}); it was refused unread. If you wrote this file "
+                f"yourself and trust it, convert it with: python -m scmarl.training.checkpoint "
+                f"convert {path} --trust"
             ) from None
         raise ValueError(
-            f"{path} holds objects other than tensors and plain data, which loading could run "
-            f"as code ({refusal[0]}); it was refused unread. If you wrote this file "
-            f"yourself and trust it, convert it with: python -m scmarl.training.checkpoint "
-            f"convert {path} --trust"
+            f"{path} is not a readable checkpoint ({err.detail}); the file is damaged or "
+            "incomplete: delete it to train the run again from the start"
         ) from None
-    except Exception as err:  # torch raises several types for a damaged file
-        raise ValueError(
-            f"{path} is not a readable checkpoint ({type(err).__name__}: {_first_line(err)}); "
-            "the file is damaged or incomplete: delete it to train the run again from the start"
-        ) from err
     missing = [k for k in required if not isinstance(ckpt, dict) or k not in ckpt]
     if missing:
         raise ValueError(f"{path} is not a scmarl training checkpoint (no {', '.join(missing)})")

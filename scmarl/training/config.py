@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -40,6 +39,7 @@ from scmarl.cli_defaults import (
     ZONE_LAYOUTS,
 )
 from scmarl.cli_support import SEED_RANGE
+from scmarl.devices import DEVICE_CHOICES, DEVICE_PATTERN
 from scmarl.losses.defaults import CRITIC_LOSSES, NEXT_DECISIONS, SCHEDULES
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 
@@ -123,8 +123,6 @@ FLOAT_RANGES = {
 }
 #: Float settings that may be ``None`` (off).
 OPTIONAL_FLOATS = ("max_grad_norm",)
-#: Devices a config may name (whether the machine has it is checked when the run starts).
-DEVICE_PATTERN = re.compile(r"cpu|cuda(:\d+)?|mps")
 #: Most zones of a synthetic training field (each zone is a column of the batched solver).
 MAX_FIELD_ZONES = 4096
 #: Most seeds of one ``seeds`` list (one run each).
@@ -316,10 +314,9 @@ class TrainConfig:
             v = getattr(self, name)
             if v is not None and (int(v) != v or v < 1):
                 raise ValueError(f"TrainConfig.{name} must be None or an integer >= 1, got {v!r}")
+        # Whether the machine has it is checked when the run starts (trainer.check_device).
         if not isinstance(self.device, str) or not DEVICE_PATTERN.fullmatch(self.device):
-            raise ValueError(
-                f"TrainConfig.device must be cpu, cuda, cuda:N or mps, got {self.device!r}"
-            )
+            raise ValueError(f"TrainConfig.device must be {DEVICE_CHOICES}, got {self.device!r}")
         unknown = sorted(set(self.env_kwargs) - set(ENV_CONFIG_FIELDS))
         if unknown:
             raise ValueError(

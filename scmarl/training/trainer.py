@@ -62,15 +62,15 @@ from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
+from scmarl.devices import device_problem
 from scmarl.envs import IrrigationEnv, IrrigationEnvConfig, make_observation_scaling
-from scmarl.io import atomic_write_text
+from scmarl.io import atomic_write_text, json_safe
 from scmarl.losses import ppo as ppo_lib
 from scmarl.modules import CENTRALIZED_GROUP, Agents, make_agents
 from scmarl.physics.solver import SolverConfig
 from scmarl.physics.units import MM_PER_M
 from scmarl.training.checkpoint import (  # re-exported: they used to live here
     CHECKPOINT_KEYS,  # noqa: F401
-    json_safe,
     load_checkpoint,
     save_checkpoint,
 )
@@ -503,15 +503,9 @@ def check_device(device: str) -> None:
     Examples:
         >>> check_device("cpu")
     """
-    dev = torch.device(device)
-    if dev.type == "cuda":
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if count == 0 or (dev.index is not None and dev.index >= count):
-            raise ValueError(
-                f"TrainConfig.device {device!r}: this machine has {count} CUDA device(s)"
-            )
-    elif dev.type == "mps" and not torch.backends.mps.is_available():
-        raise ValueError(f"TrainConfig.device {device!r}: this machine has no MPS device")
+    problem = device_problem(device)
+    if problem is not None:
+        raise ValueError(f"TrainConfig.device {problem}")
 
 
 def train(config: TrainConfig) -> RunResult:
@@ -599,8 +593,11 @@ def _read_config(path: Path) -> dict[str, Any]:
     return data
 
 
-def _check_config_matches(data: dict[str, Any], saved: dict[str, Any] | None, path: Path) -> None:
-    """``config.json`` must describe the agents of the checkpoint beside it.
+def _check_config_matches(
+    config: TrainConfig, data: dict[str, Any], saved: dict[str, Any] | None, path: Path
+) -> None:
+    """``config.json`` (``data``, parsed as ``config``) must describe the agents of the
+    checkpoint beside it.
 
     Raises:
         ValueError: it differs in a field that changes the agents or their training.
@@ -610,10 +607,6 @@ def _check_config_matches(data: dict[str, Any], saved: dict[str, Any] | None, pa
     """
     if saved is None:  # a bare checkpoint without settings: config.json is all there is
         return
-    try:
-        config = TrainConfig.from_dict(data)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{path}: {err}") from None
     diffs = resume_differences(saved, config)  # a larger episodes: a resume under way
     if diffs:
         raise ValueError(
@@ -654,10 +647,13 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
     if not cfg_file.exists() or not ckpt_file.exists():
         raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE} and {CHECKPOINT_FILE}")
     ckpt = load_checkpoint(ckpt_file, map_location="cpu", required=("update", "agents"))
-    _check_config_matches(data, ckpt.get("config"), cfg_file)
+    try:
+        config = TrainConfig.from_dict(data)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{cfg_file}: {err}") from None
+    _check_config_matches(config, data, ckpt.get("config"), cfg_file)
     if device is not None:
-        data["device"] = device
-    config = TrainConfig.from_dict(data)
+        config = dataclasses.replace(config, device=device)
     env = make_env(config, batch_size=1)
     agents = make_agents(
         env,
