@@ -201,12 +201,14 @@ def build_parser() -> argparse.ArgumentParser:
     env.set_defaults(func=_bench_env)
 
     from scmarl.evaluation.parsers import add_compare_parser, add_evaluate_parser
+    from scmarl.reproduction.cli import add_reproduce_parser
     from scmarl.surrogate.cli import add_surrogate_parser
     from scmarl.training.cli import add_train_parser
     from scmarl.training.sweep_cli import add_sweep_parser
 
     add_train_parser(sub)
     add_sweep_parser(sub)
+    add_reproduce_parser(sub)
     add_evaluate_parser(sub)
     add_surrogate_parser(sub)
     add_compare_parser(sub)

@@ -95,7 +95,7 @@ def test_stored_seasons_are_reused(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("a stored season was recomputed")
 
-    monkeypatch.setattr(cmp, "_store", boom)
+    monkeypatch.setattr(cmp, "store_season", boom)
     again = cmp.run_comparison(["never"], ctx, seeds=1, config=SHORT, out_dir=out, progress=False)
     assert (again["never"][0].theta_rz_true == first["never"][0].theta_rz_true).all()
     with pytest.raises(AssertionError, match="recomputed"):
@@ -127,7 +127,7 @@ def test_many_training_runs_per_algorithm(tmp_path, tiny_runs, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("a stored season was recomputed")
 
-    monkeypatch.setattr(cmp, "_store", boom)
+    monkeypatch.setattr(cmp, "store_season", boom)
     again = cmp.run_comparison(names, ctx, seeds=2, config=SHORT, out_dir=out, progress=False)
     assert (again["scmarl"][3].theta_rz_true == res["scmarl"][3].theta_rz_true).all()
 

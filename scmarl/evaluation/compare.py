@@ -97,13 +97,19 @@ def _season_path(out_dir: Path, name: str, seed: int, run: int | None = None) ->
     return out_dir / SEASONS_DIR / f"{safe}{tag}_seed{seed}.pt"
 
 
-def _store(result: SeasonResult, path: Path) -> None:
-    """Tensors and plain data only, so that :func:`_load_season` never unpickles code."""
+def store_season(result: SeasonResult, path: Path) -> None:
+    """Store a finished season atomically: tensors and plain data only, so that
+    :func:`load_stored_season` never unpickles code."""
     state = result.to_state()
     atomic_write(path, lambda p: torch.save(state, p))
 
 
-def _load_season(path: Path) -> SeasonResult:
+def load_stored_season(path: Path) -> SeasonResult:
+    """A season stored by :func:`store_season`.
+
+    Raises:
+        ValueError: the file is not a readable stored season (the message says what to do).
+    """
     try:
         return SeasonResult.from_state(load_plain(path, map_location="cpu"))
     except Exception as err:  # unreadable file, or a state without the result's fields
@@ -150,7 +156,7 @@ def _run_one(
     sched = _scheduler_for(name, None if run is None else Path(run), ctx)
     result = _runner(runner_args).run(sched, seed=seed, progress=False)
     path = _season_path(Path(out_dir), name, seed, run_index)
-    _store(result, path)
+    store_season(result, path)
     return name, seed, str(path)
 
 
@@ -224,7 +230,7 @@ def run_comparison(
             bar.set_postfix_str(f"{len(batch)} seasons in one batch")
             results = _runner(runner_args).run_batch([(s.spawn(), it[3]) for it, s in batch])
             for (it, _), res in zip(batch, results, strict=True):
-                _store(res, _season_path(out, it[0], it[3], it[2]))
+                store_season(res, _season_path(out, it[0], it[3], it[2]))
             bar.update(len(batch))
         for (n, run, idx, s), _ in one_by_one:
             bar.set_postfix_str(f"{n} seed {s}")
@@ -256,7 +262,7 @@ def run_comparison(
     bar.close()
     results: dict[str, list[SeasonResult]] = {n: [] for n in names}
     for n, _, idx, s in plan:
-        results[n].append(_load_season(_season_path(out, n, s, idx)))
+        results[n].append(load_stored_season(_season_path(out, n, s, idx)))
     return results
 
 
@@ -284,6 +290,8 @@ __all__ = [
     "relative_difference",
     "run_comparison",
     "scheduler_runs",
+    "load_stored_season",
     "season_metrics",
+    "store_season",
     "write_comparison",
 ]

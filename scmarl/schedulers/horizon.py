@@ -386,6 +386,11 @@ class DecentralizedScheduler:
     def reset(self) -> None:
         self.last_zone_decisions = None
 
+    def spawn(self) -> DecentralizedScheduler:
+        """A scheduler for another season of a batch: the same agents, its own state."""
+        agents = {z: a.spawn() for z, a in self.zone_agents.items()}
+        return DecentralizedScheduler(agents, self.rule, self.name)
+
     def decide(self, state: SchedulerInput) -> Decision:
         f = state.field
         missing = [z for z in f.zone_names if z not in self.zone_agents]

@@ -1,0 +1,100 @@
+"""``scmarl reproduce``: the paper's experiment at its own protocol, resumable.
+
+Examples::
+
+    scmarl reproduce --out runs/reproduction                   # everything, 10 seeds, 2 workers
+    scmarl reproduce --out runs/reproduction --parts table1 table3   # only these parts
+    scmarl reproduce --out DIR --runs /shared/runs --workers 8       # runs kept elsewhere
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from scmarl.cli_support import positive_int
+
+#: Default reproduction folder.
+DEFAULT_OUT = "runs/reproduction"
+
+
+def _run(args: argparse.Namespace) -> int:
+    from scmarl.reproduction.pipeline import reproduce
+    from scmarl.reproduction.protocol import ReproduceConfig
+
+    cfg = ReproduceConfig(
+        out_dir=args.out,
+        runs_dir=args.runs,
+        seeds=args.seeds,
+        workers=args.workers,
+        noise_seeds=args.noise_seeds,
+        mpc_noise_seeds=args.mpc_noise_seeds,
+        heldout_noise_seeds=args.heldout_noise_seeds,
+        generated_seasons=args.generated_seasons,
+        alignment_states=args.alignment_states,
+        parts=tuple(args.parts),
+        progress=not args.no_progress,
+    )
+    results = reproduce(cfg)
+    for claim, v in results["verdicts"].items():
+        print(f"{claim}: {v['verdict']}")
+    print(f"report: {cfg.out_path / 'REPORT.md'}")
+    return 0
+
+
+def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``reproduce`` on an ``argparse`` subparsers object (handler in ``func``)."""
+    from scmarl.reproduction.protocol import (
+        DEFAULT_ALIGNMENT_STATES,
+        DEFAULT_GENERATED_SEASONS,
+        DEFAULT_HELDOUT_NOISE_SEEDS,
+        DEFAULT_MPC_NOISE_SEEDS,
+        DEFAULT_NOISE_SEEDS,
+        DEFAULT_TRAINING_SEEDS,
+        DEFAULT_WORKERS,
+        PARTS,
+    )
+
+    p = subparsers.add_parser(
+        "reproduce",
+        help="the paper's experiment at its own protocol (train, Tables 1-4, held-out, oracle)",
+        description="Train SCMARL, DMARL, the centralized and the decentralized agents on "
+        "--seeds seeds x 9,800 episodes (paper profile) and the surrogate, then compute the "
+        "paper's Tables 1-4, the learning curves, held-out and generated seasons and the "
+        "oracle gaps into OUT/results.json and OUT/REPORT.md. Every part is kept as it "
+        "finishes; a rerun picks up from what OUT holds (docs/reproduction.md).",
+    )
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"reproduction folder ({DEFAULT_OUT})")
+    p.add_argument("--runs", default=None, help="training runs folder (default OUT/runs)")
+    p.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=DEFAULT_TRAINING_SEEDS,
+        help=f"training seeds 0..N-1 per algorithm (default {DEFAULT_TRAINING_SEEDS})",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=DEFAULT_WORKERS,
+        help=f"Ray workers of the training (default {DEFAULT_WORKERS})",
+    )
+    p.add_argument("--noise-seeds", type=positive_int, default=DEFAULT_NOISE_SEEDS)
+    p.add_argument("--mpc-noise-seeds", type=positive_int, default=DEFAULT_MPC_NOISE_SEEDS)
+    p.add_argument("--heldout-noise-seeds", type=positive_int, default=DEFAULT_HELDOUT_NOISE_SEEDS)
+    p.add_argument(
+        "--generated-seasons",
+        type=int,
+        default=DEFAULT_GENERATED_SEASONS,
+        help=f"generated seasons, 0 to skip (default {DEFAULT_GENERATED_SEASONS})",
+    )
+    p.add_argument("--alignment-states", type=positive_int, default=DEFAULT_ALIGNMENT_STATES)
+    p.add_argument(
+        "--parts",
+        nargs="+",
+        choices=PARTS,
+        default=list(PARTS),
+        metavar="PART",
+        help=f"parts to run, in this order: {', '.join(PARTS)} (default: all)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=_run)
+    return p

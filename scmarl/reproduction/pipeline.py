@@ -1,0 +1,749 @@
+"""``scmarl reproduce`` as a library: every part of the reproduction, resumable.
+
+Each part (:data:`~scmarl.reproduction.protocol.PARTS`) reads what earlier parts left in the
+reproduction folder and writes ``parts/{part}.json``: its result and the inputs it rests on (the
+finished training runs). A part whose JSON exists with the same inputs is not recomputed; one
+whose inputs grew (more finished training seeds) is. Long parts keep their pieces as they
+finish: the training runs their checkpoints (the sweep resumes them), the season parts one
+stored season per file (``seasons/{part}/``). :func:`reproduce` runs the parts in order and
+writes ``results.json`` and ``REPORT.md`` (:mod:`scmarl.reproduction.report`) after each, so
+the folder always holds the report of what is done. docs/reproduction.md is the user's guide.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable, Sequence
+from datetime import date
+from pathlib import Path
+from typing import Any
+
+from scmarl.io import atomic_write_text, json_safe
+from scmarl.reproduction.protocol import (
+    ALIGNMENT_EXPERIMENT_SEEDS,
+    ALIGNMENT_EXPERIMENTS,
+    GENERATED_SEASONS_SEED,
+    HELDOUT_SCHEDULERS,
+    PAPER_SEASON,
+    PROTOCOL_PROFILE,
+    UNIFICATION_RULES,
+    ReproduceConfig,
+)
+from scmarl.reproduction.seasons import TABLE_METRICS, SeasonJob, grouped, metric_rows, run_jobs
+from scmarl.reproduction.stats import (
+    nested_bootstrap,
+    paired_difference,
+    verdict,
+    win_share,
+)
+
+log = logging.getLogger(__name__)
+
+#: Sub-folders and files of the reproduction folder.
+PARTS_DIR, SEASONS_DIR, FIGURES_DIR = "parts", "seasons", "figures"
+ALIGNMENT_RUNS_DIR = "alignment_runs"
+#: The paper's training time per run [h] (Table 2).
+PAPER_HOURS = {"scmarl": 9.2, "dmarl": 8.8}
+#: The paper's alignment (Table 3): 1,967 of 2,000.
+PAPER_ALIGNMENT = 1967 / 2000
+#: Alignment at or above this counts as the paper's claim ("the local agents align with the
+#: coordinator"); the paper's own figure is 98.4 %.
+ALIGNMENT_CLAIM_THRESHOLD = 0.95
+#: Zero tolerances of Table 3 (as :mod:`scmarl.evaluation.alignment` labels them).
+ALIGNMENT_TOLERANCES = ("u_min", 1.0)
+#: Schedulers evaluated on the paper's season besides the pair of Table 1 (context rows).
+TABLE1_CONTEXT = ("triggered", "centralized", "decentralized")
+#: Metrics whose claimed direction the verdicts test: metric → direction of "better".
+CLAIM_DIRECTIONS = {
+    "irrigation_total_sum_zones_m": "negative",
+    "irrigation_mean_depth_mm": "negative",
+    "iwue_paper_kg_m3": "positive",
+    "iwue_physical_kg_m3": "positive",
+}
+
+
+# ----------------------------------------------------------------------------- training runs
+def plan(cfg: ReproduceConfig, algos: Sequence[str] | None = None, seeds=None, **kw):
+    """The sweep plan of the protocol's runs, seed-major (every algorithm's seed 0 first), so
+    that an interrupted training leaves whole seeds rather than whole algorithms."""
+    from scmarl.training.sweep import plan_sweep
+
+    base = dict(cfg.train_overrides) | kw.pop("base", {})
+    runs = plan_sweep(
+        kw.pop("out", cfg.runs_path),
+        list(algos or cfg.algos),
+        list(cfg.training_seeds if seeds is None else seeds),
+        profile=PROTOCOL_PROFILE,
+        base=base,
+        **kw,
+    )
+    return sorted(runs, key=lambda r: (r.seed, list(algos or cfg.algos).index(r.algo)))
+
+
+def finished_runs(cfg: ReproduceConfig, algo: str, runs_root: Path | None = None, **kw):
+    """``{seed: run folder}`` of the finished protocol runs of ``algo``."""
+    from scmarl.training.sweep import inspect_run
+
+    out = {}
+    for run in plan(cfg, [algo], out=runs_root or cfg.runs_path, **kw):
+        finished, _ = inspect_run(run)
+        if finished:
+            out[run.seed] = run.run_dir
+    return out
+
+
+def _wall_s(run_dir: Path) -> float | None:
+    from scmarl.training.sweep import RUN_RECORD_FILE
+
+    try:
+        rec = json.loads((run_dir / RUN_RECORD_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return float(rec["wall_s"]) if rec.get("resumed_from_update") == 0 else None
+
+
+# ----------------------------------------------------------------------------- parts
+class Reproduction:
+    """The parts of one reproduction folder (see the module docstring).
+
+    Args:
+        config: the settings.
+        now: the clock (for tests).
+    """
+
+    def __init__(self, config: ReproduceConfig, now: Callable[[], float] = time.time):
+        self.cfg = config
+        self.out = config.out_path
+        self.now = now
+        self._finished: dict[str, dict[int, Path]] = {}
+        (self.out / PARTS_DIR).mkdir(parents=True, exist_ok=True)
+
+    # ------------------------------------------------------------------ bookkeeping
+    def part_path(self, name: str) -> Path:
+        return self.out / PARTS_DIR / f"{name}.json"
+
+    def load_part(self, name: str) -> dict | None:
+        """The stored result of a part (``None`` if not done)."""
+        try:
+            return json.loads(self.part_path(name).read_text())
+        except (OSError, ValueError):
+            return None
+
+    def _done(self, name: str, inputs: Any) -> dict | None:
+        part = self.load_part(name)
+        if part is not None and part.get("inputs") == json_safe(inputs, str):
+            return part["result"]
+        return None
+
+    def _save(self, name: str, inputs: Any, result: Any, t0: float) -> Any:
+        doc = {
+            "part": name,
+            "inputs": json_safe(inputs, str),
+            "finished_at": self.now(),
+            "wall_s": time.perf_counter() - t0,
+            "result": json_safe(result, str),
+        }
+        atomic_write_text(self.part_path(name), json.dumps(doc, indent=1))
+        return doc["result"]
+
+    def finished(self, algo: str) -> dict[int, Path]:
+        """``{seed: run folder}`` of the finished protocol runs of ``algo`` (cached until the
+        training part runs)."""
+        if algo not in self._finished:
+            self._finished[algo] = finished_runs(self.cfg, algo)
+        return self._finished[algo]
+
+    def seeds_of(self, *algos: str) -> list[int]:
+        """Training seeds finished for every one of ``algos``."""
+        sets = [set(self.finished(a)) for a in algos]
+        return sorted(set.intersection(*sets)) if sets else []
+
+    def context(self):
+        from scmarl.schedulers.context import SchedulerContext
+
+        return SchedulerContext(runs_dir=self.cfg.runs_path)
+
+    # ------------------------------------------------------------------ training
+    def part_train(self) -> dict:
+        """Train every protocol run that is not finished (one sweep, seed-major)."""
+        from scmarl.training.sweep import run_sweep
+
+        runs = plan(self.cfg)
+        t0 = time.perf_counter()
+        result = run_sweep(
+            runs, self.cfg.runs_path, workers=self.cfg.workers, progress=self.cfg.progress
+        )
+        self._finished.clear()
+        failed = [f"{o.run.name}: {o.error}" for o in result.failed]
+        return {
+            "wall_s": time.perf_counter() - t0,
+            "failed": failed,
+            "finished": {a: sorted(self.finished(a)) for a in self.cfg.algos},
+        }
+
+    def part_surrogate(self) -> dict:
+        """The per-zone LSTM surrogates (trained once, default settings)."""
+        ctx = self.context()
+        path = ctx.surrogate_file
+        if not path.exists():
+            from scmarl.surrogate import SurrogateConfig, train_surrogate
+
+            train_surrogate(SurrogateConfig(), out_dir=path.parent)
+        metrics = path.parent / "metrics.json"
+        return {"path": str(path), "metrics": json.loads(metrics.read_text())}
+
+    # ------------------------------------------------------------------ curves and Table 2
+    def part_curves(self) -> dict:
+        """Learning curves per group: mean ± 95 % t-interval over training seeds."""
+        from scmarl.reproduction.report import plot_learning_curves
+        from scmarl.training.sweep import t_interval
+
+        inputs = {a: sorted(self.finished(a)) for a in ("scmarl", "dmarl", "centralized")}
+        done = self._done("curves", inputs)
+        if done is not None:
+            return done
+        t0 = time.perf_counter()
+        curves: dict[str, dict] = {}
+        for algo, seeds in inputs.items():
+            runs = self.finished(algo)
+            hist = [_rewards(runs[s]) for s in seeds]
+            if not hist:
+                continue
+            groups = sorted(set.intersection(*(set(h) for h in hist)))
+            curves[algo] = {}
+            for g in groups:
+                n = min(len(h[g]) for h in hist)
+                episodes = [hist[0][g][i][0] for i in range(n)]
+                rows = [[h[g][i][1] for h in hist] for i in range(n)]
+                stats = [t_interval(r) for r in rows]
+                curves[algo][g] = {
+                    "episodes": episodes,
+                    "mean": [m for m, _ in stats],
+                    "half_width": [h for _, h in stats],
+                    "seeds": len(hist),
+                }
+        figures = plot_learning_curves(curves, self.out / FIGURES_DIR)
+        return self._save("curves", inputs, {"curves": curves, "figures": figures}, t0)
+
+    def part_table2(self) -> dict:
+        """Wall time per training run (runs trained in one task from update 0)."""
+        from scmarl.training.sweep import t_interval
+
+        out = {}
+        for algo in self.cfg.algos:
+            walls = [w for p in self.finished(algo).values() if (w := _wall_s(p)) is not None]
+            if not walls:
+                continue
+            mean, half = t_interval([w / 60.0 for w in walls])
+            out[algo] = {
+                "minutes_per_run": mean,
+                "ci95_half_width": half,
+                "runs_timed": len(walls),
+                "paper_hours": PAPER_HOURS.get(algo),
+                "speedup_vs_paper": (
+                    PAPER_HOURS[algo] * 60.0 / mean if algo in PAPER_HOURS and mean else None
+                ),
+            }
+        return out
+
+    # ------------------------------------------------------------------ seasons
+    def _paper_weather(self):
+        from scmarl.evaluation.season import load_evaluation_weather
+
+        return {season_key(PAPER_SEASON): load_evaluation_weather(*PAPER_SEASON)}
+
+    def _agent_jobs(
+        self, names, seeds: Sequence[int], noise: int, weather_key: str, labels=None
+    ) -> list[SeasonJob]:
+        from scmarl.schedulers.registry import scheduler_entry
+
+        jobs = []
+        for name in names:
+            entry = scheduler_entry(name)
+            algo = entry.training_algo
+            for rule in labels.get(name, [None]) if labels else [None]:
+                label = name if rule is None else f"{name}[{rule}]"
+                if algo is None:
+                    jobs += [
+                        SeasonJob(label, name, None, None, n, weather_key) for n in range(noise)
+                    ]
+                    continue
+                runs = self.finished(algo)
+                for s in seeds:
+                    for n in range(noise):
+                        jobs.append(SeasonJob(label, name, runs[s], s, n, weather_key, rule))
+        return jobs
+
+    def part_table1(self) -> dict | None:
+        """Table 1: SCMARL vs DMARL on the paper's season (+ context rows)."""
+        seeds = self.seeds_of("scmarl", "dmarl")
+        if len(seeds) < self.cfg.min_training_seeds:
+            return None
+        names = ("scmarl", "dmarl", *TABLE1_CONTEXT)
+        ctx_seeds = {n: self._seeds_for(n) for n in TABLE1_CONTEXT}
+        inputs = {
+            "seeds": seeds,
+            "context": ctx_seeds,
+            "noise": self.cfg.noise_seeds,
+            "days": self.cfg.season_days,
+        }
+        done = self._done("table1", inputs)
+        if done is not None:
+            return done
+        t0 = time.perf_counter()
+        weathers = self._paper_weather()
+        wk = next(iter(weathers))
+        jobs = self._agent_jobs(names[:2], seeds, self.cfg.noise_seeds, wk)
+        for n in TABLE1_CONTEXT:
+            jobs += self._agent_jobs([n], ctx_seeds[n], self.cfg.noise_seeds, wk)
+        rows = self._run(jobs, weathers, "table1")
+        result = pair_table(rows, "scmarl", "dmarl", names)
+        result["rows"] = rows
+        return self._save("table1", inputs, result, t0)
+
+    def _seeds_for(self, scheduler: str) -> list[int]:
+        from scmarl.schedulers.registry import scheduler_entry
+
+        algo = scheduler_entry(scheduler).training_algo
+        return [] if algo is None else sorted(self.finished(algo))
+
+    def season_config(self):
+        """The closed-loop settings of every season (EKF, 14-day forecasts)."""
+        from scmarl.evaluation.season import SeasonConfig
+
+        return SeasonConfig(forecast_horizon=self.context().horizon, n_days=self.cfg.season_days)
+
+    def _run(self, jobs, weathers, part: str, config=None) -> list[dict]:
+        results = run_jobs(
+            jobs,
+            weathers,
+            self.context(),
+            self.out / SEASONS_DIR / part,
+            config=config or self.season_config(),
+            progress=self.cfg.progress,
+            desc=part,
+        )
+        return metric_rows(jobs, results)
+
+    def part_table4(self) -> dict | None:
+        """Table 4: SCMARL + MPC vs LB-MA-MPC (majority, any, all)."""
+        seeds = self.seeds_of("scmarl", "decentralized")
+        if len(seeds) < self.cfg.min_training_seeds or not self.context().surrogate_file.exists():
+            return None
+        inputs = {"seeds": seeds, "noise": self.cfg.mpc_noise_seeds, "days": self.cfg.season_days}
+        done = self._done("table4", inputs)
+        if done is not None:
+            return done
+        t0 = time.perf_counter()
+        weathers = self._paper_weather()
+        wk = next(iter(weathers))
+        noise = self.cfg.mpc_noise_seeds
+        jobs = self._agent_jobs(["scmarl+mpc"], seeds, noise, wk)
+        jobs += self._agent_jobs(
+            ["lb-ma-mpc"], seeds, noise, wk, labels={"lb-ma-mpc": list(UNIFICATION_RULES)}
+        )
+        rows = self._run(jobs, weathers, "table4")
+        labels = ("scmarl+mpc", *(f"lb-ma-mpc[{r}]" for r in UNIFICATION_RULES))
+        result = pair_table(rows, "scmarl+mpc", f"lb-ma-mpc[{UNIFICATION_RULES[0]}]", labels)
+        result["against_rules"] = {
+            r: pair_table(rows, "scmarl+mpc", f"lb-ma-mpc[{r}]", ())["comparison"]
+            for r in UNIFICATION_RULES
+        }
+        result["rows"] = rows
+        return self._save("table4", inputs, result, t0)
+
+    # ------------------------------------------------------------------ alignment
+    def part_table3(self) -> dict | None:
+        """Table 3: alignment over random states, per training seed."""
+        from scmarl.evaluation.alignment import AlignmentConfig, evaluate_alignment
+
+        seeds = {a: sorted(self.finished(a)) for a in ("scmarl", "dmarl", "centralized")}
+        if len(seeds["scmarl"]) < self.cfg.min_training_seeds:
+            return None
+        inputs = {"seeds": seeds, "states": self.cfg.alignment_states}
+        done = self._done("table3", inputs)
+        if done is not None:
+            return done
+        t0 = time.perf_counter()
+        acfg = AlignmentConfig(n_states=self.cfg.alignment_states, tolerances=ALIGNMENT_TOLERANCES)
+        out: dict[str, Any] = {"alignment": {}, "per_seed": {}}
+        for algo, ss in seeds.items():
+            runs = self.finished(algo)
+            per = {s: alignment_record(evaluate_alignment(runs[s], acfg)) for s in ss}
+            out["per_seed"][algo] = per
+            if per:
+                out["alignment"][algo] = alignment_summary(per)
+        if "scmarl" in out["alignment"]:
+            est = out["alignment"]["scmarl"]["u_min"]["estimate"]
+            out["verdict"] = verdict(
+                _estimate(est), "positive", threshold=ALIGNMENT_CLAIM_THRESHOLD
+            )
+        return self._save("table3", inputs, out, t0)
+
+    def part_alignment(self) -> dict | None:
+        """Why alignment is low: evaluation-only diagnostics of the protocol's runs, and
+        retrainings that each change one candidate cause (:data:`ALIGNMENT_EXPERIMENTS`)."""
+        from scmarl.evaluation.alignment import AlignmentConfig, evaluate_alignment
+        from scmarl.training.sweep import run_sweep
+
+        root = self.out / ALIGNMENT_RUNS_DIR
+        seeds = list(ALIGNMENT_EXPERIMENT_SEEDS)
+        plans = {}
+        for name, fields in ALIGNMENT_EXPERIMENTS.items():
+            env_kwargs = fields.get("env_kwargs")
+            base = {k: v for k, v in fields.items() if k != "env_kwargs"}
+            if env_kwargs:
+                base["env_kwargs"] = env_kwargs
+            plans[name] = plan(self.cfg, ["scmarl"], seeds, out=root / name, base=base)
+        todo = [r for runs in plans.values() for r in runs]
+        if "train" in self.cfg.parts:
+            run_sweep(todo, root, workers=self.cfg.workers, progress=self.cfg.progress)
+        from scmarl.training.sweep import inspect_run
+
+        acfg = AlignmentConfig(n_states=self.cfg.alignment_states, tolerances=ALIGNMENT_TOLERANCES)
+        base_runs = self.finished("scmarl")
+        inputs = {
+            "experiments": {
+                n: [r.seed for r in rs if inspect_run(r)[0]] for n, rs in plans.items()
+            },
+            "baseline": sorted(base_runs),
+        }
+        done = self._done("alignment", inputs)
+        if done is not None:
+            return done
+        t0 = time.perf_counter()
+        result: dict[str, Any] = {"experiments": {}, "seeds": seeds}
+        result["experiments"]["paper profile (baseline)"] = {
+            "changed": {},
+            "per_seed": {
+                s: alignment_record(evaluate_alignment(base_runs[s], acfg))
+                for s in seeds
+                if s in base_runs
+            },
+        }
+        for name, runs in plans.items():
+            per = {
+                r.seed: alignment_record(evaluate_alignment(r.run_dir, acfg))
+                for r in runs
+                if inspect_run(r)[0]
+            }
+            result["experiments"][name] = {"changed": ALIGNMENT_EXPERIMENTS[name], "per_seed": per}
+        for exp in result["experiments"].values():
+            if exp["per_seed"]:
+                exp["summary"] = alignment_summary(exp["per_seed"])
+        try:
+            from scmarl.evaluation.alignment_study import study_runs
+        except ImportError:  # the evaluation-only study is optional
+            study_runs = None
+        if study_runs is not None:
+            dirs = {f"scmarl/seed_{s}": base_runs[s] for s in seeds if s in base_runs}
+            dmarl = self.finished("dmarl")
+            dirs |= {f"dmarl/seed_{s}": dmarl[s] for s in seeds if s in dmarl}
+            result["diagnostics"] = study_runs(list(dirs.values()))
+        return self._save("alignment", inputs, result, t0)
+
+    # ------------------------------------------------------------------ beyond the paper
+    def part_heldout(self) -> dict | None:
+        """Every non-MPC scheduler on every held-out season."""
+        from scmarl.evaluation.season import load_evaluation_weather
+
+        seeds = {n: self._seeds_for(n) for n in HELDOUT_SCHEDULERS}
+        if len(seeds["scmarl"]) < self.cfg.min_training_seeds:
+            return None
+        inputs = {
+            "seeds": seeds,
+            "noise": self.cfg.heldout_noise_seeds,
+            "seasons": self.cfg.heldout_seasons,
+            "days": self.cfg.season_days,
+        }
+        done = self._done("heldout", inputs)
+        if done is not None:
+            return done
+        t0 = time.perf_counter()
+        rows = []
+        for station, year in self.cfg.heldout_seasons:
+            key = season_key((station, year))
+            weathers = {key: load_evaluation_weather(station, year)}
+            jobs = []
+            for n in HELDOUT_SCHEDULERS:
+                jobs += self._agent_jobs([n], seeds[n], self.cfg.heldout_noise_seeds, key)
+            rows += self._run(jobs, weathers, "heldout")
+        result = {"seasons": {}, "pooled": {}, "rows": rows}
+        for station, year in self.cfg.heldout_seasons:
+            key = season_key((station, year))
+            result["seasons"][key] = {
+                n: metric_estimates(rows, n, weather=key) for n in HELDOUT_SCHEDULERS
+            }
+        result["pooled"] = {n: pooled_estimates(rows, n) for n in HELDOUT_SCHEDULERS}
+        return self._save("heldout", inputs, result, t0)
+
+    def part_generated(self) -> dict | None:
+        """Generated seasons: season k with every scheduler's training seed k mod n."""
+        n = self.cfg.generated_seasons
+        seeds = {s: self._seeds_for(s) for s in HELDOUT_SCHEDULERS}
+        if n == 0 or len(seeds["scmarl"]) < self.cfg.min_training_seeds:
+            return None
+        inputs = {
+            "seeds": seeds,
+            "seasons": n,
+            "seed": GENERATED_SEASONS_SEED,
+            "days": self.cfg.season_days,
+        }
+        done = self._done("generated", inputs)
+        if done is not None:
+            return done
+        t0 = time.perf_counter()
+        weathers = generated_weathers(n)
+        rows = []
+        for k, (key, w) in enumerate(weathers.items()):
+            jobs = []
+            for name in HELDOUT_SCHEDULERS:
+                ss = seeds[name]
+                pick = [ss[k % len(ss)]] if ss else []
+                jobs += self._agent_jobs([name], pick, 1, key)
+            rows += self._run(jobs, {key: w}, "generated")
+        result = {
+            "schedulers": {s: pooled_estimates(rows, s) for s in HELDOUT_SCHEDULERS},
+            "rows": rows,
+        }
+        return self._save("generated", inputs, result, t0)
+
+    def part_oracle(self) -> dict | None:
+        """The perfect-information oracle on :data:`ORACLE_SEASONS`, and every scheduler's gap
+        to it (the schedulers' seasons from Table 1 and the held-out part)."""
+        try:
+            from scmarl.evaluation import oracle as oracle_mod
+        except ImportError:
+            return None
+        table1, heldout = self.load_part("table1"), self.load_part("heldout")
+        if table1 is None or heldout is None:
+            return None
+        inputs = {
+            "table1": table1["inputs"],
+            "heldout": heldout["inputs"],
+            "seasons": self.cfg.oracle_seasons,
+        }
+        done = self._done("oracle", inputs)
+        if done is not None:
+            return done
+        t0 = time.perf_counter()
+        rows = table1["result"]["rows"] + heldout["result"]["rows"]
+        result = {}
+        for season in self.cfg.oracle_seasons:
+            key = season_key(season)
+            solved = oracle_mod.reproduction_oracle(
+                season, self.out / SEASONS_DIR / "oracle", self.season_config()
+            )
+            per = {}
+            for label in sorted({r["label"] for r in rows if r["weather"] == key}):
+                mine = [r for r in rows if r["weather"] == key and r["label"] == label]
+                means = {m: _mean([r[m] for r in mine]) for m in TABLE_METRICS}
+                per[label] = oracle_mod.oracle_gaps(solved["metrics"], means)
+            result[key] = {"oracle": solved, "schedulers": per}
+        return self._save("oracle", inputs, result, t0)
+
+
+# ----------------------------------------------------------------------------- helpers
+def season_key(season: tuple[str, int]) -> str:
+    """``("lethbridge_cda", 2022)`` → ``"lethbridge_cda_2022"``."""
+    return f"{season[0]}_{season[1]}"
+
+
+def generated_weathers(n: int) -> dict[str, Any]:
+    """``n`` seasons of the weather generator (seed :data:`GENERATED_SEASONS_SEED`), as weather
+    series dated in the paper's year."""
+    import torch
+
+    from scmarl.weather.generator import GENERATOR_SEASON_START, WeatherGenerator
+    from scmarl.weather.readers import WeatherSeries
+
+    g = WeatherGenerator().sample(n, torch.Generator().manual_seed(GENERATED_SEASONS_SEED))
+    start = date(PAPER_SEASON[1], *GENERATOR_SEASON_START)
+    return {
+        f"generated_{k:03d}": WeatherSeries.from_arrays(
+            start,
+            g.tavg_c[k].numpy(),
+            g.precip_mm[k].numpy(),
+            g.et0_mm[k].numpy(),
+            station="generated",
+            source=f"WeatherGenerator(seed={GENERATED_SEASONS_SEED})[{k}]",
+        )
+        for k in range(n)
+    }
+
+
+def _rewards(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    from scmarl.training.trainer import METRICS_FILE
+
+    out: dict[str, list[tuple[int, float]]] = {}
+    for line in (Path(run_dir) / METRICS_FILE).read_text().splitlines():
+        if not line.strip():
+            continue
+        row = json.loads(line)
+        for key, value in row.items():
+            parts = key.split("/")
+            if len(parts) == 3 and parts[0] == "train" and parts[2] == "episode_reward":
+                out.setdefault(parts[1], []).append((int(row["episodes"]), float(value)))
+    return out
+
+
+def _mean(values: Sequence[float | None]) -> float | None:
+    vals = [v for v in values if v is not None]
+    return sum(vals) / len(vals) if vals else None
+
+
+def _estimate(d: dict):
+    from scmarl.reproduction.stats import Estimate
+
+    return Estimate(d["mean"], d["low"], d["high"], d["n_training"], d["n_noise"])
+
+
+def metric_estimates(rows, label: str, weather: str | None = None) -> dict[str, dict]:
+    """Every :data:`TABLE_METRICS` metric of ``label``: nested bootstrap over training seeds."""
+    out = {}
+    for metric in TABLE_METRICS:
+        g = grouped(rows, label, metric, weather)
+        if g:
+            out[metric] = nested_bootstrap(list(g.values())).to_dict()
+    return out
+
+
+def pooled_estimates(rows, label: str) -> dict[str, dict]:
+    """Every metric of ``label`` over all its seasons: one value per season (its mean over
+    training and noise seeds), bootstrapped over seasons."""
+    out = {}
+    weathers = sorted({r["weather"] for r in rows if r["label"] == label})
+    for metric in TABLE_METRICS:
+        per = []
+        for w in weathers:
+            vals = [v for vs in grouped(rows, label, metric, w).values() for v in vs]
+            if vals:
+                per.append(sum(vals) / len(vals))
+        if per:
+            out[metric] = nested_bootstrap(per).to_dict() | {"seasons": len(per)}
+    return out
+
+
+def pair_table(rows, proposed: str, baseline: str, labels: Sequence[str]) -> dict:
+    """A paper table: each label's metrics, and the paired comparison proposed − baseline
+    (difference, relative difference of the means, win share, verdict per metric)."""
+    result: dict[str, Any] = {"schedulers": {n: metric_estimates(rows, n) for n in labels}}
+    comp = {}
+    for metric, direction in CLAIM_DIRECTIONS.items():
+        a, b = grouped(rows, proposed, metric), grouped(rows, baseline, metric)
+        common = sorted(set(a) & set(b))
+        if not common:
+            continue
+        ta, tb = [a[s] for s in common], [b[s] for s in common]
+        diff = paired_difference(ta, tb)
+        ma, mb = nested_bootstrap(ta).mean, nested_bootstrap(tb).mean
+        comp[metric] = {
+            "difference": diff.to_dict(),
+            "relative_difference_percent": 100.0 * (ma - mb) / mb if mb else None,
+            "proposed_mean": ma,
+            "baseline_mean": mb,
+            "win_share": win_share(ta, tb, "lower" if direction == "negative" else "higher"),
+            "claimed_direction": direction,
+            "verdict": verdict(diff, direction),
+            "training_seeds": common,
+        }
+    result["comparison"] = comp
+    result["pair"] = [proposed, baseline]
+    return result
+
+
+def alignment_record(res) -> dict:
+    """JSON-ready counts of one :class:`~scmarl.evaluation.alignment.AlignmentResult`, keyed by
+    tolerance label (``u_min``, ``1 mm/day``)."""
+    out = {}
+    for c in res.counts:
+        key = "u_min" if c.label.startswith("u_min") else c.label
+        out[key] = {
+            "fraction": c.fraction,
+            "successes": c.successes,
+            "n": c.n,
+            "c1": [c.successes_irrigate, c.n_irrigate],
+            "c0": [c.successes_skip, c.n_skip],
+        }
+    return out
+
+
+def alignment_summary(per_seed: dict) -> dict:
+    """Mean, bootstrap interval over training seeds and worst seed of each tolerance."""
+    out = {}
+    keys = next(iter(per_seed.values())).keys()
+    for k in keys:
+        fr = {s: rec[k]["fraction"] for s, rec in per_seed.items()}
+        est = nested_bootstrap(list(fr.values()))
+        worst = min(fr, key=fr.get)
+        out[k] = {
+            "mean": est.mean,
+            "ci95": est.ci95,
+            "estimate": est.to_dict(),
+            "worst_seed": worst,
+            "worst": fr[worst],
+            "c0_aligned": sum(rec[k]["c0"][0] for rec in per_seed.values()),
+            "c0_states": sum(rec[k]["c0"][1] for rec in per_seed.values()),
+        }
+    return out
+
+
+#: The part functions by name.
+PART_METHODS = {
+    "train": "part_train",
+    "surrogate": "part_surrogate",
+    "curves": "part_curves",
+    "table2": "part_table2",
+    "table1": "part_table1",
+    "table3": "part_table3",
+    "alignment": "part_alignment",
+    "table4": "part_table4",
+    "heldout": "part_heldout",
+    "generated": "part_generated",
+    "oracle": "part_oracle",
+}
+
+
+def reproduce(config: ReproduceConfig, log_fn: Callable[[str], None] = print) -> dict:
+    """Run the configured parts in order, then write ``results.json`` and ``REPORT.md``
+    (after every part, so the folder always reports what is done).
+
+    Returns:
+        The content of ``results.json``.
+    """
+    from scmarl.reproduction.report import write_results
+
+    rep = Reproduction(config)
+    results = write_results(rep)
+    for name in config.parts:
+        t0 = time.perf_counter()
+        log_fn(f"[reproduce] {name} ...")
+        value = getattr(rep, PART_METHODS[name])()
+        if value is None:
+            log_fn(f"[reproduce] {name}: skipped (its inputs are not ready)")
+        elif name in ("train", "surrogate", "table2"):
+            inputs = {"seeds": config.training_seeds}
+            if rep._done(name, inputs) != json_safe(value, str):
+                rep._save(name, inputs, value, t0)
+        dt = time.perf_counter() - t0
+        log_fn(f"[reproduce] {name}: {_minutes(dt)}")
+        results = write_results(rep)
+    return results
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds:.1f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
+
+
+__all__ = [
+    "ALIGNMENT_CLAIM_THRESHOLD",
+    "PAPER_ALIGNMENT",
+    "PART_METHODS",
+    "Reproduction",
+    "finished_runs",
+    "pair_table",
+    "reproduce",
+    "season_key",
+]

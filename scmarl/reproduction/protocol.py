@@ -1,0 +1,174 @@
+"""What ``scmarl reproduce`` computes: the protocol, every default named.
+
+The paper's protocol (SPEC §5, paper §6): SCMARL, DMARL, the centralized hybrid agent and the
+decentralized per-zone agents, each trained on 10 seeds × 9,800 episodes with the paper's
+PPO settings (the ``paper`` training profile), evaluated on the 2022 Lethbridge CDA season
+(15 May – 4 Sep) with the EKF closed loop and 5 noise seeds. Beyond the paper: the held-out
+station seasons of the weather data (never used for training or tuning), generated seasons
+from the weather generator, and a perfect-information oracle per season.
+
+Examples:
+    >>> cfg = ReproduceConfig(out_dir="out")
+    >>> cfg.training_seeds, cfg.runs_path.as_posix()
+    ([0, 1, 2, 3, 4, 5, 6, 7, 8, 9], 'out/runs')
+    >>> len(HELDOUT_SEASONS), HELDOUT_SEASONS[0]
+    (31, ('lethbridge_cda', 2023))
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+#: Training profile of every run (the paper's PPO settings, SPEC §5).
+PROTOCOL_PROFILE = "paper"
+#: Training seeds of every algorithm (paper: 10 independent runs).
+DEFAULT_TRAINING_SEEDS = 10
+#: Fewest training seeds a table may rest on (fewer: the table is not written).
+MIN_TRAINING_SEEDS = 5
+#: Algorithms trained (SCMARL, its DMARL ablation, and the two baselines).
+PROTOCOL_ALGOS = ("scmarl", "dmarl", "centralized", "decentralized")
+#: Ray workers of the training sweep (this project's CI-sized machine has 2 cores).
+DEFAULT_WORKERS = 2
+#: Noise seeds per training seed on the paper's season (Tables 1 and 4).
+DEFAULT_NOISE_SEEDS = 5
+#: Noise seeds per training seed of the MPC schedulers (Table 4; each season solves MPCs).
+DEFAULT_MPC_NOISE_SEEDS = 5
+#: LB-MA-MPC unification rules compared in Table 4 (SPEC §6; majority is the default).
+UNIFICATION_RULES = ("majority", "any", "all")
+#: Schedulers of the held-out and generated seasons (no MPC: one policy call per day).
+HELDOUT_SCHEDULERS = ("triggered", "scmarl", "dmarl", "centralized", "decentralized")
+#: The paper's evaluation season.
+PAPER_SEASON = ("lethbridge_cda", 2022)
+#: Held-out seasons of the weather data's README: Lethbridge CDA 2023–24, Lethbridge Demo Farm
+#: 2022–24, and every season of Edmonton South Campus and Three Hills.
+HELDOUT_SEASONS = (
+    ("lethbridge_cda", 2023),
+    ("lethbridge_cda", 2024),
+    ("lethbridge_demo_farm_imcin", 2022),
+    ("lethbridge_demo_farm_imcin", 2023),
+    ("lethbridge_demo_farm_imcin", 2024),
+    *(("edmonton_south_campus_ua", y) for y in range(2015, 2025)),
+    *(("three_hills_agcm", y) for y in range(2009, 2025)),
+)
+#: Noise seeds per (held-out season, training seed).
+DEFAULT_HELDOUT_NOISE_SEEDS = 1
+#: Generated seasons (weather generator), each evaluated with one training seed (round robin).
+DEFAULT_GENERATED_SEASONS = 200
+#: Seed of the generated seasons (not one the generator's tests or training draws use).
+GENERATED_SEASONS_SEED = 20_261_218
+#: Seasons of the oracle: the paper's season and the Lethbridge held-out seasons.
+ORACLE_SEASONS = (PAPER_SEASON, *HELDOUT_SEASONS[:5])
+#: Random states of the alignment study per training seed (paper Table 3: 2,000).
+DEFAULT_ALIGNMENT_STATES = 2000
+#: Training seeds of each alignment experiment (a retraining with one setting changed).
+ALIGNMENT_EXPERIMENT_SEEDS = (0, 1)
+#: The alignment experiments: name → TrainConfig fields changed from the paper profile. Each
+#: tests one candidate explanation of the low alignment (docs/reproduction.md).
+ALIGNMENT_EXPERIMENTS = {
+    "no_entropy": {"entropy_coeff": 0.0},
+    "strong_water_cost": {"env_kwargs": {"r_u": 90_000.0}},
+    "sampled_successor_c": {"next_decision": "sample"},
+}
+#: The parts of a reproduction, in the order they run.
+PARTS = (
+    "train",
+    "surrogate",
+    "curves",
+    "table2",
+    "table1",
+    "table3",
+    "alignment",
+    "table4",
+    "heldout",
+    "generated",
+    "oracle",
+)
+
+
+@dataclass
+class ReproduceConfig:
+    """Settings of a reproduction (``scmarl reproduce``).
+
+    Attributes:
+        out_dir: the reproduction folder (parts, seasons, figures, results, report).
+        runs_dir: the training runs and surrogate (default ``out_dir/runs``).
+        seeds: training seeds ``0..seeds−1`` of every algorithm.
+        workers: Ray workers of the training sweeps.
+        algos: algorithms to train.
+        noise_seeds: noise seeds per training seed on the paper's season.
+        mpc_noise_seeds: the same for the MPC schedulers (Table 4).
+        heldout_noise_seeds: noise seeds per (held-out season, training seed).
+        generated_seasons: generated seasons (0: skip).
+        alignment_states: random states of Table 3 per training seed.
+        heldout_seasons: the held-out ``(station, year)`` seasons.
+        oracle_seasons: the seasons of the oracle.
+        season_days: shorten every season to this many days (``None``: 15 May – 4 Sep; for
+            tests).
+        min_training_seeds: fewest finished training seeds a table is computed on.
+        train_overrides: ``TrainConfig`` fields over the paper profile (for tests and
+            smaller studies; the protocol itself has none).
+        parts: the parts to run (default :data:`PARTS`).
+        progress: progress bars.
+    """
+
+    out_dir: str | Path
+    runs_dir: str | Path | None = None
+    seeds: int = DEFAULT_TRAINING_SEEDS
+    workers: int | None = DEFAULT_WORKERS
+    algos: tuple[str, ...] = PROTOCOL_ALGOS
+    noise_seeds: int = DEFAULT_NOISE_SEEDS
+    mpc_noise_seeds: int = DEFAULT_MPC_NOISE_SEEDS
+    heldout_noise_seeds: int = DEFAULT_HELDOUT_NOISE_SEEDS
+    generated_seasons: int = DEFAULT_GENERATED_SEASONS
+    alignment_states: int = DEFAULT_ALIGNMENT_STATES
+    heldout_seasons: tuple[tuple[str, int], ...] = HELDOUT_SEASONS
+    oracle_seasons: tuple[tuple[str, int], ...] = ORACLE_SEASONS
+    season_days: int | None = None
+    min_training_seeds: int = MIN_TRAINING_SEEDS
+    train_overrides: dict = field(default_factory=dict)
+    parts: tuple[str, ...] = field(default_factory=lambda: PARTS)
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("seeds", "noise_seeds", "mpc_noise_seeds", "heldout_noise_seeds"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.min_training_seeds < 1:
+            raise ValueError("min_training_seeds must be >= 1")
+        if self.generated_seasons < 0 or self.alignment_states < 1:
+            raise ValueError("generated_seasons must be >= 0 and alignment_states >= 1")
+        if self.workers is not None and self.workers < 1:
+            raise ValueError("workers must be >= 1")
+        unknown = sorted(set(self.parts) - set(PARTS))
+        if unknown:
+            raise ValueError(f"unknown parts {unknown}; known: {', '.join(PARTS)}")
+        bad = sorted(set(self.algos) - set(PROTOCOL_ALGOS))
+        if bad:
+            raise ValueError(f"unknown algorithms {bad}; known: {', '.join(PROTOCOL_ALGOS)}")
+
+    @property
+    def out_path(self) -> Path:
+        """``out_dir`` as a path."""
+        return Path(self.out_dir)
+
+    @property
+    def runs_path(self) -> Path:
+        """The training runs' folder."""
+        return Path(self.runs_dir) if self.runs_dir is not None else self.out_path / "runs"
+
+    @property
+    def training_seeds(self) -> list[int]:
+        """``[0, …, seeds−1]``."""
+        return list(range(int(self.seeds)))
+
+
+__all__ = [
+    "ALIGNMENT_EXPERIMENTS",
+    "HELDOUT_SEASONS",
+    "ORACLE_SEASONS",
+    "PAPER_SEASON",
+    "PARTS",
+    "PROTOCOL_ALGOS",
+    "ReproduceConfig",
+]

@@ -1,0 +1,182 @@
+"""Seasons of a reproduction: build, run (batched where possible), store, reload.
+
+A :class:`SeasonJob` is one closed-loop season: a scheduler of the registry, the training run
+its agents come from (``None`` for the rules), the noise seed and the weather. :func:`run_jobs`
+runs every job whose stored result is missing (one file per season under the part's folder,
+written as the season ends, so an interrupted part loses at most the seasons in flight) and
+returns all results in job order. Jobs of schedulers that can be spawned (rules, agents alone)
+run in one :meth:`~scmarl.evaluation.season.SeasonRunner.run_batch` per weather; the MPC
+schedulers run season by season.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scmarl.evaluation.compare import load_stored_season, store_season
+from scmarl.evaluation.metrics import season_metrics
+from scmarl.evaluation.season import SeasonConfig, SeasonResult, SeasonRunner
+from scmarl.schedulers.context import SchedulerContext
+from scmarl.schedulers.registry import build_scheduler, scheduler_entry
+
+#: Seasons run in one batch at most (memory: every season holds its EKF covariances).
+MAX_BATCH_SEASONS = 128
+#: Characters kept in a stored season's file name.
+_UNSAFE = re.compile(r"[^A-Za-z0-9._=-]")
+
+
+@dataclass(frozen=True)
+class SeasonJob:
+    """One season to run.
+
+    Attributes:
+        label: the scheduler's label in the results (e.g. ``lb-ma-mpc[any]``).
+        scheduler: its registry name.
+        run: the training run folder its agents come from (``None``: a rule).
+        training_seed: that run's seed (``None`` for a rule).
+        noise_seed: the season's noise seed.
+        weather_key: which weather (a key of the ``weathers`` given to :func:`run_jobs`).
+        unification: LB-MA-MPC unification rule (``None``: the context's).
+    """
+
+    label: str
+    scheduler: str
+    run: Path | None
+    training_seed: int | None
+    noise_seed: int
+    weather_key: str
+    unification: str | None = None
+
+    def file_name(self) -> str:
+        """The stored season's file name."""
+        ts = "none" if self.training_seed is None else str(self.training_seed)
+        name = f"{self.weather_key}__{self.label}__train{ts}__noise{self.noise_seed}.pt"
+        return _UNSAFE.sub("_", name)
+
+
+def _build(job: SeasonJob, ctx: SchedulerContext, cache: dict) -> Any:
+    key = (job.scheduler, str(job.run), job.unification)
+    if key not in cache:
+        sub = ctx if job.unification is None else replace(ctx, unification=job.unification)
+        algo = scheduler_entry(job.scheduler).training_algo
+        if job.run is not None and algo is not None:
+            sub = sub.with_run(algo, job.run)
+        cache[key] = build_scheduler(job.scheduler, sub)
+    return cache[key]
+
+
+def run_jobs(
+    jobs: Sequence[SeasonJob],
+    weathers: Mapping[str, Any],
+    ctx: SchedulerContext,
+    store_dir: str | Path,
+    *,
+    config: SeasonConfig | None = None,
+    progress: bool = True,
+    desc: str = "seasons",
+) -> list[SeasonResult]:
+    """Run the jobs whose stored season is missing; return every job's result (job order).
+
+    Args:
+        jobs: the seasons.
+        weathers: weather series by :attr:`SeasonJob.weather_key`.
+        ctx: where the trained inputs are (runs folder, surrogate, MPC settings).
+        store_dir: folder of the stored seasons.
+        config: season settings (default: EKF, forecast over ``ctx.horizon`` days).
+        progress: a progress bar over the seasons to run.
+        desc: the bar's label.
+    """
+    from tqdm.auto import tqdm
+
+    store = Path(store_dir)
+    store.mkdir(parents=True, exist_ok=True)
+    config = config or SeasonConfig(forecast_horizon=ctx.horizon)
+    config = replace(config, progress=False)
+    todo = [j for j in jobs if not (store / j.file_name()).exists()]
+    bar = tqdm(total=len(todo), desc=desc, disable=not progress or not todo)
+    cache: dict = {}
+    by_weather: dict[str, list[SeasonJob]] = {}
+    for j in todo:
+        by_weather.setdefault(j.weather_key, []).append(j)
+    for key, group in by_weather.items():
+        runner = SeasonRunner(weather=weathers[key], config=config)
+        built = [(j, _build(j, ctx, cache)) for j in group]
+        batch = [(j, s) for j, s in built if hasattr(s, "spawn")]
+        for start in range(0, len(batch), MAX_BATCH_SEASONS):
+            chunk = batch[start : start + MAX_BATCH_SEASONS]
+            results = runner.run_batch([(s.spawn(), j.noise_seed) for j, s in chunk])
+            for (j, _), res in zip(chunk, results, strict=True):
+                res.scheduler = j.label
+                store_season(res, store / j.file_name())
+            bar.update(len(chunk))
+        for j, s in built:
+            if hasattr(s, "spawn"):
+                continue
+            bar.set_postfix_str(f"{j.label} train {j.training_seed} noise {j.noise_seed}")
+            res = runner.run(s, seed=j.noise_seed, progress=False)
+            res.scheduler = j.label
+            store_season(res, store / j.file_name())
+            bar.update(1)
+    bar.close()
+    return [load_stored_season(store / j.file_name()) for j in jobs]
+
+
+def zone_days_below(metrics: Mapping[str, Any]) -> float:
+    """Zone-days below the band over the season (summed over zones)."""
+    return float(np.sum(metrics["days_below_band"]))
+
+
+#: Scalar metrics of the reproduction's tables: name → how it is read from
+#: :func:`~scmarl.evaluation.metrics.season_metrics`.
+TABLE_METRICS = {
+    "irrigation_total_sum_zones_m": lambda m: m["irrigation_total_sum_zones_m"],
+    "irrigation_mean_depth_mm": lambda m: m["irrigation_mean_depth_mm"],
+    "iwue_paper_kg_m3": lambda m: m["iwue_paper_kg_m3"],
+    "iwue_physical_kg_m3": lambda m: m["iwue_physical_kg_m3"],
+    "yield_field_kg_m2": lambda m: m["yield_field_kg_m2"],
+    "zone_days_below_band": zone_days_below,
+    "band_violation_integral_total": lambda m: m["band_violation_integral_total"],
+    "irrigation_events": lambda m: m["irrigation_events"],
+}
+
+
+def metric_rows(jobs: Sequence[SeasonJob], results: Sequence[SeasonResult]) -> list[dict]:
+    """One JSON-ready row per season: the job's labels and :data:`TABLE_METRICS`."""
+    rows = []
+    for j, r in zip(jobs, results, strict=True):
+        m = season_metrics(r)
+        row = {
+            "label": j.label,
+            "training_seed": j.training_seed,
+            "noise_seed": j.noise_seed,
+            "weather": j.weather_key,
+        }
+        for name, read in TABLE_METRICS.items():
+            v = read(m)
+            row[name] = None if v is None else float(v)
+        rows.append(row)
+    return rows
+
+
+def grouped(
+    rows: Sequence[Mapping[str, Any]], label: str, metric: str, weather: str | None = None
+) -> dict[int | None, list[float]]:
+    """``training seed → [value per noise seed]`` of one label's metric (rows with a ``None``
+    value are left out)."""
+    out: dict[int | None, list[float]] = {}
+    for r in rows:
+        if r["label"] != label or (weather is not None and r["weather"] != weather):
+            continue
+        if r[metric] is None:
+            continue
+        out.setdefault(r["training_seed"], []).append(float(r[metric]))
+    return dict(sorted(out.items(), key=lambda kv: -1 if kv[0] is None else kv[0]))
+
+
+__all__ = ["SeasonJob", "TABLE_METRICS", "grouped", "metric_rows", "run_jobs"]
