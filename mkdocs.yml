@@ -72,6 +72,8 @@ nav:
   - Sweeps on Ray: sweep.md
   - Fields of many zones: zones.md
   - Season-long evaluation: evaluation.md
+  - Perfect-information oracle: oracle.md
+  - Reproducing the paper: reproduction.md
   - Reliability and security: reliability.md
   - Dashboards (W&B, TensorBoard): dashboards.md
   - Tutorials:

@@ -1,72 +1,126 @@
-"""Train SCMARL agents with plain TorchRL pieces (no scmarl trainer): a readable example.
+"""Train SCMARL agents with plain TorchRL pieces: a tutorial that reads top to bottom.
 
-The coordinator decides c ∈ {0, 1}; each zone agent sees [observation, c] (state augmentation,
-built into the joint policy) and proposes an amount in [0, u_max]. Per batch we:
+SCMARL (semi-centralized multi-agent RL) schedules irrigation for a field split into zones. A
+coordinator decides each day whether the field is irrigated (c ∈ {0, 1}); one local agent per
+zone proposes its amount a_i ∈ [0, u_max], and the field receives u_i = c·a_i. The local agents
+*see* c: it is appended to their observations (state augmentation), so they can learn to
+prescribe nothing when the coordinator says no.
 
-1. collect B whole episodes with a ``Collector``;
-2. give the successor zone states c⁺ = coordinator policy(next coordinator observation);
-3. run one ``GAE`` per group (all keys nested under the group);
-4. run ``ClipPPOLoss`` epochs over minibatches, one Adam optimiser per group.
+The steps, in the order of the code below:
 
-Run ``python examples/train_scmarl.py`` for a tiny budget (a minute or so) or
-``--updates 150 --envs 64 --steps-per-day 48`` for the paper's 9,800 episodes.
+1. the environment: B Lethbridge fields, inputs min-max scaled to [−2, 2], rewards scaled by a
+   transform for the learners;
+2. one actor and one critic per agent, and the joint policy coordinator → augmentation → zones;
+3. one ``ClipPPOLoss`` per group, its GAE made by ``make_value_estimator``, one Adam optimiser
+   per group (every key nested under the group, BenchMARL-style);
+4. per update: collect B whole episodes, give the successor zone states c⁺ (the coordinator's
+   decision at the next state), compute the advantages, then PPO epochs over minibatches drawn
+   without replacement from a replay buffer.
+
+Run ``python examples/train_scmarl.py`` for a tiny budget (about a minute here). The paper's
+budget is 9,800 episodes: ``--updates 154 --envs 64 --steps-per-day 48`` (hours with this
+simple schedule; ``scmarl train --profile paper`` is the fast, faithful route).
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, fields
 
 import torch
 from torchrl.collectors import Collector
-from torchrl.envs import TransformedEnv
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers import SamplerWithoutReplacement
+from torchrl.envs import Compose, RewardScaling, TransformedEnv
 from torchrl.envs.utils import ExplorationType
-from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.value import GAE
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
 from scmarl.envs import (
     IrrigationEnv,
     IrrigationEnvConfig,
     augment_next_state,
     make_observation_scaling,
-    make_scmarl_policy,
 )
-from scmarl.modules import make_coordinator_actor, make_critic, make_zone_actor
+from scmarl.modules import (
+    make_coordinator_actor,
+    make_critic,
+    make_scmarl_policy,
+    make_zone_actor,
+)
 from scmarl.physics.solver import SolverConfig
 
 
-def main(augment: bool = True) -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--updates", type=int, default=3, help="PPO updates (B episodes each)")
-    p.add_argument("--envs", type=int, default=8, help="parallel fields B")
-    p.add_argument("--days", type=int, default=30, help="days per episode")
-    p.add_argument("--steps-per-day", type=int, default=4, help="solver steps (paper: 48)")
-    p.add_argument("--lr", type=float, default=1e-5, help="paper: 1e-5")
-    p.add_argument("--epochs", type=int, default=20)
-    p.add_argument("--reward-scale", type=float, default=1e-3, help="learner reward multiplier")
-    args = p.parse_args()
-    torch.manual_seed(0)
+@dataclass
+class Config:
+    """The tutorial's settings (the paper's PPO values where it gives them)."""
+
+    updates: int = 3
+    """PPO updates; each collects one episode per field."""
+    envs: int = 8
+    """Fields B simulated in parallel (episodes per update)."""
+    days: int = 30
+    """Days per episode (the paper's time horizon)."""
+    steps_per_day: int = 4
+    """Richards-solver steps per day (the paper's simulator: 48)."""
+    lr: float = 1e-5
+    """Adam learning rate (paper: 1e-5)."""
+    epochs: int = 20
+    """Passes over each update's data (paper: 20)."""
+    minibatch_size: int = 64
+    """Transitions per gradient step (paper: 64)."""
+    gamma: float = 0.99
+    """Discount factor (paper: 0.99)."""
+    lmbda: float = 0.97
+    """GAE λ (paper: 0.97)."""
+    clip_epsilon: float = 0.25
+    """PPO clip range (paper: 0.25)."""
+    entropy_coeff: float = 0.01
+    """Entropy bonus (paper: 0.01)."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip of every optimiser step."""
+    reward_scale: float = 1e-3
+    """Multiplier of the learners' rewards (daily rewards are ~1e3–1e4)."""
+    seed: int = 0
+    """Seed of torch and of the environment."""
+
+
+def main(cfg: Config) -> None:
+    torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 
-    # Environment: B fields of the Lethbridge preset, built-in weather, inputs scaled to [-2, 2].
-    config = IrrigationEnvConfig(
-        episode_days=args.days, solver=SolverConfig(steps_per_day=args.steps_per_day)
+    # 1. The environment.
+    env_config = IrrigationEnvConfig(
+        episode_days=cfg.days, solver=SolverConfig(steps_per_day=cfg.steps_per_day)
     )
-    base = IrrigationEnv(batch_size=args.envs, config=config, seed=0)
-    env = TransformedEnv(base, make_observation_scaling(base))
-    cg, zones = base.coordinator_group, base.zone_groups
+    base = IrrigationEnv(batch_size=cfg.envs, config=env_config, seed=cfg.seed)
+    groups = [base.coordinator_group, *base.zone_groups]
+    coordinator, zones = groups[0], groups[1:]
+    scale_rewards = RewardScaling(
+        loc=0.0, scale=cfg.reward_scale, in_keys=[(g, "reward") for g in groups]
+    )
+    env = TransformedEnv(base, Compose(make_observation_scaling(base), scale_rewards))
 
-    # One actor and one critic per agent.
-    actors = {cg: make_coordinator_actor(env)}
-    critics = {cg: make_critic(env, cg)}
+    # 2. One actor and one critic per agent; the zones read [observation, c].
+    actors = {coordinator: make_coordinator_actor(env)}
+    critics = {coordinator: make_critic(env, coordinator)}
     for z in zones:
-        actors[z] = make_zone_actor(env, z, augmented=augment)
-        critics[z] = make_critic(env, z, augmented=augment)
-    policy = make_scmarl_policy(actors[cg], {z: actors[z] for z in zones}, augment=augment)
+        actors[z] = make_zone_actor(env, z, augmented=True)
+        critics[z] = make_critic(env, z, augmented=True)
+    policy = make_scmarl_policy(actors[coordinator], {z: actors[z] for z in zones})
 
-    # One loss, one GAE and one optimiser per group; every key nested under the group.
-    losses, gaes, optims = {}, {}, {}
-    for g in actors:
-        keys = dict(
+    # 3. Per group: a PPO loss with its own GAE, and an optimiser.
+    losses, optimisers = {}, {}
+    for g in groups:
+        loss = ClipPPOLoss(
+            actors[g],
+            critics[g],
+            clip_epsilon=cfg.clip_epsilon,
+            entropy_coeff=cfg.entropy_coeff,
+            normalize_advantage=True,
+        )
+        loss.set_keys(
+            action=(g, "action"),
+            sample_log_prob=(g, "action_log_prob"),
             reward=(g, "reward"),
             value=(g, "state_value"),
             advantage=(g, "advantage"),
@@ -74,46 +128,52 @@ def main(augment: bool = True) -> None:
             done=(g, "done"),
             terminated=(g, "terminated"),
         )
-        losses[g] = ClipPPOLoss(
-            actors[g], critics[g], clip_epsilon=0.25, entropy_coeff=0.01, normalize_advantage=True
-        )
-        losses[g].set_keys(action=(g, "action"), sample_log_prob=(g, "action_log_prob"), **keys)
-        gaes[g] = GAE(gamma=0.99, lmbda=0.97, value_network=critics[g])
-        gaes[g].set_keys(**keys)
-        optims[g] = torch.optim.Adam(losses[g].parameters(), lr=args.lr)
+        loss.make_value_estimator(ValueEstimators.GAE, gamma=cfg.gamma, lmbda=cfg.lmbda)
+        losses[g] = loss
+        optimisers[g] = torch.optim.Adam(loss.parameters(), lr=cfg.lr)
 
-    frames = args.envs * args.days  # one whole episode per field per batch
+    # 4. Collect whole episodes, then learn from them.
+    frames = cfg.envs * cfg.days  # one episode per field per update
     collector = Collector(
         env,
         policy,
         frames_per_batch=frames,
-        total_frames=frames * args.updates,
+        total_frames=frames * cfg.updates,
         reset_at_each_iter=True,
         auto_register_policy_transforms=False,
     )
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(frames),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=cfg.minibatch_size,
+    )
     for i, batch in enumerate(collector):
-        rewards = {g: float(batch["next", g, "reward"].sum(1).mean()) for g in actors}
-        if augment:  # c⁺ for the zone critics at the successor state (Algorithm 1)
-            augment_next_state(
-                batch,
-                actors[cg],
-                policy.augmentation,
-                exploration_type=ExplorationType.DETERMINISTIC,
-            )
-        for g in actors:
-            batch["next", g, "reward"] = batch["next", g, "reward"] * args.reward_scale
-            with torch.no_grad():
-                gaes[g](batch)
-        flat = batch.reshape(-1)
-        for _ in range(args.epochs):
-            for idx in torch.randperm(flat.shape[0]).split(64):
-                for g in actors:
-                    out = losses[g](flat[idx])
+        # The successor zone states hold c⁺, the coordinator's decision at the next state.
+        augment_next_state(
+            batch,
+            actors[coordinator],
+            policy.augmentation,
+            exploration_type=ExplorationType.DETERMINISTIC,
+        )
+        with torch.no_grad():
+            for g in groups:
+                losses[g].value_estimator(batch)
+        buffer.empty()
+        buffer.extend(batch.reshape(-1))
+        for _ in range(cfg.epochs):
+            for _ in range(frames // cfg.minibatch_size):
+                minibatch = buffer.sample()
+                for g in groups:
+                    out = losses[g](minibatch)
                     loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-                    optims[g].zero_grad()
+                    optimisers[g].zero_grad()
                     loss.backward()
-                    torch.nn.utils.clip_grad_norm_(losses[g].parameters(), 1.0)
-                    optims[g].step()
+                    torch.nn.utils.clip_grad_norm_(losses[g].parameters(), cfg.max_grad_norm)
+                    optimisers[g].step()
+        # Episode rewards in the paper's units (the transform scaled them for the learners).
+        rewards = {
+            g: float(batch["next", g, "reward"].sum(1).mean()) / cfg.reward_scale for g in groups
+        }
         print(
             f"update {i + 1}: mean episode reward "
             + ", ".join(f"{g}={r:.4g}" for g, r in rewards.items())
@@ -121,5 +181,14 @@ def main(augment: bool = True) -> None:
     collector.shutdown()
 
 
+def parse_args() -> Config:
+    """``--field value`` for every :class:`Config` field."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    for f in fields(Config):
+        flag = "--" + f.name.replace("_", "-")
+        parser.add_argument(flag, type=type(f.default), default=f.default)
+    return Config(**vars(parser.parse_args()))
+
+
 if __name__ == "__main__":
-    main(augment=True)
+    main(parse_args())

@@ -34,8 +34,8 @@ from scmarl.physics.hydraulics import (
     DEFAULT_MUALEM_L,
     DEFAULT_SPECIFIC_STORAGE,
     VanGenuchten,
-    water_content,
 )
+from scmarl.physics.root_zone import theta_profile
 from scmarl.physics.uptake import DEFAULT_ANAEROBIC_HEAD, StressParameters
 
 #: Smallest irrigation depth on an irrigation day [mm/day] (group's MPC code; docs/model.md).
@@ -288,8 +288,7 @@ class Field:
 
     def initial_theta(self, dtype=torch.float64, device=None) -> Tensor:
         """Initial water contents ``[M, n_nodes]``."""
-        s = self.soil_parameters(dtype, device).nodal()
-        return water_content(self.initial_heads(dtype, device), s.theta_r, s.theta_s, s.alpha, s.n)
+        return theta_profile(self.initial_heads(dtype, device), self.soil_parameters(dtype, device))
 
     def with_zones(self, zones: Sequence[Zone]) -> Field:
         return replace(self, zones=tuple(zones))

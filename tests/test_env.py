@@ -23,9 +23,9 @@ from scmarl.envs import (
     IrrigationEnvConfig,
     augment_next_state,
     make_observation_scaling,
-    make_scmarl_policy,
 )
 from scmarl.field import Field
+from scmarl.modules import make_scmarl_policy
 from scmarl.physics.solver import SolverConfig
 
 # Coarse time steps keep the tests fast; the physics is tested elsewhere.

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from scmarl.reproduction.pipeline import Reproduction, plan, reproduce
-from scmarl.reproduction.protocol import ReproduceConfig
+from scmarl.reproduction.pipeline import Reproduction, reproduce
+from scmarl.reproduction.protocol import ReproduceConfig, plan
 from scmarl.reproduction.stats import (
     DOES_NOT_HOLD,
     HOLDS,
@@ -23,7 +23,7 @@ from scmarl.reproduction.stats import (
 #: Tiny training settings over the paper profile (seconds per run).
 TINY = dict(num_envs=2, episodes=4, episode_days=3, steps_per_day=4, optimization_steps=1)
 #: The parts that need no Ray, surrogate or MPC.
-QUICK_PARTS = ("curves", "table2", "table1", "table3", "heldout", "generated")
+QUICK_PARTS = ("curves", "table2", "table1", "table3", "heldout", "generated", "oracle")
 
 
 def _config(out, **kw) -> ReproduceConfig:
@@ -35,6 +35,7 @@ def _config(out, **kw) -> ReproduceConfig:
         generated_seasons=2,
         alignment_states=64,
         heldout_seasons=(("lethbridge_cda", 2023),),
+        oracle_seasons=(("lethbridge_cda", 2022),),
         season_days=6,
         train_overrides=TINY,
         parts=QUICK_PARTS,
@@ -119,6 +120,18 @@ def test_results_have_the_issue_layout(repro_dir):
     report = (repro_dir / "REPORT.md").read_text()
     assert "## Table 1" in report and "## Verdicts" in report and "## Table 3" in report
     assert (repro_dir / "figures" / "learning_curves.png").exists()
+
+
+def test_oracle_gaps_are_scheduler_minus_oracle(repro_dir):
+    res = json.loads((repro_dir / "results.json").read_text())
+    o = res["oracle"]["lethbridge_cda_2022"]
+    assert o["oracle"]["cost"] >= o["oracle"]["relaxed_cost"] - 1e-9
+    rows = json.loads((repro_dir / "parts" / "table1.json").read_text())["result"]["rows"]
+    oracle = json.loads((repro_dir / "parts" / "oracle.json").read_text())["result"]
+    oracle_depth = oracle["lethbridge_cda_2022"]["oracle"]["metrics"]["irrigation_mean_depth_mm"]
+    for label in ("scmarl", "triggered"):
+        depth = np.mean([r["irrigation_mean_depth_mm"] for r in rows if r["label"] == label])
+        assert o[label]["gap_irrigation_mm"] == pytest.approx(depth - oracle_depth)
 
 
 def test_table1_numbers_are_the_seasons_numbers(repro_dir):

@@ -21,13 +21,18 @@ from scmarl.envs import (
     IrrigationEnvConfig,
     augment_next_state,
     make_observation_scaling,
-    make_scmarl_policy,
     observation_bounds,
 )
 from scmarl.field import Field
 from scmarl.losses import make_group_losses, make_optimisers, ppo_update_subsampled
 from scmarl.losses.ppo import clip_grad_norm_per_agent, prepare_batch
-from scmarl.modules import make_agents, make_centralized_actor, make_critic, make_zone_actor
+from scmarl.modules import (
+    make_agents,
+    make_centralized_actor,
+    make_critic,
+    make_scmarl_policy,
+    make_zone_actor,
+)
 from scmarl.physics.solver import SolverConfig
 
 # Two solver steps per day keep the tests fast; the physics is tested elsewhere.

@@ -3,7 +3,8 @@
 :class:`ZoneMPC` fixes the agents' binary decision sequence over the prediction horizon and
 optimises every zone's amounts on a differentiable zone model: the Richards solver itself
 (:class:`PhysicsZoneModel`), an LSTM surrogate (:class:`SurrogateZoneModel`) or the analytic
-:class:`BucketZoneModel`.
+:class:`BucketZoneModel`. The problem and L-BFGS-B are in :mod:`scmarl.control.mpc`, the SCP
+method in :mod:`scmarl.control.scp` and its Jacobians in :mod:`scmarl.control.jacobians`.
 """
 
 from scmarl.control.models import (

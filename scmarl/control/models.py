@@ -25,7 +25,7 @@ import torch
 from torch import Tensor
 
 from scmarl.field import Field
-from scmarl.physics.hydraulics import water_content
+from scmarl.physics.root_zone import layer_mean, nodal_theta
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
 from scmarl.physics.units import MM_PER_M
 
@@ -244,16 +244,10 @@ class PhysicsZoneModel:
                 canopy_fraction=col(self.canopy),
             )
             heads = self.solver.step(heads, self._soil, self._stress, forcing).heads
-            theta = _theta_nodal(heads, soil_nodal)
-            out.append((self._weights[k].unsqueeze(1) * theta).sum(-1))  # [M, B]
+            theta = nodal_theta(heads, soil_nodal)
+            out.append(layer_mean(theta, self._weights[k].unsqueeze(1)))  # [M, B]
         th = torch.stack(out, -1)
         return th.squeeze(1) if squeeze else th
-
-
-def _theta_nodal(heads: Tensor, soil_nodal) -> Tensor:
-    """θ(h) of heads ``[M, B, N]`` with soil parameters already shaped ``[M, 1, 1]``."""
-    s = soil_nodal
-    return water_content(heads, s.theta_r, s.theta_s, s.alpha, s.n)
 
 
 class SurrogateZoneModel:

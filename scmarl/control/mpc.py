@@ -16,19 +16,14 @@ Two solve methods (``MPCConfig.method``, :data:`METHODS`):
 * :data:`METHOD_LBFGSB` (``"lbfgsb"``): the zone costs are independent, so all zones are solved in
   ONE bounded quasi-Newton problem (``scipy.optimize.minimize(method="L-BFGS-B")``) on the vector
   of every zone's free amounts, scaled to x = u/u_max ∈ [u_min/u_max, 1]; gradients come from
-  torch autograd through the zone model (:mod:`scmarl.control.models`). It needs ≈ 35–45
-  forward+backward evaluations per solve.
+  torch autograd through the zone model (:mod:`scmarl.control.models`).
 * :data:`METHOD_SCP` (``"scp"``): sequential convex programming (projected Gauss–Newton with a
-  trust region per zone). At the current amounts u, ONE batched ``model.predict`` call on the
-  candidates {u, u + δ·e_j for every free day j} gives θ(u) and the forward-difference Jacobian
-  G = ∂θ_k/∂u_j (:func:`fd_jacobian`; a batch of candidates costs about as much as one for the
-  solver and the LSTM, and needs no backward pass). The convex subproblem on θ ≈ θ(u) + G·du —
-  the squared hinges of the linearised θ plus the linear R_u term, within the bounds and the
-  trust region |du_j| ≤ Δ_i — is solved per zone by projected Newton on numpy
-  (:func:`hinge_box_qp`, ≈ 1 ms). The
-  trial point's batched call is also the next Jacobian, so every outer iteration is ONE model
-  call; each zone accepts its step when the true cost decreases (ratio ρ = actual / predicted
-  reduction) and grows or shrinks its Δ_i. It needs ≈ 3–6 batched calls per solve.
+  trust region per zone), in :mod:`scmarl.control.scp`: ONE batched ``model.predict`` call per
+  outer iteration gives θ(u) and the forward-difference Jacobian (:func:`fd_jacobian`, in
+  :mod:`scmarl.control.jacobians`; no backward pass), and the convex subproblem is solved per
+  zone by projected Newton (:func:`hinge_box_qp`).
+
+Evaluations per solve and timings of both methods: see benchmarks/README.md, Zone MPC.
 
 :data:`DEFAULT_METHOD` is used unless ``MPCConfig.method`` names one; ``None`` there means "the
 model's ``preferred_method`` attribute if it has one, else :data:`DEFAULT_METHOD`".
@@ -46,7 +41,31 @@ import torch
 from scipy.optimize import minimize
 from torch import Tensor
 
+from scmarl.control.jacobians import (
+    DEFAULT_FD_STEP_MM,
+    DEFAULT_JACOBIAN,
+    JACOBIAN_AUTOGRAD,  # noqa: F401
+    JACOBIAN_FD,  # noqa: F401
+    JACOBIAN_RULES,
+    autograd_jacobian,  # noqa: F401
+    fd_jacobian,  # noqa: F401
+    free_days,  # noqa: F401
+)
 from scmarl.control.models import ZoneModel
+from scmarl.control.scp import (
+    DEFAULT_SCP_FTOL,
+    DEFAULT_SCP_MAXITER,
+    DEFAULT_SCP_STEP_TOL_MM,
+    DEFAULT_SCP_TRUST_FRACTION,
+    SCP_ACCEPT_RATIO,  # noqa: F401
+    SCP_GROW_RATIO,  # noqa: F401
+    SCP_SHRINK,  # noqa: F401
+    SCP_SHRINK_RATIO,  # noqa: F401
+    SUB_GTOL,  # noqa: F401
+    SUB_MAXITER,  # noqa: F401
+    hinge_box_qp,  # noqa: F401
+    solve_scp,
+)
 from scmarl.envs.rewards import DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U
 from scmarl.field import Field
 from scmarl.physics.units import MM_PER_M
@@ -57,10 +76,8 @@ DEFAULT_HORIZON = 14
 DEFAULT_MAXITER = 50
 #: Objective (forward+backward) evaluations at most per MPC solve.
 DEFAULT_MAXFUN = 120
-#: L-BFGS-B relative reduction tolerance of the scaled objective (scipy's ``ftol``). A relative
-#: change of 1e-7 is ≈ 2e-4 in J on the benchmark day (J ≈ 1600; 1 mm of water costs 9); 1e-9
-#: doubled the evaluations of a float32 surrogate (its gradient noise stalls the line search) for
-#: a cost gain of 1e-4.
+#: L-BFGS-B relative reduction tolerance of the scaled objective (scipy's ``ftol``; why 1e-7:
+#: see benchmarks/README.md, Zone MPC).
 DEFAULT_FTOL = 1e-7
 #: L-BFGS-B projected-gradient tolerance of the scaled objective (scipy's ``gtol``).
 DEFAULT_GTOL = 1e-6
@@ -76,54 +93,9 @@ METHOD_SCP = "scp"
 #: Accepted solve methods (``MPCConfig.method``).
 METHODS = (METHOD_LBFGSB, METHOD_SCP)
 #: Method used where neither the config nor the model names one. SCP is the faster one at equal
-#: cost for every model here (benchmarks/bench_mpc.py, one MPC day, 3 zones × 5 free days, 2-core
-#: CPU): physics at 12 steps/day 4.3 s / 4 batched calls vs 57–72 s / 35 forward+backward passes
-#: (cost 1563.55 both), trained 2 × 400 LSTM 0.45 s / 3 calls vs 7–10 s / 46 (1546.61 vs
-#: 1546.60), the bucket model 2 calls vs 16. No model sets ``preferred_method`` for now.
+#: cost for every model here (see benchmarks/README.md, Zone MPC). No model sets
+#: ``preferred_method`` for now.
 DEFAULT_METHOD = METHOD_SCP
-#: SCP Jacobian: forward differences from one batched forward pass (no backward pass).
-JACOBIAN_FD = "fd"
-#: SCP Jacobian: reverse-mode autograd, one backward pass per horizon day (for models whose
-#: backward pass is cheap).
-JACOBIAN_AUTOGRAD = "autograd"
-#: Accepted SCP Jacobian rules (``MPCConfig.jacobian``).
-JACOBIAN_RULES = (JACOBIAN_FD, JACOBIAN_AUTOGRAD)
-#: Default SCP Jacobian rule.
-DEFAULT_JACOBIAN = JACOBIAN_FD
-#: Forward-difference step δ [mm] of the SCP Jacobian for a float64 model (used unless the config
-#: or the model's ``fd_step_mm`` attribute sets one). On the physics model (12 steps/day) the
-#: forward difference's largest error relative to autograd is ≈ 4e-5 at 1e-3 mm, 2e-4 at 5e-3 mm,
-#: 3e-3 at 0.05 mm and 0.2 at 0.5 mm on a dry column at small amounts (truncation: θ_RZ is
-#: strongly curved in u there), 4e-6 at 1e-4 mm (no round-off floor). But the solver's θ_RZ is
-#: only piecewise smooth (its adaptive sub-steps): at 1e-3 mm a difference once straddled such a
-#: jump near u_max and came out 5× too large (the trust region then shrank over 5 wasted
-#: iterations), while 0.01 and 0.05 mm were within 1e-3 of autograd there. 0.01 mm balances both.
-#: A float32 model needs a larger step (:data:`scmarl.control.models.SURROGATE_FD_STEP_MM_FLOAT32`).
-DEFAULT_FD_STEP_MM = 0.01
-#: SCP outer iterations (trial steps, one batched model call each) at most per solve.
-DEFAULT_SCP_MAXITER = 8
-#: Initial SCP trust-region radius Δ as a fraction of (u_max − u_min) of the zone (1: the whole
-#: box, so a zone whose model is linear converges in one step).
-DEFAULT_SCP_TRUST_FRACTION = 1.0
-#: SCP stops a zone when its step is at most this large [mm] (max over its free days, a step not
-#: limited by the trust region), or when its trust-region radius Δ shrinks below it.
-DEFAULT_SCP_STEP_TOL_MM = 0.01
-#: SCP stops a zone when the predicted reduction of its cost is at most ``scp_ftol``·J_ref
-#: (J_ref as in :meth:`ZoneMPC.solve`; ≈ 860 on Lethbridge, so ≈ 9e-4 in J).
-DEFAULT_SCP_FTOL = 1e-6
-#: Ratio ρ = actual / predicted reduction above which a trial step is accepted.
-SCP_ACCEPT_RATIO = 1e-4
-#: ρ below which the trust region shrinks (to ``SCP_SHRINK``·step).
-SCP_SHRINK_RATIO = 0.25
-#: ρ above which a step on the trust-region boundary doubles the radius.
-SCP_GROW_RATIO = 0.75
-#: Shrink factor of the trust region.
-SCP_SHRINK = 0.25
-#: Projected-Newton iterations at most of one zone's SCP subproblem (:func:`hinge_box_qp`; it
-#: takes ≈ 1–6 on the benchmark day, ≈ 1 ms each).
-SUB_MAXITER = 100
-#: Projected-gradient tolerance of the SCP subproblem [cost per mm] (1 mm of water costs 9).
-SUB_GTOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -447,7 +419,7 @@ class ZoneMPC:
         x0 = (u_start[cmask] / scale_u).cpu().numpy()
         lo_x = (umin_mh[cmask] / scale_u).cpu().numpy()
         bounds = list(zip(lo_x.tolist(), [1.0] * len(lo_x), strict=True))
-        j_ref = self._j_ref()
+        j_ref = self.j_ref()
         n_eval = 0
 
         def amounts(x: Tensor) -> Tensor:
@@ -517,307 +489,12 @@ class ZoneMPC:
         ok = isinstance(v, int | float) and math.isfinite(v) and v > 0
         return float(v) if ok else DEFAULT_FD_STEP_MM
 
-    def _j_ref(self) -> float:
+    def j_ref(self) -> float:
+        """The cost scale J_ref = R_u·Σ_i u_max,i / 1000 (1 if that is 0), see :meth:`solve`."""
         j_ref = self.config.r_u * float(self.u_max.sum()) / MM_PER_M
         return j_ref if j_ref > 0 else 1.0
 
     def _solve_scp(self, model: ZoneModel, cmask: Tensor, u_start: Tensor, t0: float):
-        """The ``"scp"`` method of :meth:`solve` (see the module docstring)."""
-        cfg = self.config
-        m, horizon = cmask.shape
-        dev = u_start.device
-        free = free_days(cmask)  # [M, F] day index, -1 = padding
-        valid = free >= 0
-        idx = free.clamp(min=0)
-        lo = self.u_min.unsqueeze(-1).expand_as(free)  # [M, F]
-        hi = self.u_max.unsqueeze(-1).expand_as(free)
-        umax_mh = self.u_max.unsqueeze(-1).expand(m, horizon)
-        j_ref = self._j_ref()
-        tol_j = cfg.scp_ftol * j_ref
-        n_eval = 0
-        fd_step = self.fd_step_for(model)
-
-        def evaluate(u: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-            nonlocal n_eval
-            n_eval += 1
-            if cfg.jacobian == JACOBIAN_AUTOGRAD:
-                theta, g = autograd_jacobian(model, u, cmask)
-            else:
-                theta, g = fd_jacobian(model, u, cmask, fd_step, umax_mh)
-            if not (bool(torch.isfinite(theta).all()) and bool(torch.isfinite(g).all())):
-                raise RuntimeError(f"the zone model returned a non-finite θ_RZ at u = {u}")
-            with torch.no_grad():
-                j = self.cost(theta, u)
-            return theta, g, j
-
-        u = u_start
-        theta, g, j = evaluate(u)
-        radius = cfg.scp_trust_fraction * (self.u_max - self.u_min)  # [M] mm
-        radius = torch.clamp(radius, min=cfg.scp_step_tol_mm)
-        done = ~valid.any(1)  # zones without a free day
-        nit, converged = 0, False
-        while True:
-            uf = torch.gather(u, 1, idx)  # [M, F]
-            d_lo = torch.where(valid, torch.maximum(lo - uf, -radius[:, None]), 0.0)
-            d_hi = torch.where(valid, torch.minimum(hi - uf, radius[:, None]), 0.0)
-            d_lo = torch.where(done[:, None], 0.0, torch.minimum(d_lo, torch.zeros_like(d_lo)))
-            d_hi = torch.where(done[:, None], 0.0, torch.maximum(d_hi, torch.zeros_like(d_hi)))
-            d, j_lin = self._scp_subproblem(theta, g, d_lo, d_hi, j)
-            pred = j - j_lin
-            step = d.abs().amax(1) if d.shape[1] else torch.zeros(m, dtype=d.dtype, device=dev)
-            small = (step <= cfg.scp_step_tol_mm) & (step < 0.99 * radius)  # not trust-limited
-            done = done | small | (pred <= tol_j)
-            if bool(done.all()):
-                converged = True
-                break
-            if nit >= cfg.scp_maxiter:
-                break
-            nit += 1
-            d = torch.where(done[:, None], 0.0, d)
-            # new free amounts, exactly on a bound where the step reaches it
-            new = torch.minimum(torch.maximum(uf + d, lo), hi)
-            new = torch.where(d <= lo - uf, lo, torch.where(d >= hi - uf, hi, new))
-            u_trial = u.clone()
-            for i in range(m):
-                k = int(valid[i].sum())
-                u_trial[i, free[i, :k]] = new[i, :k]
-            u_trial = torch.where(cmask, u_trial, torch.zeros_like(u_trial))
-            th_t, g_t, j_t = evaluate(u_trial)
-            actual = j - j_t
-            rho = actual / torch.clamp(pred, min=1e-300)
-            accept = ~done & (actual > 0) & (rho > SCP_ACCEPT_RATIO)
-            shrink = ~done & (rho < SCP_SHRINK_RATIO)
-            grow = ~done & (rho > SCP_GROW_RATIO) & (step >= 0.99 * radius)
-            radius = torch.where(shrink, SCP_SHRINK * step, radius)
-            radius = torch.where(grow, 2.0 * radius, radius)
-            radius = torch.minimum(radius, self.u_max - self.u_min)
-            done = done | (radius < cfg.scp_step_tol_mm)
-            a = accept[:, None]
-            u = torch.where(a, u_trial, u)
-            theta = torch.where(a, th_t, theta)
-            g = torch.where(accept[:, None, None], g_t, g)
-            j = torch.where(accept, j_t, j)
-        msg = (
-            f"SCP converged after {nit} outer iterations"
-            if converged
-            else f"SCP stopped at scp_maxiter = {cfg.scp_maxiter} outer iterations"
-        )
-        return MPCSolution(
-            u,
-            theta.detach(),
-            j.detach(),
-            n_eval,
-            nit,
-            converged,
-            msg,
-            time.perf_counter() - t0,
-            METHOD_SCP,
-        )
-
-    def _scp_subproblem(
-        self, theta: Tensor, g: Tensor, d_lo: Tensor, d_hi: Tensor, j0: Tensor
-    ) -> tuple[Tensor, Tensor]:
-        """Minimise the linearised cost over the steps d ``[M, F]`` within [d_lo, d_hi].
-
-        J_lin(d) = Σ_k Q_hi·max(0, θ_k + (G·d)_k − ν_hi)² + Q_lo·max(0, ν_lo − θ_k − (G·d)_k)²
-        + R_u·Σ_j (u_j + d_j)/1000, zone by zone (:func:`hinge_box_qp`); returns
-        (d, J_lin(d) ``[M]``), J_lin(0) = J(u) = ``j0``."""
-        cfg = self.config
-        m, f = d_lo.shape
-        if f == 0:
-            return d_lo.clone(), j0.clone()
-        th = theta.detach().cpu().numpy()  # [M, H]
-        gg = g.detach().cpu().numpy()  # [M, H, F]
-        lo_b, hi_b = self.nu_lo.cpu().numpy(), self.nu_hi.cpu().numpy()
-        dl, dh = d_lo.cpu().numpy(), d_hi.cpu().numpy()
-        r = cfg.r_u / MM_PER_M
-        d = np.zeros((m, f))
-        j_lin = j0.detach().cpu().numpy().astype(np.float64).copy()
-        for i in range(m):
-            if not bool((dh[i] > dl[i]).any()):
-                continue
-            args = (th[i], gg[i], float(lo_b[i]), float(hi_b[i]), cfg.q_hi, cfg.q_lo, r)
-            d[i], f_d = hinge_box_qp(*args, dl[i], dh[i])
-            j_lin[i] += f_d - _hinge_cost(np.zeros(f), *args)
-        dev = d_lo.device
-        return (
-            torch.as_tensor(d, dtype=torch.float64, device=dev),
-            torch.as_tensor(j_lin, dtype=torch.float64, device=dev),
-        )
-
-
-def _hinge_cost(d, th, g, lo, hi, q_hi, q_lo, r) -> float:
-    tl = th + g @ d
-    over, under = np.maximum(tl - hi, 0.0), np.maximum(lo - tl, 0.0)
-    return float(q_hi * (over**2).sum() + q_lo * (under**2).sum() + r * d.sum())
-
-
-def hinge_box_qp(
-    theta: np.ndarray,
-    g: np.ndarray,
-    nu_lo: float,
-    nu_hi: float,
-    q_hi: float,
-    q_lo: float,
-    r: float,
-    d_lo: np.ndarray,
-    d_hi: np.ndarray,
-    maxiter: int = SUB_MAXITER,
-    gtol: float = SUB_GTOL,
-) -> tuple[np.ndarray, float]:
-    """The SCP subproblem of one zone, by projected Newton (Bertsekas) with an Armijo search:
-
-    min_d Σ_k Q_hi·max(0, θ_k + (g·d)_k − ν_hi)² + Q_lo·max(0, ν_lo − θ_k − (g·d)_k)² + r·Σ_j d_j
-    over d_lo ≤ d ≤ d_hi — a convex piecewise quadratic; the Newton matrix is the generalised
-    Hessian 2·gᵀ·diag(Q on the active hinges)·g on the free variables.
-
-    Args:
-        theta: θ_k at d = 0, ``[H]``.
-        g: Jacobian ``[H, F]``.
-        nu_lo: ν_lo.
-        nu_hi: ν_hi.
-        q_hi: Q_hi.
-        q_lo: Q_lo.
-        r: cost per unit of d (R_u/1000 for d in mm).
-        d_lo: lower bounds ``[F]`` (≤ 0).
-        d_hi: upper bounds ``[F]`` (≥ 0).
-        maxiter: Newton iterations at most.
-        gtol: projected-gradient tolerance (cost per unit of d).
-
-    Returns:
-        (d ``[F]``, the objective at d).
-
-    Examples:
-        >>> d, f = hinge_box_qp(np.array([0.18]), np.array([[0.002]]), 0.2, 0.28, 1e6, 1e6, 9.0,
-        ...                     np.array([-5.0]), np.array([30.0]))
-        >>> round(float(d[0]), 4)  # 2·1e6·(0.02 − 0.002·d)·0.002 = 9
-        8.875
-    """
-    args = (theta, g, nu_lo, nu_hi, q_hi, q_lo, r)
-    d = np.zeros(g.shape[1])
-    f_cur = _hinge_cost(d, *args)
-    for _ in range(maxiter):
-        tl = theta + g @ d
-        over, under = np.maximum(tl - nu_hi, 0.0), np.maximum(nu_lo - tl, 0.0)
-        grad = g.T @ (2.0 * q_hi * over - 2.0 * q_lo * under) + r
-        pg = np.abs(d - np.clip(d - grad, d_lo, d_hi)).max()
-        if pg <= gtol:
-            break
-        w = 2.0 * q_hi * (tl > nu_hi) + 2.0 * q_lo * (tl < nu_lo)
-        hess = g.T @ (w[:, None] * g)
-        eps = min(1e-8, pg)
-        active = ((d <= d_lo + eps) & (grad > 0)) | ((d >= d_hi - eps) & (grad < 0))
-        free = ~active
-        p = np.where(active, -grad, 0.0)
-        if free.any():
-            hf = hess[np.ix_(free, free)]
-            reg = 1e-10 * float(np.trace(hf)) / int(free.sum()) + 1e-14
-            p[free] = -np.linalg.solve(hf + reg * np.eye(int(free.sum())), grad[free])
-        alpha, d_new, f_new = 1.0, d, f_cur
-        while alpha > 1e-30:
-            d_try = np.clip(d + alpha * p, d_lo, d_hi)
-            f_try = _hinge_cost(d_try, *args)
-            if f_try <= f_cur + 1e-4 * float(grad @ (d_try - d)):
-                d_new, f_new = d_try, f_try
-                break
-            alpha *= 0.5
-        if np.abs(d_new - d).max() <= 1e-12:
-            break
-        d, f_cur = d_new, f_new
-    return d, f_cur
-
-
-def free_days(cmask: Tensor) -> Tensor:
-    """The free (c = 1) day indices of every zone, ``[M, F]`` with F the most free days of a
-    zone, padded with −1.
-
-    Examples:
-        >>> free_days(torch.tensor([[1, 0, 1], [0, 1, 0]], dtype=torch.bool)).tolist()
-        [[0, 2], [1, -1]]
-    """
-    m, h = cmask.shape
-    nf = int(cmask.sum(1).max()) if m else 0
-    out = torch.full((m, nf), -1, dtype=torch.long, device=cmask.device)
-    for i in range(m):
-        days = cmask[i].nonzero().flatten()
-        out[i, : days.numel()] = days
-    return out
-
-
-def fd_jacobian(
-    model: ZoneModel,
-    u_mm: Tensor,
-    cmask: Tensor,
-    step_mm: float = DEFAULT_FD_STEP_MM,
-    u_max: Tensor | None = None,
-) -> tuple[Tensor, Tensor]:
-    """θ_RZ and its forward-difference Jacobian w.r.t. the free days, from ONE batched
-    ``model.predict`` call (no backward pass).
-
-    The candidate batch per zone is {u, u + δ·e_j for each of its free days j}, padded with copies
-    of u where a zone has fewer free days than F (their Jacobian columns are 0). A day whose
-    u + δ would exceed ``u_max`` is differenced backwards (u − δ).
-
-    Args:
-        model: the zone model.
-        u_mm: amounts ``[M, H]`` [mm].
-        cmask: free days ``[M, H]`` (bool).
-        step_mm: δ [mm].
-        u_max: upper bounds ``[M, H]`` [mm] (``None``: always forward).
-
-    Returns:
-        (θ ``[M, H]`` at ``u_mm``, G ``[M, H, F]`` with G[i, k, j] = ∂θ_k/∂u at zone i's j-th free
-        day (:func:`free_days` order)).
-
-    Examples:
-        >>> from scmarl.control.models import BucketZoneModel
-        >>> mod = BucketZoneModel(torch.tensor([0.2], dtype=torch.float64), [0.0] * 3,
-        ...                       [5.0] * 3, [1.0] * 3, depth_m=0.5)
-        >>> th, g = fd_jacobian(mod, torch.zeros(1, 3, dtype=torch.float64),
-        ...                     torch.tensor([[False, True, False]]))
-        >>> [round(v, 6) for v in g[0, :, 0].tolist()]  # 1 mm on day 1 → +0.002 from day 1 on
-        [0.0, 0.002, 0.002]
-    """
-    free = free_days(cmask)
-    m, f = free.shape
-    valid = free >= 0
-    idx = free.clamp(min=0)
-    u = u_mm.detach().to(torch.float64)
-    sign = torch.ones(m, f, dtype=torch.float64, device=u.device)
-    if u_max is not None:
-        room = torch.gather(u_max.expand_as(u), 1, idx) - torch.gather(u, 1, idx)
-        sign = torch.where(room < step_mm, -sign, sign)
-    pert = torch.zeros(m, f, u.shape[1], dtype=torch.float64, device=u.device)
-    delta = torch.where(valid, sign * step_mm, 0.0)
-    pert.scatter_(2, idx.unsqueeze(-1), delta.unsqueeze(-1))
-    cand = torch.cat([u.unsqueeze(1), u.unsqueeze(1) + pert], 1)  # [M, 1 + F, H]
-    with torch.no_grad():
-        th = model.predict(cand).to(torch.float64)
-    theta = th[:, 0]
-    g = (th[:, 1:] - theta.unsqueeze(1)) / torch.where(valid, sign * step_mm, 1.0).unsqueeze(-1)
-    g = torch.where(valid.unsqueeze(-1), g, 0.0)  # [M, F, H]
-    return theta, g.transpose(1, 2).contiguous()
-
-
-def autograd_jacobian(model: ZoneModel, u_mm: Tensor, cmask: Tensor) -> tuple[Tensor, Tensor]:
-    """θ_RZ and its exact Jacobian w.r.t. the free days by reverse-mode autograd: one forward and
-    H backward passes (use where the backward pass is cheap). Same layout as
-    :func:`fd_jacobian`."""
-    free = free_days(cmask)
-    m, f = free.shape
-    valid = free >= 0
-    idx = free.clamp(min=0)
-    u = u_mm.detach().to(torch.float64).clone().requires_grad_(True)
-    h = u.shape[1]
-    g = torch.zeros(m, h, f, dtype=torch.float64, device=u.device)
-    with torch.enable_grad():
-        th = model.predict(u)
-        for k in range(h):
-            if not th.requires_grad:
-                break
-            (gk,) = torch.autograd.grad(
-                th[:, k].sum(), u, retain_graph=k < h - 1, allow_unused=True
-            )
-            if gk is not None:
-                g[:, k] = torch.where(valid, torch.gather(gk, 1, idx), 0.0)
-    return th.detach().to(torch.float64), g
+        """The ``"scp"`` method of :meth:`solve` (:func:`scmarl.control.scp.solve_scp`)."""
+        r = solve_scp(self, model, cmask, u_start)
+        return MPCSolution(*r, time.perf_counter() - t0, METHOD_SCP)

@@ -25,7 +25,6 @@ from scmarl.envs.transforms import (
     ScalingBounds,
     augment_next_state,
     make_observation_scaling,
-    make_scmarl_policy,
     observation_bounds,
 )
 from scmarl.envs.weather_source import FixedWeatherSource, WeatherSource
@@ -51,7 +50,6 @@ __all__ = [
     "WeatherSource",
     "augment_next_state",
     "make_observation_scaling",
-    "make_scmarl_policy",
     "observation_box",
     "observation_bounds",
     "register_gym_env",

@@ -85,7 +85,7 @@ from scmarl.envs.rewards import (  # re-exported: irrigation.DEFAULT_Q_HI etc. k
 )
 from scmarl.envs.weather_source import WeatherSource, weather_columns
 from scmarl.field import Field
-from scmarl.physics.hydraulics import water_content
+from scmarl.physics.root_zone import layer_mean, nodal_theta
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig, WaterBalance
 from scmarl.physics.units import MM_PER_M
 from scmarl.rng import randn
@@ -712,7 +712,7 @@ class IrrigationEnv(EnvBase):
     def _root_zone(self, theta: Tensor, root_depth: Tensor) -> Tensor:
         """θ_RZ [B', M] of profiles [B', M, N] for rooting depths [B']."""
         w = self.field.grid.root_zone_weights(root_depth)  # [B', N]
-        return (theta * w.unsqueeze(-2)).sum(-1)
+        return layer_mean(theta, w.unsqueeze(-2))
 
     def _weather_at(self, key: str, rows: Tensor | None, day: Tensor) -> Tensor:
         col = (self._start if rows is None else self._start[rows]) + day
@@ -720,8 +720,7 @@ class IrrigationEnv(EnvBase):
         return data.gather(1, col.unsqueeze(-1)).squeeze(-1)
 
     def _observe_theta(self, heads: Tensor) -> tuple[Tensor, Tensor]:
-        s = self._soil_nodal
-        theta = water_content(heads, s.theta_r, s.theta_s, s.alpha, s.n)
+        theta = nodal_theta(heads, self._soil_nodal)
         std = self.config.output_noise_std
         obs = theta + std * self._randn(*theta.shape) if std > 0 else theta
         return theta, obs

@@ -7,7 +7,7 @@ The paper's local agent at day t sees ``s_la = [y, ET0, Kc, Rn, c]`` with the de
 evaluated on the successor coordinator state. An env-side transform only sees (t, t+1), so the
 decision is written where it is known:
 
-1. **In the policy.** :func:`make_scmarl_policy` chains
+1. **In the policy.** :func:`scmarl.modules.make_scmarl_policy` chains
    ``coordinator actor → DecisionAugmentation → zone actors`` in one ``TensorDictSequential``:
    the coordinator samples c, :class:`DecisionAugmentation` writes
    ``(zone, "observation_aug") = [observation, c]`` (25 inputs for the paper's field) and the
@@ -21,7 +21,7 @@ decision is written where it is known:
    ``ParallelEnv`` the workers hold copies, so prefer :func:`augment_next_state` there). The
    policy-side augmentation overwrites the root entry with the c actually applied.
 
-A trainer: collect with the policy of :func:`make_scmarl_policy`; call
+A trainer: collect with the policy of :func:`scmarl.modules.make_scmarl_policy`; call
 ``augment_next_state(batch, coordinator_actor, augmentation)`` (under the exploration type the
 c⁺ should be drawn with); then run per-group GAE with zone critics reading
 ``(zone, "observation_aug")`` and a coordinator critic reading ``(coordinator, "observation")``.
@@ -43,12 +43,12 @@ clipped.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Compose, EnvBase, ObservationNorm, Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -95,7 +95,7 @@ def _exploration(exploration_type: ExplorationType | None):
 class DecisionAugmentation(Transform):
     """Append the coordinator's decision c to every zone observation.
 
-    Used inside a policy (see :func:`make_scmarl_policy`), ``forward`` reads
+    Used inside a policy (see :func:`scmarl.modules.make_scmarl_policy`), ``forward`` reads
     ``(coordinator, "action")`` from the same tensordict and writes
     ``(zone, "observation_aug") = cat(observation, value(c))``. Appended to an environment it
     needs ``coordinator_policy`` and writes the decision that policy takes on each output state
@@ -264,42 +264,6 @@ def augment_next_state(
     """
     with _exploration(exploration_type):
         return augmentation.augment_next(tensordict, coordinator_policy)
-
-
-def make_scmarl_policy(
-    coordinator_actor: TensorDictModuleBase,
-    zone_actors: Mapping[str, TensorDictModuleBase],
-    *,
-    coordinator_group: str = DEFAULT_COORDINATOR_GROUP,
-    augment: bool = True,
-    decision_values: tuple[float, float] = DEFAULT_DECISION_VALUES,
-) -> TensorDictSequential:
-    """The joint policy: coordinator actor → (augmentation) → zone actors.
-
-    Args:
-        coordinator_actor: writes ``(coordinator, "action")`` from the coordinator observation.
-        zone_actors: zone group name → actor; with ``augment`` the actors must read
-            ``(zone, "observation_aug")``, without it (DMARL) ``(zone, "observation")``.
-        coordinator_group: name of the coordinator group.
-        augment: insert :class:`DecisionAugmentation` (SCMARL); false gives DMARL.
-        decision_values: values appended for c = 0 / 1.
-
-    Returns:
-        A ``TensorDictSequential``; with ``augment`` its module ``[1]`` is the
-        :class:`DecisionAugmentation` (also at ``policy.augmentation``).
-    """
-    zones = dict(zone_actors)
-    if not zones:
-        raise ValueError("make_scmarl_policy needs at least one zone actor")
-    modules: list = [coordinator_actor]
-    aug = None
-    if augment:
-        aug = DecisionAugmentation(list(zones), coordinator_group, decision_values=decision_values)
-        modules.append(aug)
-    modules.extend(zones.values())
-    policy = TensorDictSequential(*modules)
-    policy.augmentation = aug
-    return policy
 
 
 @dataclass(frozen=True)

@@ -16,13 +16,8 @@ from scmarl.estimation.ekf import (
     ZoneEKF,
     step_with_jacobian,
 )
-from scmarl.estimation.sensor import (
-    DEFAULT_SENSOR_NOISE_STD,
-    SensorConfig,
-    SoilMoistureSensor,
-    root_zone_moisture,
-    theta_profile,
-)
+from scmarl.estimation.sensor import DEFAULT_SENSOR_NOISE_STD, SensorConfig, SoilMoistureSensor
+from scmarl.physics.root_zone import root_zone_moisture, theta_profile
 
 __all__ = [
     "DEFAULT_HEAD_CEILING",

@@ -45,13 +45,10 @@ from dataclasses import dataclass, replace
 import torch
 from torch import Tensor
 
-from scmarl.estimation.sensor import (
-    DEFAULT_SENSOR_NOISE_STD,
-    SoilMoistureSensor,
-    root_zone_moisture,
-)
+from scmarl.estimation.sensor import DEFAULT_SENSOR_NOISE_STD, SoilMoistureSensor
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters
+from scmarl.physics.root_zone import root_zone_moisture
 from scmarl.physics.solver import (
     DEFAULT_H_CRIT,
     ColumnGroup,

@@ -1,13 +1,13 @@
-"""Soil-moisture sensor model and root-zone moisture (paper §6.1.2; docs/model.md).
+"""Soil-moisture sensor model (paper §6.1.2; docs/model.md).
 
 One observation per zone per day: the plain mean of θ over the nodes in the top
 :data:`~scmarl.physics.grid.DEFAULT_SENSOR_DEPTH` (0.25 m), plus N(0, σ²) noise with
-σ = :data:`DEFAULT_SENSOR_NOISE_STD` (0.0008) in the season-long evaluation.
+σ = :data:`DEFAULT_SENSOR_NOISE_STD` (0.0008) in the season-long evaluation. θ(h) and the
+root-zone moisture θ_RZ (:func:`root_zone_moisture`) live in :mod:`scmarl.physics.root_zone`.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -15,49 +15,27 @@ import torch
 from torch import Tensor
 
 from scmarl.field import Field
-from scmarl.physics.grid import DEFAULT_SENSOR_DEPTH, Grid
-from scmarl.physics.hydraulics import SoilParameters, water_content
+from scmarl.physics.grid import DEFAULT_SENSOR_DEPTH
+from scmarl.physics.root_zone import (
+    ROOT_ZONE_WEIGHT_CACHE_SIZE,
+    layer_mean,
+    root_zone_moisture,
+    theta_profile,
+)
 from scmarl.rng import randn
+
+# θ(h) and θ_RZ live in scmarl.physics.root_zone; the names are kept here for older imports.
+__all__ = [
+    "DEFAULT_SENSOR_NOISE_STD",
+    "ROOT_ZONE_WEIGHT_CACHE_SIZE",
+    "SensorConfig",
+    "SoilMoistureSensor",
+    "root_zone_moisture",
+    "theta_profile",
+]
 
 #: Sensor noise std on the observed top-25-cm mean θ [-] (paper §6.1.2).
 DEFAULT_SENSOR_NOISE_STD = 0.0008
-
-
-#: Rooting depths whose θ_RZ weights :func:`root_zone_moisture` keeps (one per season day).
-ROOT_ZONE_WEIGHT_CACHE_SIZE = 512
-
-
-def theta_profile(heads: Tensor, soil: SoilParameters) -> Tensor:
-    """θ(h) per node, ``heads [M, N]`` with per-zone ``soil`` ``[M]``."""
-    s = soil.nodal()
-    return water_content(heads, s.theta_r, s.theta_s, s.alpha, s.n)
-
-
-def root_zone_moisture(
-    heads: Tensor, soil: SoilParameters, grid: Grid, root_depth: Tensor | float
-) -> Tensor:
-    """θ_RZ per zone (paper §4.2.3 quarter weights), ``heads [M, N]`` → ``[M]``.
-
-    Examples:
-        >>> f = Field.lethbridge()
-        >>> th = root_zone_moisture(f.initial_heads(), f.soil_parameters(), f.grid, 0.5)
-        >>> [round(v, 4) for v in th.tolist()]
-        [0.2282, 0.2282, 0.2576]
-    """
-    if isinstance(root_depth, int | float):
-        # One rooting depth for every zone (the season runner's case): the weights depend on
-        # it and the grid only, so they are computed once per depth.
-        w = _scalar_root_zone_weights(grid, float(root_depth), heads.dtype, heads.device)
-    else:
-        zr = torch.as_tensor(root_depth, dtype=heads.dtype, device=heads.device)
-        w = grid.root_zone_weights(zr.expand(heads.shape[:-1]))
-    return (w * theta_profile(heads, soil)).sum(-1)
-
-
-@functools.lru_cache(maxsize=ROOT_ZONE_WEIGHT_CACHE_SIZE)
-def _scalar_root_zone_weights(grid: Grid, root_depth: float, dtype, device) -> Tensor:
-    """θ_RZ weights ``[N]`` of one rooting depth (cached; the tensor is never modified)."""
-    return grid.root_zone_weights(torch.tensor(root_depth, dtype=dtype, device=device))
 
 
 @dataclass(frozen=True)
@@ -111,7 +89,7 @@ class SoilMoistureSensor:
 
     def expected(self, heads: Tensor) -> Tensor:
         """Noise-free observation H(x) ``[M]`` of heads ``[M, N]`` (differentiable)."""
-        return (theta_profile(heads, self.soil) * self.weights).sum(-1)
+        return layer_mean(theta_profile(heads, self.soil), self.weights)
 
     def jacobian(self, heads: Tensor) -> tuple[Tensor, Tensor]:
         """(H(x) ``[M]``, C = ∂H/∂x ``[M, N]``) by autograd (zones are independent)."""

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from scmarl.estimation.sensor import root_zone_moisture
 from scmarl.field import Field
+from scmarl.physics.root_zone import root_zone_moisture
 from scmarl.physics.solver import DailyForcing, DayResult, RichardsSolver, add_process_noise
 
 #: Model-noise std on the heads of the actual field, per node per day [m] (paper §6.1.2).

@@ -49,7 +49,7 @@ from torch import Tensor
 
 from scmarl import rng
 from scmarl.field import Field
-from scmarl.physics.hydraulics import water_content
+from scmarl.physics.root_zone import theta_profile
 from scmarl.weather.generator import WeatherGeneratorParams
 from scmarl.weather.lethbridge_generator_params import LETHBRIDGE_GENERATOR_PARAMS
 
@@ -294,8 +294,7 @@ def sample_states(f: Field | None = None, config: AlignmentConfig | None = None)
     ends = lo + (hi - lo) * rng.rand((n, m, 2), g)  # log|h| at the surface and the bottom
     w = torch.linspace(0.0, 1.0, nodes, dtype=torch.float64)
     heads = -torch.exp(ends[..., :1] * (1.0 - w) + ends[..., 1:] * w)  # [N, M, nodes]
-    s = f.soil_parameters(torch.float64).nodal()
-    theta = water_content(heads, s.theta_r, s.theta_s, s.alpha, s.n)
+    theta = theta_profile(heads, f.soil_parameters(torch.float64))
     e_lo, e_hi = cfg.et0_range_mm
     k_lo, k_hi = cfg.kc_range
     et0 = e_lo + (e_hi - e_lo) * rng.rand((n,), g)

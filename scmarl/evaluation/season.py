@@ -40,16 +40,12 @@ from torch import Tensor
 from scmarl.crop.kc import series_kc
 from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
 from scmarl.estimation.ekf import EKFConfig, OpenLoopEstimator, ZoneEKF
-from scmarl.estimation.sensor import (
-    SensorConfig,
-    SoilMoistureSensor,
-    root_zone_moisture,
-    theta_profile,
-)
+from scmarl.estimation.sensor import SensorConfig, SoilMoistureSensor
 from scmarl.evaluation.actual_field import ActualField, ActualFieldConfig
 from scmarl.field import Field, Zone
 from scmarl.physics.grid import Grid
 from scmarl.physics.hydraulics import SoilParameters, VanGenuchten, pressure_head
+from scmarl.physics.root_zone import root_zone_moisture, theta_profile
 from scmarl.physics.solver import (
     ColumnGroup,
     DailyForcing,

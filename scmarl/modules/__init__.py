@@ -1,4 +1,5 @@
-"""Actor and critic factories for the agent groups (see :mod:`scmarl.modules.agents`)."""
+"""Actor and critic factories for the agent groups (see :mod:`scmarl.modules.agents`) and the
+joint SCMARL / DMARL policy (:mod:`scmarl.modules.policy`)."""
 
 from scmarl.modules.agents import (
     ALGORITHMS,
@@ -22,6 +23,7 @@ from scmarl.modules.agents import (
     stacked_u_max,
     zone_u_max,
 )
+from scmarl.modules.policy import make_scmarl_policy
 
 __all__ = [
     "ALGORITHMS",
@@ -40,6 +42,7 @@ __all__ = [
     "make_centralized_policy",
     "make_coordinator_actor",
     "make_critic",
+    "make_scmarl_policy",
     "make_zone_actor",
     "observation_size",
     "stacked_u_max",

@@ -54,6 +54,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import MLP, MultiAgentMLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from scmarl.envs.transforms import AUGMENTED_KEY, OBSERVATION_KEY, unwrap_irrigation_env
+from scmarl.modules.policy import make_scmarl_policy
 
 #: Hidden layer sizes of every actor and critic (paper §5.2: 2 × 64).
 DEFAULT_HIDDEN = (64, 64)
@@ -584,8 +585,6 @@ def make_agents(
             cg,
             zones,
         )
-    from scmarl.envs.transforms import make_scmarl_policy
-
     augment = algo == "scmarl"
     actors = {cg: make_coordinator_actor(env, **kw)}
     critics = {cg: make_critic(env, cg, **kw)}

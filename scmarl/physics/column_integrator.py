@@ -105,7 +105,7 @@ def column_constants(soil, stress, band, xb, pc):
 
 @numba.njit(inline="always", **_JIT)
 def _node_values(h, pc, tpw, jac):
-    """Se, K, dθ/dh, dK/dh, θ, uptake, d(uptake)/dh at one node (mirrors _pointwise_core)."""
+    """Se, K, dθ/dh, dK/dh, θ, uptake, d(uptake)/dh at one node (mirrors kernels.pointwise_core)."""
     alpha, n, ks, l, m = pc[_PC_ALPHA], pc[_PC_N], pc[_PC_KS], pc[_PC_L], pc[_PC_M]
     xb, inv_xb = pc[_PC_XB], pc[_PC_INV_XB]
     x = alpha * max(-h, 0.0)
@@ -158,7 +158,7 @@ def _evaluate(
     h, h_old, theta_old, ss_coef, dt, q_pot, flux_top, top_h, bot_h, pc, w, tp, vols, dz, jac,
     res, lower, diag, upper, se_o, k_o, theta_o, upt_o, dth_w, dk_w, dup_w,
 ):  # fmt: skip
-    """Residual (and tridiagonal Jacobian) of one column at ``h`` (mirrors _assembly_core).
+    """Residual (and tridiagonal Jacobian) of one column at ``h`` (mirrors kernels.assembly_core).
 
     Returns (res_max, res_norm) of the scaled residual |F|·dt/V when ``jac``, else (res_max, 0).
     """

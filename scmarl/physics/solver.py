@@ -10,8 +10,9 @@ Scheme
 * Backward (implicit) Euler in the mixed form of Celia et al. (1990): the storage term is
   ``θ(hᵏ⁺¹) − θ(hᵏ) + Ss·Se(hᵏ)·(hᵏ⁺¹ − hᵏ)``, so the discrete water balance closes to the
   Newton tolerance whatever the step size.
-* Newton iteration with the analytic tridiagonal Jacobian, solved by the Thomas algorithm,
-  vectorised over the batch (node-major layout so each recursion step touches contiguous data).
+* Newton iteration with the analytic tridiagonal Jacobian, solved by the Thomas algorithm
+  (:mod:`scmarl.physics.tridiagonal`), vectorised over the batch (node-major layout so each
+  recursion step touches contiguous data).
   The initial guess extrapolates the column's last step; each update is limited to a trust
   region on the head change and damped (halved towards the last accepted point) when the
   residual norm does not decrease — without both, Newton overshoots on storms over dry soil and
@@ -33,8 +34,8 @@ Scheme
   forcing and the soil parameters at the cost of one residual evaluation per step.
 
 * Speed: ``SolverConfig(compile=True)`` fuses the point-wise constitutive evaluation and the
-  residual/Jacobian assembly with ``torch.compile`` (about 2× on CPU; see
-  ``benchmarks/README.md``).
+  residual/Jacobian assembly (:mod:`scmarl.physics.kernels`) with ``torch.compile`` (about 2× on
+  CPU; see ``benchmarks/README.md``).
 
 Units: heads in m, time in days, conductivities in m/day; the daily forcing is given in mm and
 the water balance is returned in mm per column-day.
@@ -55,11 +56,25 @@ from scmarl.physics.grid import Grid, check_root_depth
 from scmarl.physics.hydraulics import (
     SoilParameters,
     effective_saturation,
-    hydraulic_functions,
     saturation_band,
 )
+from scmarl.physics.kernels import (
+    DAMPING_FLOOR,
+    HEAD_ITERATE_BOUNDS,
+    NEWTON_STEP_ABS,
+    NEWTON_STEP_REL,
+    assembly_core,
+    damped_update,
+    pointwise_core,
+)
+from scmarl.physics.tridiagonal import (
+    DENSE_SOLVE_MAX_COLUMNS,  # noqa: F401
+    DENSE_SOLVE_MAX_NODES,  # noqa: F401
+    thomas_solve,  # noqa: F401
+    tridiagonal_solve,
+)
 from scmarl.physics.units import MM_PER_M
-from scmarl.physics.uptake import StressParameters, root_uptake_weights, stress_factor_and_slope
+from scmarl.physics.uptake import StressParameters, root_uptake_weights
 from scmarl.rng import randn
 
 #: Implicit-Euler steps per day of the fixed time stepping (paper §5.1: 30-minute steps).
@@ -95,14 +110,9 @@ ADAPTIVE_ITER_HIGH = 7
 DEFAULT_H_CRIT = -100.0
 #: Newton iterations before a step counts as failed and is halved.
 DEFAULT_MAX_NEWTON_ITER = 40
-#: Largest head change of one Newton iteration: max(ABS, REL·|h|) [m].
-NEWTON_STEP_ABS = 0.5
-NEWTON_STEP_REL = 0.5
 #: When every column's residual is below this factor × sqrt(tol), the next iterate is checked
 #: without assembling the Jacobian first (quadratic convergence makes that check pass).
 NEWTON_PREDICT_FACTOR = 0.1
-#: Smallest Newton damping factor; below it the trial step is taken regardless.
-DAMPING_FLOOR = 1.0 / 64
 #: Halvings allowed per nominal step before the solver gives up (fixed stepping).
 DEFAULT_MAX_HALVINGS = 12
 #: Newton tolerance on the per-node residual, in units of water content per step.
@@ -111,17 +121,9 @@ NEWTON_TOL_FLOAT32 = 2e-6
 #: Hours of the day over which rain and irrigation are applied, starting at midnight. The model
 #: takes daily rates, i.e. 24 h; shorter values model storm or sprinkler intensities.
 DEFAULT_INPUT_HOURS = 24.0
-#: Safety bounds on Newton iterates [m] (an iterate outside is clipped; a converged head outside
-#: them is reported as a failure, never returned).
-HEAD_ITERATE_BOUNDS = (-1.0e4, 10.0)
 #: Steps recorded per column for the autograd re-attachment by the compiled integrator (doubled
 #: and rerun when a column needs more).
 RECORD_CAPACITY = 256
-
-#: Batches up to this many columns (and grids up to DENSE_SOLVE_MAX_NODES) solve the Newton
-#: systems densely; larger ones use the Thomas algorithm.
-DENSE_SOLVE_MAX_COLUMNS = 1
-DENSE_SOLVE_MAX_NODES = 64
 
 _TICKS = 1 << 20  # sub-step bookkeeping in integer ticks per nominal step (exact halving)
 # Top-boundary modes: the potential flux, h = 0 (ponding excess runs off), h = h_crit
@@ -337,49 +339,6 @@ class _StepRecord(NamedTuple):
     h_new: Tensor  # [N, c] converged heads (detached)
 
 
-def tridiagonal_solve(lower: Tensor, diag: Tensor, upper: Tensor, rhs: Tensor) -> Tensor:
-    """Solve the node-major tridiagonal systems of :func:`thomas_solve`, choosing the method.
-
-    A single column uses one dense LAPACK solve (a handful of kernel launches instead of the
-    Thomas recursion's ~6 per node: about 7× faster here); batches use the Thomas algorithm
-    (batched dense solves were slower than Thomas at every batch size measured on CPU).
-    """
-    if diag.shape[1] > DENSE_SOLVE_MAX_COLUMNS or diag.shape[0] > DENSE_SOLVE_MAX_NODES:
-        return thomas_solve(lower, diag, upper, rhs)
-    a = (
-        torch.diag_embed(diag.T)
-        + torch.diag_embed(upper[:-1].T, offset=1)
-        + torch.diag_embed(lower[1:].T, offset=-1)
-    )
-    return torch.linalg.solve(a, rhs.T.unsqueeze(-1)).squeeze(-1).T
-
-
-def thomas_solve(lower: Tensor, diag: Tensor, upper: Tensor, rhs: Tensor) -> Tensor:
-    """Solve tridiagonal systems along dim 0 (node-major): ``lower[i]·x[i−1] + diag[i]·x[i] +
-    upper[i]·x[i+1] = rhs[i]``; ``lower[0]`` and ``upper[-1]`` are ignored.
-
-    Examples:
-        >>> d = torch.full((3, 1), 2.0); o = -torch.ones(3, 1)
-        >>> x = thomas_solve(o, d, o, torch.tensor([[1.0], [0.0], [1.0]]))
-        >>> bool(torch.allclose(x, torch.ones(3, 1)))
-        True
-    """
-    n = diag.shape[0]
-    cp = [None] * n
-    dp = [None] * n
-    cp[0] = upper[0] / diag[0]
-    dp[0] = rhs[0] / diag[0]
-    for i in range(1, n):
-        denom = diag[i] - lower[i] * cp[i - 1]
-        cp[i] = upper[i] / denom
-        dp[i] = (rhs[i] - lower[i] * dp[i - 1]) / denom
-    x = [None] * n
-    x[-1] = dp[-1]
-    for i in range(n - 2, -1, -1):
-        x[i] = dp[i] - cp[i] * x[i + 1]
-    return torch.stack(x)
-
-
 class RichardsSolver:
     """Advance batches of 1-D Richards columns by one day.
 
@@ -402,11 +361,9 @@ class RichardsSolver:
         self.grid = grid or Grid()
         self.config = config or SolverConfig()
         compile_ = self.config.compile
-        self._compiled_pointwise = (
-            torch.compile(_pointwise_core, dynamic=True) if compile_ else None
-        )
-        self._compiled_assembly = torch.compile(_assembly_core, dynamic=True) if compile_ else None
-        self._compiled_update = torch.compile(_damped_update, dynamic=True) if compile_ else None
+        self._compiled_pointwise = torch.compile(pointwise_core, dynamic=True) if compile_ else None
+        self._compiled_assembly = torch.compile(assembly_core, dynamic=True) if compile_ else None
+        self._compiled_update = torch.compile(damped_update, dynamic=True) if compile_ else None
 
     # ------------------------------------------------------------------ public API
     def step(
@@ -1013,8 +970,8 @@ class RichardsSolver:
         top_h, bot_h = self._dirichlet_values(mode, cols)
         vol = self.grid.volumes_tensor(h.dtype, h.device).unsqueeze(1)
         fast = self.config.compile
-        pointwise = self._compiled_pointwise if fast else _pointwise_core
-        assembly = self._compiled_assembly if fast else _assembly_core
+        pointwise = self._compiled_pointwise if fast else pointwise_core
+        assembly = self._compiled_assembly if fast else assembly_core
         se, k, dth, dk, theta, uptake, duptake = pointwise(
             h, tuple(cols.soil), tuple(cols.stress), cols.band, cols.tp, cols.weights, jacobian
         )
@@ -1071,7 +1028,7 @@ class RichardsSolver:
         norm_acc = torch.full((c,), math.inf, dtype=dtype, device=h.device)
         lam = torch.ones(c, dtype=dtype, device=h.device)
         ev = None
-        update = self._compiled_update if cfg.compile else _damped_update
+        update = self._compiled_update if cfg.compile else damped_update
         vol = self.grid.volumes_tensor(dtype, h.device).unsqueeze(1)
         res_max = None
         solves = torch.zeros(c, dtype=torch.int64, device=h.device)
@@ -1227,109 +1184,6 @@ def _switched_top_mode(mode, free, h0, q_top, q_pot, supply_rate, evaporates, h_
     new = torch.where(free & (mode == _DRY) & (q_top > supply_rate), _NO_EVAPORATION, new)
     back = free & (mode == _NO_EVAPORATION) & (h0 <= 0) & (h0 > h_crit) & evaporates
     return torch.where(back, _FLUX, new)
-
-
-def _damped_update(h, dh, h_acc, dh_acc, norm, norm_acc, lam, conv):
-    """One damped, trust-region-limited Newton update (pure tensors, compilable).
-
-    A trial point whose residual norm did not decrease is pulled back halfway towards the last
-    accepted point (per column); with the trust region on the head change this keeps Newton
-    from cycling near saturation or overshooting into dry soil.
-    """
-    accept = conv | (norm < norm_acc) | (lam < DAMPING_FLOOR) | ~torch.isfinite(norm_acc)
-    limit = torch.clamp(NEWTON_STEP_REL * h.abs(), min=NEWTON_STEP_ABS)
-    dh = torch.maximum(torch.minimum(dh, limit), -limit)
-    acc = accept.unsqueeze(0)
-    h_acc = torch.where(acc, h, h_acc)
-    dh_acc = torch.where(acc, dh, dh_acc)
-    norm_acc = torch.where(accept, norm, norm_acc)
-    lam = torch.where(accept, torch.ones_like(lam), 0.5 * lam)
-    h_try = torch.clamp(h_acc - lam * dh_acc, HEAD_ITERATE_BOUNDS[0], HEAD_ITERATE_BOUNDS[1])
-    h = torch.where(conv.unsqueeze(0), h, h_try)
-    return h, h_acc, dh_acc, norm_acc, lam
-
-
-def _pointwise_core(h, soil, stress, band, tp, weights, jacobian: bool):
-    """Node-wise constitutive values at ``h``: Se, K, dθ/dh, dK/dh, θ, uptake, d(uptake)/dh.
-
-    Kept apart from :func:`_assembly_core` so that ``torch.compile`` fuses each into its own
-    loops instead of recomputing the transcendental terms for every shifted use of them.
-    """
-    theta_r, theta_s, alpha, n, ks, l, _ = soil
-    if jacobian:
-        se, k, dth, dk = hydraulic_functions(h, ks, alpha, n, l, theta_r, theta_s, band=band)
-    else:
-        se, k = hydraulic_functions(h, ks, alpha, n, l, derivatives=False, band=band)
-        dth = dk = None
-    theta = theta_r + (theta_s - theta_r) * se
-    rho, drho = stress_factor_and_slope(theta, StressParameters(*stress))
-    tpw = tp * weights
-    duptake = None if dth is None else drho * dth * tpw
-    return se, k, dth, dk, theta, rho * tpw, duptake
-
-
-def _assembly_core(
-    h,
-    h_old,
-    theta_old,
-    ss_coef,
-    dt,
-    q_pot,
-    flux_top,
-    top_h,
-    bot_h,
-    vol,
-    dz: float,
-    k,
-    dth,
-    dk,
-    theta,
-    uptake,
-    duptake,
-    jacobian: bool,
-):
-    """Residual F [N, c] (m/day) from the node values and, if asked, the tridiagonal Jacobian
-    (lower, diag, upper) with the scaled residual's max and Euclidean norm per column.
-
-    ``top_h``/``bot_h`` hold a Dirichlet head per column or NaN (flux / free drainage).
-    """
-    st = vol * (theta - theta_old + ss_coef * (h - h_old)) / dt
-    kf = 0.5 * (k[:-1] + k[1:])
-    one_m_g = 1.0 - (h[1:] - h[:-1]) / dz
-    q = kf * one_m_g  # [N-1, c] downward internode fluxes
-    inflow = torch.cat([(flux_top.to(h.dtype) * q_pot).unsqueeze(0), q], 0)
-    outflow = torch.cat([q, k[-1:]], 0)
-    res = st + uptake + outflow - inflow
-    fix_top, fix_bot = ~torch.isnan(top_h), ~torch.isnan(bot_h)
-    res = torch.cat(
-        [
-            torch.where(fix_top, h[0] - top_h, res[0])[None],
-            res[1:-1],
-            torch.where(fix_bot, h[-1] - bot_h, res[-1])[None],
-        ],
-        0,
-    )
-    if not jacobian:
-        return (res,)
-    dq_dh_up = 0.5 * dk[:-1] * one_m_g + kf / dz  # d q_{j+1/2} / d h_j
-    dq_dh_dn = 0.5 * dk[1:] * one_m_g - kf / dz  # d q_{j+1/2} / d h_{j+1}
-    diag = vol * (dth + ss_coef) / dt + duptake
-    zero = torch.zeros_like(h[:1])
-    diag = diag + torch.cat([dq_dh_up, dk[-1:]], 0) - torch.cat([zero, dq_dh_dn], 0)
-    one = torch.ones_like(diag[0])
-    diag = torch.cat(
-        [
-            torch.where(fix_top, one, diag[0])[None],
-            diag[1:-1],
-            torch.where(fix_bot, one, diag[-1])[None],
-        ],
-        0,
-    )
-    upper = torch.cat([torch.where(fix_top, zero[0], dq_dh_dn[0])[None], dq_dh_dn[1:], zero], 0)
-    lower = torch.cat([zero, -dq_dh_up[:-1], torch.where(fix_bot, zero[0], -dq_dh_up[-1])[None]], 0)
-    scaled = res.abs() * dt / vol
-    res_norm = (scaled * scaled).sum(0).sqrt()
-    return res, lower, diag, upper, scaled.amax(0), res_norm
 
 
 class ColumnGroup(NamedTuple):

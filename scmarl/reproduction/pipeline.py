@@ -26,10 +26,11 @@ from scmarl.reproduction.protocol import (
     ALIGNMENT_EXPERIMENTS,
     GENERATED_SEASONS_SEED,
     HELDOUT_SCHEDULERS,
+    PAPER_HOURS,
     PAPER_SEASON,
-    PROTOCOL_PROFILE,
     UNIFICATION_RULES,
     ReproduceConfig,
+    plan,
 )
 from scmarl.reproduction.seasons import TABLE_METRICS, SeasonJob, grouped, metric_rows, run_jobs
 from scmarl.reproduction.stats import (
@@ -44,10 +45,6 @@ log = logging.getLogger(__name__)
 #: Sub-folders and files of the reproduction folder.
 PARTS_DIR, SEASONS_DIR, FIGURES_DIR = "parts", "seasons", "figures"
 ALIGNMENT_RUNS_DIR = "alignment_runs"
-#: The paper's training time per run [h] (Table 2).
-PAPER_HOURS = {"scmarl": 9.2, "dmarl": 8.8}
-#: The paper's alignment (Table 3): 1,967 of 2,000.
-PAPER_ALIGNMENT = 1967 / 2000
 #: Alignment at or above this counts as the paper's claim ("the local agents align with the
 #: coordinator"); the paper's own figure is 98.4 %.
 ALIGNMENT_CLAIM_THRESHOLD = 0.95
@@ -65,23 +62,6 @@ CLAIM_DIRECTIONS = {
 
 
 # ----------------------------------------------------------------------------- training runs
-def plan(cfg: ReproduceConfig, algos: Sequence[str] | None = None, seeds=None, **kw):
-    """The sweep plan of the protocol's runs, seed-major (every algorithm's seed 0 first), so
-    that an interrupted training leaves whole seeds rather than whole algorithms."""
-    from scmarl.training.sweep import plan_sweep
-
-    base = dict(cfg.train_overrides) | kw.pop("base", {})
-    runs = plan_sweep(
-        kw.pop("out", cfg.runs_path),
-        list(algos or cfg.algos),
-        list(cfg.training_seeds if seeds is None else seeds),
-        profile=PROTOCOL_PROFILE,
-        base=base,
-        **kw,
-    )
-    return sorted(runs, key=lambda r: (r.seed, list(algos or cfg.algos).index(r.algo)))
-
-
 def finished_runs(cfg: ReproduceConfig, algo: str, runs_root: Path | None = None, **kw):
     """``{seed: run folder}`` of the finished protocol runs of ``algo``."""
     from scmarl.training.sweep import inspect_run
@@ -511,12 +491,8 @@ class Reproduction:
         return self._save("generated", inputs, result, t0)
 
     def part_oracle(self) -> dict | None:
-        """The perfect-information oracle on :data:`ORACLE_SEASONS`, and every scheduler's gap
-        to it (the schedulers' seasons from Table 1 and the held-out part)."""
-        try:
-            from scmarl.evaluation import oracle as oracle_mod
-        except ImportError:
-            return None
+        """The perfect-information oracle on ``config.oracle_seasons``, and every scheduler's
+        gap to it (the schedulers' seasons from Table 1 and the held-out part)."""
         table1, heldout = self.load_part("table1"), self.load_part("heldout")
         if table1 is None or heldout is None:
             return None
@@ -524,6 +500,7 @@ class Reproduction:
             "table1": table1["inputs"],
             "heldout": heldout["inputs"],
             "seasons": self.cfg.oracle_seasons,
+            "noise": self.cfg.noise_seeds,
         }
         done = self._done("oracle", inputs)
         if done is not None:
@@ -533,16 +510,86 @@ class Reproduction:
         result = {}
         for season in self.cfg.oracle_seasons:
             key = season_key(season)
-            solved = oracle_mod.reproduction_oracle(
-                season, self.out / SEASONS_DIR / "oracle", self.season_config()
+            solved = oracle_season(
+                season,
+                self.out / SEASONS_DIR / "oracle",
+                self.season_config(),
+                range(self.cfg.noise_seeds),
             )
             per = {}
             for label in sorted({r["label"] for r in rows if r["weather"] == key}):
                 mine = [r for r in rows if r["weather"] == key and r["label"] == label]
-                means = {m: _mean([r[m] for r in mine]) for m in TABLE_METRICS}
-                per[label] = oracle_mod.oracle_gaps(solved["metrics"], means)
+                per[label] = gaps_to_oracle(solved["metrics"], mine)
             result[key] = {"oracle": solved, "schedulers": per}
         return self._save("oracle", inputs, result, t0)
+
+
+def oracle_season(season, store_dir: Path, config, noise_seeds: Sequence[int]) -> dict:
+    """Solve the oracle of one season (or read it from ``store_dir``), replay its schedule
+    through the closed loop on ``noise_seeds``, and return its summary and mean metrics."""
+    import torch
+
+    from scmarl.evaluation.oracle import evaluate_oracle, solve_oracle
+    from scmarl.evaluation.season import load_evaluation_weather
+
+    key = season_key(season)
+    store = Path(store_dir)
+    store.mkdir(parents=True, exist_ok=True)
+    path = store / f"{key}.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    weather = load_evaluation_weather(*season)
+    t0 = time.perf_counter()
+    res = solve_oracle(weather=weather, config=config)
+    solve_s = time.perf_counter() - t0
+    seasons = evaluate_oracle(res, weather=weather, config=config, seeds=list(noise_seeds))
+    jobs = [SeasonJob("oracle", "oracle", None, None, int(n), key) for n in noise_seeds]
+    rows = metric_rows(jobs, seasons)
+    doc = {
+        "season": key,
+        "summary": {
+            "cost": res.cost,
+            "relaxed_cost": res.relaxed_cost,
+            "optimality_gap": res.optimality_gap,
+            "tracking_gap": res.tracking_gap,
+            "n_events": res.n_events,
+            "irrigation_mean_depth_mm": res.irrigation_mean_depth_mm,
+            "start": res.start_name,
+            "moves_tried": res.moves_tried,
+            "moves_accepted": res.moves_accepted,
+            "solve_s": solve_s,
+        },
+        "metrics": {m: _mean([r[m] for r in rows]) for m in TABLE_METRICS},
+        "decisions": torch.as_tensor(res.decisions).int().tolist(),
+        "amounts_mm": torch.as_tensor(res.amounts_mm).tolist(),
+    }
+    atomic_write_text(path, json.dumps(json_safe(doc, str)))
+    return doc
+
+
+#: How a gap to the oracle is named: gap key → the reproduction's metric (scheduler − oracle).
+ORACLE_GAPS = {
+    "gap_irrigation_mm": "irrigation_mean_depth_mm",
+    "gap_irrigation_sum_zones_m": "irrigation_total_sum_zones_m",
+    "gap_irrigation_events": "irrigation_events",
+    "gap_yield_kg_m2": "yield_field_kg_m2",
+    "gap_iwue_paper_kg_m3": "iwue_paper_kg_m3",
+    "gap_iwue_physical_kg_m3": "iwue_physical_kg_m3",
+    "gap_band_violation": "band_violation_integral_total",
+    "gap_zone_days_below_band": "zone_days_below_band",
+}
+
+
+def gaps_to_oracle(oracle_metrics: dict, rows: Sequence[dict]) -> dict:
+    """Scheduler − oracle for each of :data:`ORACLE_GAPS`, from the scheduler's season rows
+    (the mean over its training and noise seeds) and the oracle's mean metrics."""
+    out = {}
+    for gap, metric in ORACLE_GAPS.items():
+        mine = _mean([r[metric] for r in rows])
+        ref = oracle_metrics.get(metric)
+        out[gap] = None if mine is None or ref is None else mine - ref
+    out["seasons"] = len(rows)
+    return out
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -656,16 +703,26 @@ def pair_table(rows, proposed: str, baseline: str, labels: Sequence[str]) -> dic
 
 def alignment_record(res) -> dict:
     """JSON-ready counts of one :class:`~scmarl.evaluation.alignment.AlignmentResult`, keyed by
-    tolerance label (``u_min``, ``1 mm/day``)."""
+    tolerance label (``u_min``, ``1 mm/day``), with the fraction the same states give when the
+    *applied* amounts u = c·a are compared with c instead of the prescriptions a
+    (``applied_reading_fraction``: every c = 0 state agrees by construction)."""
+    import torch
+
     out = {}
-    for c in res.counts:
-        key = "u_min" if c.label.startswith("u_min") else c.label
+    c = res.decision.reshape(-1).to(bool)
+    a = res.raw_amounts_mm.to(dtype=torch.float64)
+    for count in res.counts:
+        key = "u_min" if count.label.startswith("u_min") else count.label
+        tol = torch.as_tensor(count.tolerance_mm, dtype=torch.float64)
+        # the reading on applied amounts u = c·a: a c = 0 state always agrees (u = 0)
+        applied = (~c) | (a > tol).all(-1)
         out[key] = {
-            "fraction": c.fraction,
-            "successes": c.successes,
-            "n": c.n,
-            "c1": [c.successes_irrigate, c.n_irrigate],
-            "c0": [c.successes_skip, c.n_skip],
+            "fraction": count.fraction,
+            "successes": count.successes,
+            "n": count.n,
+            "c1": [count.successes_irrigate, count.n_irrigate],
+            "c0": [count.successes_skip, count.n_skip],
+            "applied_reading_fraction": float(applied.double().mean()),
         }
     return out
 
@@ -684,6 +741,10 @@ def alignment_summary(per_seed: dict) -> dict:
             "estimate": est.to_dict(),
             "worst_seed": worst,
             "worst": fr[worst],
+            "applied_reading_mean": sum(
+                rec[k].get("applied_reading_fraction", float("nan")) for rec in per_seed.values()
+            )
+            / len(per_seed),
             "c0_aligned": sum(rec[k]["c0"][0] for rec in per_seed.values()),
             "c0_states": sum(rec[k]["c0"][1] for rec in per_seed.values()),
         }
@@ -739,7 +800,6 @@ def _minutes(seconds: float) -> str:
 
 __all__ = [
     "ALIGNMENT_CLAIM_THRESHOLD",
-    "PAPER_ALIGNMENT",
     "PART_METHODS",
     "Reproduction",
     "finished_runs",

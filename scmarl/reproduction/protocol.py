@@ -1,11 +1,11 @@
 """What ``scmarl reproduce`` computes: the protocol, every default named.
 
-The paper's protocol (SPEC §5, paper §6): SCMARL, DMARL, the centralized hybrid agent and the
-decentralized per-zone agents, each trained on 10 seeds × 9,800 episodes with the paper's
-PPO settings (the ``paper`` training profile), evaluated on the 2022 Lethbridge CDA season
-(15 May – 4 Sep) with the EKF closed loop and 5 noise seeds. Beyond the paper: the held-out
-station seasons of the weather data (never used for training or tuning), generated seasons
-from the weather generator, and a perfect-information oracle per season.
+The paper's protocol (paper §5.2 and §6; docs/training.md): SCMARL, DMARL, the centralized
+hybrid agent and the decentralized per-zone agents, each trained on 10 seeds × 9,800 episodes
+with the paper's PPO settings (the ``paper`` training profile), evaluated on the 2022
+Lethbridge CDA season (15 May – 4 Sep) with the EKF closed loop and 5 noise seeds. Beyond the
+paper: the held-out station seasons of the weather data (never used for training or tuning),
+generated seasons from the weather generator, and a perfect-information oracle per season.
 
 Examples:
     >>> cfg = ReproduceConfig(out_dir="out")
@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-#: Training profile of every run (the paper's PPO settings, SPEC §5).
+#: Training profile of every run (the paper's PPO settings, docs/training.md).
 PROTOCOL_PROFILE = "paper"
 #: Training seeds of every algorithm (paper: 10 independent runs).
 DEFAULT_TRAINING_SEEDS = 10
@@ -34,7 +34,7 @@ DEFAULT_WORKERS = 2
 DEFAULT_NOISE_SEEDS = 5
 #: Noise seeds per training seed of the MPC schedulers (Table 4; each season solves MPCs).
 DEFAULT_MPC_NOISE_SEEDS = 5
-#: LB-MA-MPC unification rules compared in Table 4 (SPEC §6; majority is the default).
+#: LB-MA-MPC unification rules compared in Table 4 (docs/evaluation.md; majority is the default).
 UNIFICATION_RULES = ("majority", "any", "all")
 #: Schedulers of the held-out and generated seasons (no MPC: one policy call per day).
 HELDOUT_SCHEDULERS = ("triggered", "scmarl", "dmarl", "centralized", "decentralized")
@@ -70,6 +70,10 @@ ALIGNMENT_EXPERIMENTS = {
     "strong_water_cost": {"env_kwargs": {"r_u": 90_000.0}},
     "sampled_successor_c": {"next_decision": "sample"},
 }
+#: The paper's training time per run [h] (Table 2).
+PAPER_HOURS = {"scmarl": 9.2, "dmarl": 8.8}
+#: The paper's alignment (Table 3): 1,967 of 2,000.
+PAPER_ALIGNMENT = 1967 / 2000
 #: The parts of a reproduction, in the order they run.
 PARTS = (
     "train",
@@ -163,12 +167,38 @@ class ReproduceConfig:
         return list(range(int(self.seeds)))
 
 
+def plan(cfg: ReproduceConfig, algos=None, seeds=None, **kw):
+    """The sweep plan of the protocol's runs, seed-major (every algorithm's seed 0 first), so
+    that an interrupted training leaves whole seeds rather than whole algorithms.
+
+    Keyword arguments go to :func:`~scmarl.training.sweep.plan_sweep` (``out``: the sweep
+    folder, default ``cfg.runs_path``; ``base``: more ``TrainConfig`` fields over
+    ``cfg.train_overrides``).
+    """
+    from scmarl.training.sweep import plan_sweep
+
+    algos = list(algos or cfg.algos)
+    base = dict(cfg.train_overrides) | kw.pop("base", {})
+    runs = plan_sweep(
+        kw.pop("out", cfg.runs_path),
+        algos,
+        list(cfg.training_seeds if seeds is None else seeds),
+        profile=PROTOCOL_PROFILE,
+        base=base,
+        **kw,
+    )
+    return sorted(runs, key=lambda r: (r.seed, algos.index(r.algo)))
+
+
 __all__ = [
     "ALIGNMENT_EXPERIMENTS",
     "HELDOUT_SEASONS",
     "ORACLE_SEASONS",
     "PAPER_SEASON",
+    "PAPER_ALIGNMENT",
+    "PAPER_HOURS",
     "PARTS",
     "PROTOCOL_ALGOS",
     "ReproduceConfig",
+    "plan",
 ]

@@ -102,7 +102,7 @@ def _strip_rows(part: dict | None) -> dict | None:
 
 def collect_results(rep) -> dict[str, Any]:
     """The content of ``results.json`` from the parts of ``rep`` that are done."""
-    from scmarl.reproduction.pipeline import PAPER_ALIGNMENT, plan
+    from scmarl.reproduction.protocol import PAPER_ALIGNMENT, plan
 
     cfg = rep.cfg
     parts = {n: rep.load_part(n) for n in (p.name[:-5] for p in (rep.out / "parts").glob("*.json"))}
@@ -326,17 +326,19 @@ def format_report(results: Mapping[str, Any], discussion: str | None = None) -> 
             "",
             "## Table 3: alignment of the local agents with the coordinator",
             "",
-            "| algorithm | tolerance | mean [95 % CI] | worst seed | c = 0 states aligned |",
-            "|---|---|---|---|---:|",
+            "| algorithm | tolerance | mean [95 % CI] | worst seed | c = 0 states aligned "
+            "| on applied amounts u = c·a |",
+            "|---|---|---|---|---:|---:|",
         ]
         for algo, a in t3["alignment"].items():
             for tol, s in a["tolerances"].items():
                 lines.append(
                     f"| {algo} | {tol} | {100 * s['mean']:.1f} % [{100 * s['ci95'][0]:.1f}, "
                     f"{100 * s['ci95'][1]:.1f}] | {100 * s['worst']:.1f} % (seed "
-                    f"{s['worst_seed']}) | {s['c0_aligned']}/{s['c0_states']} |"
+                    f"{s['worst_seed']}) | {s['c0_aligned']}/{s['c0_states']} | "
+                    f"{100 * s['applied_reading_mean']:.1f} % |"
                 )
-        lines.append(f"| *paper* | | {100 * t3['paper']:.1f} % | | |")
+        lines.append(f"| *paper* | | {100 * t3['paper']:.1f} % | | | |")
     al = results.get("alignment_study")
     if al:
         lines += [

@@ -30,8 +30,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from scmarl.estimation.sensor import root_zone_moisture, theta_profile
 from scmarl.field import Field
+from scmarl.physics.root_zone import root_zone_moisture, theta_profile
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
 from scmarl.schedulers.base import Decision, SchedulerInput
 from scmarl.schedulers.rl import RLScheduler

@@ -36,7 +36,8 @@ from torch import Tensor
 from scmarl.crop.kc import series_kc
 from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
 from scmarl.field import Field
-from scmarl.physics.hydraulics import pressure_head, water_content
+from scmarl.physics.hydraulics import pressure_head
+from scmarl.physics.root_zone import layer_mean, nodal_theta
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
 from scmarl.physics.units import MM_PER_M
 from scmarl.surrogate.model import (
@@ -269,8 +270,7 @@ def generate_surrogate_data(
 
     def theta_rz(h, z):
         w = f.grid.root_zone_weights(z)  # [S, N]
-        th = water_content(h, nod.theta_r, nod.theta_s, nod.alpha, nod.n)
-        return (th * w[:, None, None, :]).sum(-1)
+        return layer_mean(nodal_theta(h, nod), w[:, None, None, :])
 
     solver = RichardsSolver(f.grid, SolverConfig(steps_per_day=int(steps_per_day)))
     theta = torch.zeros(s_n, k, m, t_n + 1, dtype=f64)

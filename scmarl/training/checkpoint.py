@@ -46,7 +46,7 @@ import os
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -57,6 +57,9 @@ from scmarl.io import (  # json_safe: re-exported, it used to live here
     json_safe,
     load_plain,
 )
+
+if TYPE_CHECKING:
+    from torchrl.envs import TransformedEnv
 
 #: Keys every checkpoint of the trainer holds.
 CHECKPOINT_KEYS = ("update", "config", "agents", "optimisers", "rng", "history")
@@ -138,6 +141,28 @@ def load_checkpoint(
         raise ValueError(f"{path} is not a scmarl training checkpoint (no {', '.join(missing)})")
     _check_header(ckpt, path)
     return ckpt
+
+
+def checkpoint_rng_state(env: TransformedEnv, mb_gen: torch.Generator) -> dict:
+    """The generator states a checkpoint stores under ``rng``: torch, the env's, the minibatch
+    generator's (and CUDA's where there is one)."""
+    state = {
+        "torch": torch.get_rng_state(),
+        "env": env.base_env.get_rng_state(),
+        "minibatch": mb_gen.get_state(),
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_rng_state(state: dict, env: TransformedEnv, mb_gen: torch.Generator) -> None:
+    """Restore the generators from a checkpoint's ``rng`` (:func:`checkpoint_rng_state`)."""
+    torch.set_rng_state(state["torch"])
+    env.base_env.set_rng_state(state["env"])
+    mb_gen.set_state(state["minibatch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
 
 
 def _check_header(ckpt: dict[str, Any], path: Path) -> None:

@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -71,7 +70,9 @@ from scmarl.physics.solver import SolverConfig
 from scmarl.physics.units import MM_PER_M
 from scmarl.training.checkpoint import (  # re-exported: they used to live here
     CHECKPOINT_KEYS,  # noqa: F401
+    checkpoint_rng_state,
     load_checkpoint,
+    restore_rng_state,
     save_checkpoint,
 )
 from scmarl.training.config import (  # re-exported: they used to live here
@@ -86,6 +87,7 @@ from scmarl.training.config import (  # re-exported: they used to live here
     resume_differences,
     training_field,  # noqa: F401
 )
+from scmarl.training.plots import plot_reward_curves
 
 #: File names inside a run folder.
 CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, FIGURE_FILE = (
@@ -215,25 +217,6 @@ def _write_json(path: Path, data) -> None:
     atomic_write_text(path, json.dumps(data, indent=2))
 
 
-def _rng_state(env: TransformedEnv, mb_gen: torch.Generator) -> dict:
-    state = {
-        "torch": torch.get_rng_state(),
-        "env": env.base_env.get_rng_state(),
-        "minibatch": mb_gen.get_state(),
-    }
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def _set_rng_state(state: dict, env: TransformedEnv, mb_gen: torch.Generator) -> None:
-    torch.set_rng_state(state["torch"])
-    env.base_env.set_rng_state(state["env"])
-    mb_gen.set_state(state["minibatch"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-
-
 def truncate_csv_logs(run_dir: str | Path, last_step: int) -> list[Path]:
     """Cut every CSV logger file of a run folder back to the rows of steps ≤ ``last_step``.
 
@@ -278,38 +261,6 @@ def truncate_csv_logs(run_dir: str | Path, last_step: int) -> list[Path]:
             atomic_write_text(path, new)
             changed.append(path)
     return changed
-
-
-def plot_reward_curves(histories: list[list[dict]], path: Path, title: str) -> Path:
-    """One panel per agent: episode reward vs episodes (mean ± std over ``histories``)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    keys = [k for k in histories[0][0] if k.endswith("/episode_reward")]
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.0), squeeze=False)
-    n = min(len(h) for h in histories)
-    for ax, key in zip(axes[0], keys, strict=True):
-        x = np.array([row["episodes"] for row in histories[0][:n]])
-        y = np.array([[row[key] for row in h[:n]] for h in histories])
-        mean, std = y.mean(0), y.std(0)
-        ax.plot(x, mean, lw=1.2)
-        if len(histories) > 1:
-            ax.fill_between(x, mean - std, mean + std, alpha=0.3)
-        ax.set_title(key.split("/")[1], fontsize=9)
-        ax.set_xlabel("episode")
-        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
-    axes[0][0].set_ylabel("mean episode reward")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("tmp_" + path.name)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
 
 
 # ----------------------------------------------------------------------------- the loop
@@ -398,7 +349,7 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
             auto_register_policy_transforms=False,
         )
         if checkpoint is not None:  # after the collector's own initial reset
-            _set_rng_state(checkpoint["rng"], env, mb_gen)
+            restore_rng_state(checkpoint["rng"], env, mb_gen)
         bar = tqdm(total=n_updates, initial=start, disable=not config.progress, desc=run_dir.name)
         t_collect = t_last = time.perf_counter()
         for update, batch in enumerate(collector, start=start + 1):
@@ -468,7 +419,7 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
                     config=recorded,
                     agents=agents.state_dict(),
                     optimisers={g: o.state_dict() for g, o in optimisers.items()},
-                    rng=_rng_state(env, mb_gen),
+                    rng=checkpoint_rng_state(env, mb_gen),
                     history=history,
                 )
             bar.set_postfix(
