@@ -23,6 +23,7 @@ _PPO_EXPORTS = (
     "GroupLoss",
     "StackedClipPPOLoss",
     "clip_grad_norm_per_agent",
+    "compute_advantages",
     "evaluate_losses",
     "make_group_losses",
     "make_optimisers",

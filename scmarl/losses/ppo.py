@@ -1,18 +1,20 @@
-"""Per-group PPO: one ``ClipPPOLoss``, one ``GAE`` and one optimiser per learning group.
+"""Per-group PPO: one ``ClipPPOLoss`` (with its ``GAE``) and one optimiser per learning group.
 
 Every key is nested under the group that holds the data (torchrl's multi-group convention, see
 docs/env.md): ``(group, "reward_train")`` (the reward the learner sees, after the optional
 fixed scaling), ``(group, "action")``, ``(group, "action_log_prob")``, ``(group, "state_value")``,
 ``(group, "advantage")``, ``(group, "value_target")`` and the group's ``done`` / ``terminated``.
-The centralized baseline's data live in the coordinator group (``joint_action``,
-``central_reward``).
+Which action and reward keys a group uses comes from the agents (``Agents.action_keys``,
+``Agents.reward_keys``): the centralized baseline's data live in the coordinator group
+(``joint_action``, ``central_reward``). Nothing here branches on the algorithm: what differs
+between algorithms lives in their classes, :mod:`scmarl.algorithms`.
 
 The pipeline for one collected batch ``[B, T]``:
 
-1. :func:`prepare_batch`: (centralized) compute the central reward
-   r = Σ_i r_la,i − β_ca·R_c·c; (SCMARL) write the successor zone states with
-   c⁺ = coordinator policy on the next coordinator observation (``augment_next_state``);
-   write the scaled training reward; run each group's GAE (no grad).
+1. :func:`prepare_batch`: the algorithm's ``process_batch`` hook (centralized: the central
+   reward r = Σ_i r_la,i − β_ca·R_c·c; SCMARL: the successor zone states with
+   c⁺ = coordinator policy on the next coordinator observation, ``augment_next_state``), then
+   :func:`compute_advantages`: the scaled training reward and each group's GAE (no grad).
 2. the PPO optimisation, in one of two :data:`SCHEDULES`:
 
    * ``"tensorforce"`` (:func:`ppo_update_subsampled`), the paper's own: Tensorforce 0.6 PPO
@@ -26,7 +28,7 @@ The pipeline for one collected batch ``[B, T]``:
    return the same per-group statistics (loss terms, entropy, KL, clip fraction).
 
 The stacked zone layout (``IrrigationEnv(zone_layout="stacked")``): the M zones are ONE group,
-so ONE ``ClipPPOLoss`` + ``GAE`` (keys nested under it, tensors ``[*B, M, 1]``) replaces the M
+so ONE ``ClipPPOLoss`` and its ``GAE`` (keys nested under it, tensors ``[*B, M, 1]``) replaces the M
 per-zone losses. It keeps the per-zone semantics of the groups layout: advantages are
 normalised per zone (the agent dimension is excluded from the statistics), the loss that is
 back-propagated is the sum over the zones of their (per-zone mean) losses, as the groups
@@ -48,11 +50,10 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType
-from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from torchrl.objectives.value import GAE
 
 from scmarl.envs.rewards import DEFAULT_BETA_CA, DEFAULT_R_C, centralized_reward
-from scmarl.envs.transforms import augment_next_state
 from scmarl.losses.defaults import (  # re-exported: ppo.DEFAULT_LR etc. keep working
     CRITIC_LOSSES,  # noqa: F401
     DEFAULT_CLIP_EPSILON,
@@ -72,7 +73,7 @@ from scmarl.losses.defaults import (  # re-exported: ppo.DEFAULT_LR etc. keep wo
     NEXT_DECISIONS,
     SCHEDULES,  # noqa: F401
 )
-from scmarl.modules.agents import CENTRALIZED_GROUP, JOINT_ACTION_KEY, VALUE_KEY, Agents
+from scmarl.modules.agents import VALUE_KEY, Agents
 
 #: Key of the reward the learners see (reward × reward_scale).
 TRAIN_REWARD_KEY = "reward_train"
@@ -123,7 +124,8 @@ class GroupLoss:
         group: the learning group's name (metrics ``train/{group}/...``).
         data_group: the env group whose sub-tensordict holds its data.
         loss: the group's ``ClipPPOLoss`` (keys nested under ``data_group``).
-        gae: the group's ``GAE`` (same keys, the group's critic).
+        gae: the group's ``GAE``, the loss's own value estimator (``loss.value_estimator``,
+            built by ``loss.make_value_estimator``: the same keys, the group's critic).
         action_key: nested key of the group's action.
         log_prob_key: nested key of the collected log-probability.
         clip_epsilon: the PPO clipping parameter (for the clip fraction).
@@ -131,6 +133,8 @@ class GroupLoss:
             back-propagated loss is ``n_agents`` × the loss module's (per-agent mean) loss.
         per_agent_clip: clip each agent's gradient on its own norm (the stacked group with
             per-zone parameters, whose every parameter has a leading agent dimension).
+        reward_key: the key under ``("next", data_group)`` of the reward the group learns from
+            (scaled into ``reward_train`` by :func:`compute_advantages`).
     """
 
     group: str
@@ -142,6 +146,7 @@ class GroupLoss:
     clip_epsilon: float
     n_agents: int = 1
     per_agent_clip: bool = False
+    reward_key: str = "reward"
 
 
 def make_group_losses(
@@ -155,7 +160,12 @@ def make_group_losses(
     critic_loss: str = DEFAULT_CRITIC_LOSS,
     normalize_advantage: bool = DEFAULT_NORMALIZE_ADVANTAGE,
 ) -> dict[str, GroupLoss]:
-    """One ``ClipPPOLoss`` + ``GAE`` per learning group of ``agents``, keys nested per group.
+    """One ``ClipPPOLoss`` and its ``GAE`` per learning group of ``agents``, keys nested per group.
+
+    Each group's action key and the reward it learns from are the agents'
+    (``Agents.action_keys``, ``Agents.reward_keys``); the log-probability sits next to the action
+    (``{action}_log_prob``). The GAE is the loss's own value estimator
+    (``loss.make_value_estimator(ValueEstimators.GAE, ...)`` after ``loss.set_keys``).
 
     Args:
         agents: from :func:`scmarl.modules.make_agents`.
@@ -188,14 +198,10 @@ def make_group_losses(
         dg = agents.data_groups[group]
         n_agents = int(agents.group_sizes.get(group, 1))
         stacked = agents.stacked and dg in agents.zone_groups
-        if agents.algo == "centralized":
-            action, reward = (dg, JOINT_ACTION_KEY), (dg, TRAIN_REWARD_KEY)
-            log_prob = (dg, JOINT_ACTION_KEY + "_log_prob")
-        else:
-            action, reward = (dg, "action"), (dg, TRAIN_REWARD_KEY)
-            log_prob = (dg, "action_log_prob")
+        action = tuple(agents.action_keys[group])
+        log_prob = (*action[:-1], action[-1] + "_log_prob")
         keys = {
-            "reward": reward,
+            "reward": (dg, TRAIN_REWARD_KEY),
             "value": (dg, VALUE_KEY),
             "advantage": (dg, "advantage"),
             "value_target": (dg, "value_target"),
@@ -215,8 +221,11 @@ def make_group_losses(
             normalize_advantage_exclude_dims=(AGENT_DIM,) if stacked else (),
         )
         loss.set_keys(action=action, sample_log_prob=log_prob, **keys)
-        gae = GAE(gamma=gamma, lmbda=lmbda, value_network=agents.critics[group], average_gae=False)
-        gae.set_keys(**keys)
+        # The loss's own GAE: it shares the loss's keys and critic (no second set_keys).
+        loss.make_value_estimator(
+            ValueEstimators.GAE, gamma=gamma, lmbda=lmbda, average_gae=False, differentiable=False
+        )
+        gae = loss.value_estimator
         per_agent = stacked and not agents.share_zone_params
         if per_agent:
             bad = [tuple(p.shape) for p in loss.parameters() if p.shape[:1] != (n_agents,)]
@@ -226,7 +235,16 @@ def make_group_losses(
                     f"{n_agents}; got shapes {bad[:4]}"
                 )
         out[group] = GroupLoss(
-            group, dg, loss, gae, action, log_prob, clip_epsilon, n_agents, per_agent
+            group,
+            dg,
+            loss,
+            gae,
+            action,
+            log_prob,
+            clip_epsilon,
+            n_agents,
+            per_agent,
+            reward_key=agents.reward_keys[group],
         )
     return out
 
@@ -302,7 +320,11 @@ def prepare_batch(
     r_c: float = DEFAULT_R_C,
     beta_ca: float = DEFAULT_BETA_CA,
 ) -> TensorDictBase:
-    """Successor augmentation (SCMARL), training rewards and per-group GAE, in place.
+    """The algorithm's batch processing, then training rewards and per-group GAE, in place.
+
+    The processing is the ``process_batch`` hook of the algorithm that built the agents
+    (``agents.algorithm``, :mod:`scmarl.algorithms`): SCMARL's successor augmentation c⁺, the
+    centralized agent's reward; then :func:`compute_advantages`.
 
     Args:
         batch: collected data ``[B, T]``.
@@ -316,18 +338,28 @@ def prepare_batch(
     """
     if next_decision not in NEXT_DECISION_CHOICES:
         raise ValueError(f"next_decision must be one of {tuple(NEXT_DECISION_CHOICES)}")
-    if agents.algo == "centralized":
-        central_reward(batch, agents, r_c, beta_ca)
-    if agents.augmentation is not None:
-        augment_next_state(
-            batch,
-            agents.actors[agents.coordinator_group],
-            agents.augmentation,
-            exploration_type=NEXT_DECISION_CHOICES[next_decision],
+    if agents.algorithm is not None:
+        agents.algorithm.process_batch(
+            batch, agents, next_decision=next_decision, r_c=r_c, beta_ca=beta_ca
         )
+    return compute_advantages(batch, losses, reward_scale=reward_scale)
+
+
+def compute_advantages(
+    batch: TensorDictBase,
+    losses: Mapping[str, GroupLoss],
+    *,
+    reward_scale: float = DEFAULT_REWARD_SCALE,
+) -> TensorDictBase:
+    """Each group's training reward (its ``reward_key`` × ``reward_scale``) and GAE, in place.
+
+    Args:
+        batch: collected (and processed) data ``[B, T]``.
+        losses: from :func:`make_group_losses`.
+        reward_scale: fixed multiplier of the rewards the learners see.
+    """
     for gl in losses.values():
-        source = CENTRAL_REWARD_KEY if gl.group == CENTRALIZED_GROUP else "reward"
-        r = batch.get(("next", gl.data_group, source))
+        r = batch.get(("next", gl.data_group, gl.reward_key))
         batch.set(("next", gl.data_group, TRAIN_REWARD_KEY), r * reward_scale)
         with torch.no_grad():
             gl.gae(batch)

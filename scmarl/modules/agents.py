@@ -53,7 +53,12 @@ from torch import distributions as D
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, MultiAgentMLP, ProbabilisticActor, TanhNormal, ValueOperator
 
-from scmarl.envs.transforms import AUGMENTED_KEY, OBSERVATION_KEY, unwrap_irrigation_env
+from scmarl.envs.transforms import (
+    AUGMENTED_KEY,
+    DEFAULT_DECISION_VALUES,
+    OBSERVATION_KEY,
+    unwrap_irrigation_env,
+)
 from scmarl.modules.policy import make_scmarl_policy
 
 #: Hidden layer sizes of every actor and critic (paper §5.2: 2 × 64).
@@ -445,7 +450,8 @@ def make_centralized_policy(env: EnvBase, actor: ProbabilisticActor) -> TensorDi
     return TensorDictSequential(actor, SplitHybridAction(base.coordinator_group, base.zone_groups))
 
 
-#: Algorithms :func:`make_agents` builds.
+#: Algorithms :func:`make_agents` builds (a torch-free copy is ``scmarl.cli_defaults``); each is
+#: a class of :mod:`scmarl.algorithms`, whose registry ``ALGORITHMS`` is the one home of them.
 ALGORITHMS = ("scmarl", "dmarl", "centralized")
 #: Name of the centralized baseline's (only) learning group in metrics and losses.
 CENTRALIZED_GROUP = "centralized"
@@ -455,13 +461,16 @@ _STACKED_UNSUPPORTED = (
     "algorithm {algo!r} needs one group per zone (zone_layout='groups'); the stacked zone layout "
     f"supports {STACKED_ALGORITHMS}"
 )
+#: Key of the reward under ``"next"`` that a group learns from, unless the algorithm says
+#: otherwise (:attr:`Agents.reward_keys`).
+REWARD_KEY = "reward"
 
 
 class Agents(nn.Module):
     """The learning agents of one algorithm and the joint policy that drives the env.
 
     Attributes:
-        algo: ``"scmarl"``, ``"dmarl"`` or ``"centralized"``.
+        algo: the algorithm's name, e.g. ``"scmarl"``, ``"dmarl"`` or ``"centralized"``.
         policy: the joint policy (coordinator → augmentation → zones, or the hybrid agent).
         actors: learning group → actor (``ProbabilisticActor``).
         critics: learning group → critic (``ValueOperator``).
@@ -474,6 +483,12 @@ class Agents(nn.Module):
         group_sizes: learning group → agents in its data group (M for the stacked zone group,
             else 1).
         share_zone_params: stacked layout: whether all zones share one actor and one critic.
+        action_keys: learning group → nested key of its action (default
+            ``(data_group, "action")``; the centralized agent's ``joint_action``).
+        reward_keys: learning group → key under ``("next", data_group)`` of the reward it
+            learns from (default :data:`REWARD_KEY`).
+        algorithm: the :mod:`scmarl.algorithms` object that built the agents (its
+            ``process_batch`` and ``metrics`` hooks), or ``None``.
     """
 
     def __init__(
@@ -489,6 +504,9 @@ class Agents(nn.Module):
         zone_layout: str = "groups",
         group_sizes: dict | None = None,
         share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS,
+        action_keys: dict | None = None,
+        reward_keys: dict | None = None,
+        algorithm: object | None = None,
     ):
         super().__init__()
         self.algo = algo
@@ -502,6 +520,11 @@ class Agents(nn.Module):
         self.zone_layout = zone_layout
         self.group_sizes = {g: 1 for g in actors} | dict(group_sizes or {})
         self.share_zone_params = bool(share_zone_params)
+        self.action_keys = {g: (self.data_groups[g], "action") for g in actors} | dict(
+            action_keys or {}
+        )
+        self.reward_keys = {g: REWARD_KEY for g in actors} | dict(reward_keys or {})
+        self.algorithm = algorithm
 
     @property
     def stacked(self) -> bool:
@@ -514,6 +537,102 @@ class Agents(nn.Module):
         return tuple(self.actors.keys())
 
 
+def make_coordinated_agents(
+    env: EnvBase,
+    algo: str,
+    *,
+    augment: bool,
+    hidden: Sequence[int] = DEFAULT_HIDDEN,
+    activation: type[nn.Module] = DEFAULT_ACTIVATION,
+    init_scale: float = DEFAULT_INIT_SCALE,
+    share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS,
+    device: torch.device | str | None = None,
+    decision_values: tuple[float, float] = DEFAULT_DECISION_VALUES,
+) -> Agents:
+    """A coordinator and one agent per zone (or one stacked zone group), with their critics.
+
+    The agents of SCMARL (``augment=True``: zone actors and critics read
+    ``(zone, "observation_aug")`` = [observation, c], paper §4.1) and DMARL (``augment=False``:
+    the paper's ablation); :class:`scmarl.algorithms.SCMARL` and ``DMARL`` call it.
+
+    Args:
+        env: the irrigation env (or a TransformedEnv of it), either zone layout.
+        algo: the algorithm's name (:attr:`Agents.algo`).
+        augment: write c into the zones' inputs (``DecisionAugmentation`` in the policy).
+        hidden: hidden layer sizes of every network.
+        activation: hidden activation class.
+        init_scale: initial std of the zones' pre-squash Gaussians.
+        share_zone_params: stacked layout only: one actor and one critic network for all zones.
+        device: device of the parameters (default: the env's).
+        decision_values: the values the zones see for c = 0 and c = 1 (``augment`` only).
+    """
+    base = unwrap_irrigation_env(env)
+    stacked = bool(getattr(base, "stacked", False))
+    cg, zones = base.coordinator_group, base.zone_groups
+    kw = {"hidden": hidden, "activation": activation, "device": device}
+    actors = {cg: make_coordinator_actor(env, **kw)}
+    critics = {cg: make_critic(env, cg, **kw)}
+    share = {"share_params": share_zone_params}
+    for z in zones:
+        actors[z] = make_zone_actor(env, z, augmented=augment, init_scale=init_scale, **share, **kw)
+        critics[z] = make_critic(env, z, augmented=augment, **share, **kw)
+    zone_actors = {z: actors[z] for z in zones}
+    policy = make_scmarl_policy(
+        actors[cg],
+        zone_actors,
+        coordinator_group=cg,
+        augment=augment,
+        decision_values=tuple(decision_values),
+    )
+    return Agents(
+        algo,
+        policy,
+        actors,
+        critics,
+        {g: g for g in actors},
+        cg,
+        zones,
+        zone_layout=getattr(base, "zone_layout", "groups"),
+        group_sizes={z: base.group_size(z) for z in zones} if stacked else None,
+        share_zone_params=share_zone_params,
+    )
+
+
+def make_centralized_agents(
+    env: EnvBase,
+    algo: str = "centralized",
+    *,
+    reward_key: str = REWARD_KEY,
+    hidden: Sequence[int] = DEFAULT_HIDDEN,
+    activation: type[nn.Module] = DEFAULT_ACTIVATION,
+    init_scale: float = DEFAULT_INIT_SCALE,
+    device: torch.device | str | None = None,
+) -> Agents:
+    """One hybrid agent (c and M amounts) on the coordinator observation, and its critic.
+
+    Its learning group is :data:`CENTRALIZED_GROUP`, its data live in the coordinator group,
+    its action is ``(coordinator, "joint_action")`` and it learns from
+    ``("next", coordinator, reward_key)``; :class:`scmarl.algorithms.Centralized` calls it.
+    """
+    base = unwrap_irrigation_env(env)
+    cg, zones = base.coordinator_group, base.zone_groups
+    kw = {"hidden": hidden, "activation": activation, "device": device}
+    actor = make_centralized_actor(env, init_scale=init_scale, **kw)
+    critic = make_critic(env, cg, **kw)
+    policy = make_centralized_policy(env, actor)
+    return Agents(
+        algo,
+        policy,
+        {CENTRALIZED_GROUP: actor},
+        {CENTRALIZED_GROUP: critic},
+        {CENTRALIZED_GROUP: cg},
+        cg,
+        zones,
+        action_keys={CENTRALIZED_GROUP: (cg, JOINT_ACTION_KEY)},
+        reward_keys={CENTRALIZED_GROUP: reward_key},
+    )
+
+
 def make_agents(
     env: EnvBase,
     algo: str = "scmarl",
@@ -523,8 +642,12 @@ def make_agents(
     init_scale: float = DEFAULT_INIT_SCALE,
     share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS,
     device: torch.device | str | None = None,
+    decision_values: tuple[float, float] = DEFAULT_DECISION_VALUES,
 ) -> Agents:
     """Build the actors, critics and joint policy of ``algo`` for ``env``.
+
+    The algorithm's class in the registry :data:`scmarl.algorithms.ALGORITHMS` builds them
+    (its ``make_agents``):
 
     * ``"scmarl"``: coordinator + one agent per zone; zone actors and critics read
       ``(zone, "observation_aug")`` = [observation, c] (paper §4.1).
@@ -537,13 +660,15 @@ def make_agents(
 
     Args:
         env: the irrigation env (or a TransformedEnv of it).
-        algo: one of :data:`ALGORITHMS`.
+        algo: a name of :data:`scmarl.algorithms.ALGORITHMS` that builds agents (e.g. one of
+            :data:`ALGORITHMS`).
         hidden: hidden layer sizes of every network.
         activation: hidden activation class.
         init_scale: initial std of the zones' pre-squash Gaussians.
         share_zone_params: stacked layout only: one actor and one critic network for all zones
             (``False``: per-zone parameters).
         device: device of the parameters (default: the env's).
+        decision_values: the values SCMARL's zones see for c = 0 and c = 1.
 
     Examples:
         >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
@@ -564,45 +689,15 @@ def make_agents(
         >>> agents.policy(stacked.reset())["zones", "observation_aug"].shape
         torch.Size([2, 3, 25])
     """
-    if algo not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {algo!r}; choose one of {ALGORITHMS}")
-    base = unwrap_irrigation_env(env)
-    stacked = bool(getattr(base, "stacked", False))
-    if stacked and algo not in STACKED_ALGORITHMS:
-        raise ValueError(_STACKED_UNSUPPORTED.format(algo=algo))
-    cg, zones = base.coordinator_group, base.zone_groups
-    kw = {"hidden": hidden, "activation": activation, "device": device}
-    if algo == "centralized":
-        actor = make_centralized_actor(env, init_scale=init_scale, **kw)
-        critic = make_critic(env, cg, **kw)
-        policy = make_centralized_policy(env, actor)
-        return Agents(
-            algo,
-            policy,
-            {CENTRALIZED_GROUP: actor},
-            {CENTRALIZED_GROUP: critic},
-            {CENTRALIZED_GROUP: cg},
-            cg,
-            zones,
-        )
-    augment = algo == "scmarl"
-    actors = {cg: make_coordinator_actor(env, **kw)}
-    critics = {cg: make_critic(env, cg, **kw)}
-    share = {"share_params": share_zone_params}
-    for z in zones:
-        actors[z] = make_zone_actor(env, z, augmented=augment, init_scale=init_scale, **share, **kw)
-        critics[z] = make_critic(env, z, augmented=augment, **share, **kw)
-    zone_actors = {z: actors[z] for z in zones}
-    policy = make_scmarl_policy(actors[cg], zone_actors, coordinator_group=cg, augment=augment)
-    return Agents(
-        algo,
-        policy,
-        actors,
-        critics,
-        {g: g for g in actors},
-        cg,
-        zones,
-        zone_layout=getattr(base, "zone_layout", "groups"),
-        group_sizes={z: base.group_size(z) for z in zones} if stacked else None,
+    # Deferred: the registry sits above this room (it builds on these factories and the losses).
+    from scmarl.algorithms import get_algorithm
+
+    return get_algorithm(algo).make_agents(
+        env,
+        hidden=hidden,
+        activation=activation,
+        init_scale=init_scale,
         share_zone_params=share_zone_params,
+        device=device,
+        decision_values=decision_values,
     )

@@ -66,8 +66,9 @@ ALIGNMENT_EXPERIMENT_SEEDS = (0, 1)
 #: The alignment experiments: name → TrainConfig fields changed from the paper profile. Each
 #: tests one candidate explanation of the low alignment (docs/reproduction.md).
 ALIGNMENT_EXPERIMENTS = {
-    "no_entropy": {"entropy_coeff": 0.0},
+    "symmetric_c": {"decision_values": (-2.0, 2.0)},
     "strong_water_cost": {"env_kwargs": {"r_u": 90_000.0}},
+    "no_entropy": {"entropy_coeff": 0.0},
     "sampled_successor_c": {"next_decision": "sample"},
 }
 #: The paper's training time per run [h] (Table 2).

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -54,6 +55,22 @@ LOGGERS = ("csv", "wandb", "tensorboard", "none")
 #: :data:`scmarl.modules.ALGORITHMS` and ``"decentralized"`` (one hybrid agent per zone, each
 #: trained alone on its own zone: the LB-MA-MPC baseline's agents, paper §6.3.2).
 TRAIN_ALGORITHMS = (*ALGORITHMS, "decentralized")
+
+
+def registered_algorithms() -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(all, stacked-capable) algorithm names :class:`TrainConfig` accepts.
+
+    The registry :data:`scmarl.algorithms.ALGORITHMS` once it is imported (an algorithm
+    registered at run time included), else the built-in names (:data:`TRAIN_ALGORITHMS`,
+    ``STACKED_ALGORITHMS``) without importing torch: nothing can have been registered before
+    the registry was imported.
+    """
+    registry = sys.modules.get("scmarl.algorithms")
+    if registry is None:
+        return TRAIN_ALGORITHMS, STACKED_ALGORITHMS
+    return registry.algorithm_names(), registry.stacked_algorithm_names()
+
+
 #: Seed of :meth:`~scmarl.field.Field.synthetic` fields by default.
 DEFAULT_FIELD_SEED = 0
 #: Fields a resumed run may change without changing what is computed: where the run folder is
@@ -186,6 +203,9 @@ class TrainConfig:
     ~1e3–1e4 daily rewards to order 1). Logged rewards are always raw."""
     next_decision: str = "mode"
     """c⁺ in the SCMARL successor zone states: ``"mode"`` or ``"sample"`` of the coordinator."""
+    decision_values: tuple[float, float] = (0.0, 1.0)
+    """Values the SCMARL zone agents see for c = 0 and c = 1 (state augmentation); e.g.
+    ``(-2.0, 2.0)`` puts c on the [−2, 2] scale of the scaled observations."""
     observation_scaling: bool = _DEFAULTS["observation_scaling"]
     """Min–max scale every observation to [−2, 2] (paper §5.2; Tensorforce
     ``state_preprocessing='linear_normalization'``)."""
@@ -232,13 +252,14 @@ class TrainConfig:
     from the field defaults, i.e. :data:`DEFAULT_PROFILE`'s values, plus any overrides)."""
 
     def __post_init__(self) -> None:
-        if self.algo not in TRAIN_ALGORITHMS:
-            raise ValueError(f"algo must be one of {TRAIN_ALGORITHMS}, got {self.algo!r}")
+        algorithms, stacked_algorithms = registered_algorithms()
+        if self.algo not in algorithms:
+            raise ValueError(f"algo must be one of {algorithms}, got {self.algo!r}")
         if self.zone_layout not in ZONE_LAYOUTS:
             raise ValueError(f"zone_layout must be one of {ZONE_LAYOUTS}, got {self.zone_layout!r}")
-        if self.zone_layout == "stacked" and self.algo not in STACKED_ALGORITHMS:
+        if self.zone_layout == "stacked" and self.algo not in stacked_algorithms:
             raise ValueError(
-                f"zone_layout='stacked' supports algo {STACKED_ALGORITHMS}, not {self.algo!r} "
+                f"zone_layout='stacked' supports algo {stacked_algorithms}, not {self.algo!r} "
                 "(use zone_layout='groups')"
             )
         if "zone_layout" in self.env_kwargs:
@@ -288,6 +309,16 @@ class TrainConfig:
             raise ValueError(f"next_decision must be one of {NEXT_DECISIONS}")
         self._check_numbers()
         self.hidden = tuple(int(h) for h in self.hidden)
+        self.decision_values = tuple(float(v) for v in self.decision_values)
+        if len(self.decision_values) != 2 or not all(
+            math.isfinite(v) for v in self.decision_values
+        ):
+            raise ValueError(
+                "TrainConfig.decision_values must be two finite numbers, got "
+                f"{self.decision_values}"
+            )
+        if self.decision_values[0] == self.decision_values[1]:
+            raise ValueError("TrainConfig.decision_values must differ for c = 0 and c = 1")
         if self.seeds is not None:
             self.seeds = [int(s) for s in self.seeds]
 

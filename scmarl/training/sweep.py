@@ -36,7 +36,6 @@ Examples:
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import itertools
 import json
 import logging
@@ -53,18 +52,15 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
+from scmarl.algorithms import get_algorithm
 from scmarl.io import atomic_write_text
 from scmarl.training.config import SWEEP_MANAGED_FIELDS
 from scmarl.training.profiles import DEFAULT_PROFILE
 from scmarl.training.trainer import (
     CHECKPOINT_FILE,
-    DECENTRALIZED_ZONE_ALGO,
     METRICS_FILE,
-    ZONE_RUN_DIR,
-    ZONE_SEED_STRIDE,
     TrainConfig,
     load_checkpoint,
-    training_field,
 )
 
 #: Summary files written into the sweep folder.
@@ -361,19 +357,10 @@ def plan_sweep(
 def unit_runs(config: TrainConfig, run_dir: Path) -> list[tuple[TrainConfig, Path]]:
     """The ``train_run`` calls a run consists of: itself, or one per zone (``"decentralized"``).
 
-    Mirrors :func:`scmarl.training.train` for one seed (its zone seeds and folders).
+    Its algorithm's ``unit_runs`` (:mod:`scmarl.algorithms`), as :func:`scmarl.training.train`
+    runs them for one seed (their zone seeds and folders).
     """
-    run_dir = Path(run_dir)
-    if config.algo != "decentralized":
-        return [(config, run_dir)]
-    make_field = getattr(config, "make_field", None)  # configs that choose their field
-    names = (make_field() if make_field else training_field()).zone_names
-    out = []
-    for i, name in enumerate(names):
-        seed = config.seed + i * ZONE_SEED_STRIDE
-        cfg = dataclasses.replace(config, algo=DECENTRALIZED_ZONE_ALGO, zone=name, seed=seed)
-        out.append((cfg, run_dir / ZONE_RUN_DIR.format(name=name)))
-    return out
+    return get_algorithm(config.algo).unit_runs(config, Path(run_dir))
 
 
 def _checkpoint(path: Path) -> dict | None:

@@ -2,13 +2,16 @@
 
 The whole algorithm reads top to bottom in :func:`train_run`:
 
-1. build the env (``B`` parallel fields, observations min–max scaled to [−2, 2]), the agents
-   (:func:`scmarl.modules.make_agents`), one ``ClipPPOLoss`` + ``GAE`` + Adam per group;
+1. build the env (``B`` parallel fields, observations min–max scaled to [−2, 2]), then, through
+   the algorithm's object (:mod:`scmarl.algorithms`, ``ALGORITHMS[config.algo]``), its agents
+   (``make_agents``) and one ``ClipPPOLoss`` with its ``GAE`` per group (``make_losses``), and
+   one Adam per group;
 2. a ``torchrl.collectors.Collector`` yields batches of ``B × episode_days`` frames, i.e. exactly
    one whole episode per field (``reset_at_each_iter=True``), so Tensorforce's ``batch_size``
    (episodes per update, the paper's "minibatch size 64") is ``num_envs``;
-3. per batch: episode metrics → successor augmentation (SCMARL) + per-group GAE → the PPO
-   optimisation of ``config.schedule`` (:data:`SCHEDULES`: ``"tensorforce"``,
+3. per batch: the algorithm's ``process_batch`` (SCMARL's successor augmentation, the
+   centralized reward) → per-group GAE → episode metrics (with the algorithm's ``metrics``) →
+   the PPO optimisation of ``config.schedule`` (:data:`SCHEDULES`: ``"tensorforce"``,
    ``optimization_steps`` steps on random ``subsampling_fraction`` subsamples, or
    ``"minibatch-epochs"``, ``epochs`` over minibatches of ``minibatch_size``) → log
    ``train/{group}/...`` → checkpoint every ``checkpoint_every`` updates.
@@ -61,11 +64,18 @@ from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
+from scmarl.algorithms import (  # re-exported: they used to live here
+    ZONE_RUN_DIR,  # noqa: F401
+    ZONE_SEED_STRIDE,  # noqa: F401
+    Decentralized,
+    algorithm_names,
+    get_algorithm,
+)
 from scmarl.devices import device_problem
 from scmarl.envs import IrrigationEnv, IrrigationEnvConfig, make_observation_scaling
 from scmarl.io import atomic_write_text, json_safe
 from scmarl.losses import ppo as ppo_lib
-from scmarl.modules import CENTRALIZED_GROUP, Agents, make_agents
+from scmarl.modules import Agents, make_agents
 from scmarl.physics.solver import SolverConfig
 from scmarl.physics.units import MM_PER_M
 from scmarl.training.checkpoint import (  # re-exported: they used to live here
@@ -105,13 +115,9 @@ TIMING_PREFIX = "time/"
 #: experiment name ``logs``: one ``step,value`` line per logged update in ``{name}.csv``).
 CSV_SCALARS_DIR = "logs/scalars"
 #: Algorithm each zone's run of a ``"decentralized"`` run uses (the hybrid agent on a one-zone
-#: field: reward r^z_i − R_u·a_i − β_ca·R_c·c_i).
-DECENTRALIZED_ZONE_ALGO = "centralized"
-#: Zone i of a ``"decentralized"`` run trains with seed ``seed + i·ZONE_SEED_STRIDE`` (zones with
-#: identical soils would otherwise get identical agents: independent training, paper §6.3.2).
-ZONE_SEED_STRIDE = 1000
-#: Sub-folder of a ``"decentralized"`` run holding the run of zone ``name``.
-ZONE_RUN_DIR = "zone_{name}"
+#: field: reward r^z_i − R_u·a_i − β_ca·R_c·c_i):
+#: :attr:`scmarl.algorithms.Decentralized.zone_algorithm`.
+DECENTRALIZED_ZONE_ALGO = Decentralized.zone_algorithm
 #: Summary figure of a multi-seed run.
 SEEDS_FIGURE_FILE = "reward_curves_mean_std.png"
 
@@ -164,7 +170,8 @@ def episode_metrics(batch, agents: Agents, base: IrrigationEnv) -> dict[str, flo
     ``train/{group}/episode_reward`` is the mean over fields of the summed episode reward; for
     the stacked zone group the mean over fields and zones, and its ``band_violation_frac``,
     ``irrigation_mm`` and ``prescribed_mm`` are means over the zones as well (per zone per
-    episode). ``train/field/...`` are field totals (irrigation) and means (violations).
+    episode). ``train/field/...`` are field totals (irrigation) and means (violations). The
+    algorithm's own metrics (``agents.algorithm.metrics``) come last.
     """
     out: dict[str, float] = {}
     cg = agents.coordinator_group
@@ -193,9 +200,8 @@ def episode_metrics(batch, agents: Agents, base: IrrigationEnv) -> dict[str, flo
             out[f"train/{z}/prescribed_mm"] = float(amount.mean())
     out["train/field/band_violation_frac"] = float(outside.mean())
     out["train/field/irrigation_mm"] = float(irr.sum(-1).mean())
-    if agents.algo == "centralized":
-        r = batch.get(("next", cg, ppo_lib.CENTRAL_REWARD_KEY)).sum(1)
-        out[f"train/{CENTRALIZED_GROUP}/episode_reward"] = float(r.mean())
+    if agents.algorithm is not None:
+        out.update(agents.algorithm.metrics(batch, agents))
     return out
 
 
@@ -301,15 +307,17 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
 
     env = make_env(config)
     base: IrrigationEnv = env.base_env
-    agents = make_agents(
+    algorithm = get_algorithm(config.algo)
+    agents = make_agents(  # the registry's: algorithm.make_agents
         env,
         config.algo,
         hidden=config.hidden,
         init_scale=config.init_scale,
         share_zone_params=config.share_zone_params,
         device=config.device,
+        decision_values=config.decision_values,
     )
-    losses = ppo_lib.make_group_losses(
+    losses = algorithm.make_losses(
         agents,
         gamma=config.gamma,
         lmbda=config.lmbda,
@@ -355,15 +363,15 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
         for update, batch in enumerate(collector, start=start + 1):
             collect_s = time.perf_counter() - t_collect
             t0 = time.perf_counter()
-            ppo_lib.prepare_batch(
+            # = ppo_lib.prepare_batch: the algorithm's processing, then rewards and GAE.
+            algorithm.process_batch(
                 batch,
                 agents,
-                losses,
-                reward_scale=config.reward_scale,
                 next_decision=config.next_decision,
                 r_c=base.config.r_c,
                 beta_ca=base.config.beta_ca,
             )
+            ppo_lib.compute_advantages(batch, losses, reward_scale=config.reward_scale)
             row: dict[str, float] = {
                 "update": update,
                 "episodes": update * b,
@@ -486,26 +494,26 @@ def train(config: TrainConfig) -> RunResult:
     _write_json(parent / CONFIG_FILE, asdict(config))
     histories = [r.history for r in runs if r.history]
     fig = None
-    if histories and config.algo != "decentralized":
+    if histories:  # a composite run ("decentralized") keeps its histories in its unit runs
         title = f"{config.algo}: mean ± std over {len(histories)} seeds"
         fig = plot_reward_curves(histories, parent / SEEDS_FIGURE_FILE, title)
     return RunResult(parent, [], fig, runs)
 
 
 def _train_seed(config: TrainConfig, run_dir: Path) -> RunResult:
-    """One seed of ``config``; a ``"decentralized"`` one trains every zone's agent in turn."""
-    if config.algo != "decentralized":
-        return train_run(config, run_dir)
-    if config.zone is not None:
-        raise ValueError('algo="decentralized" trains every zone; leave zone unset')
-    run_dir = Path(run_dir)
-    runs = []
-    for i, name in enumerate(config.make_field().zone_names):
-        seed = config.seed + i * ZONE_SEED_STRIDE
-        cfg = dataclasses.replace(config, algo=DECENTRALIZED_ZONE_ALGO, zone=name, seed=seed)
-        runs.append(train_run(cfg, run_dir / ZONE_RUN_DIR.format(name=name)))
-    _write_json(run_dir / CONFIG_FILE, asdict(config))
-    return RunResult(run_dir, [], None, runs)
+    """One seed of ``config``: its algorithm's unit runs (``unit_runs``) in turn.
+
+    A composite algorithm (``"decentralized"``: every zone's agent) writes its own
+    ``config.json`` above them and returns their results as ``runs``.
+    """
+    algorithm = get_algorithm(config.algo)
+    units = algorithm.unit_runs(config, Path(run_dir))
+    if not algorithm.composite:
+        ((cfg, path),) = units
+        return train_run(cfg, path)
+    runs = [train_run(cfg, path) for cfg, path in units]
+    _write_json(Path(run_dir) / CONFIG_FILE, asdict(config))
+    return RunResult(Path(run_dir), [], None, runs)
 
 
 # ----------------------------------------------------------------------------- loading
@@ -590,10 +598,10 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
     run_dir = Path(run_dir)
     cfg_file, ckpt_file = run_dir / CONFIG_FILE, run_dir / CHECKPOINT_FILE
     data = _read_config(cfg_file) if cfg_file.exists() else {}
-    if data.get("algo") == "decentralized":
+    algo = data.get("algo")
+    if isinstance(algo, str) and algo in algorithm_names() and get_algorithm(algo).composite:
         raise ValueError(
-            f"{run_dir} is a decentralized run (one run per zone): load it with "
-            "load_decentralized_agents"
+            f"{run_dir} is a {algo} run (one run per zone): load it with load_decentralized_agents"
         )
     if not cfg_file.exists() or not ckpt_file.exists():
         raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE} and {CHECKPOINT_FILE}")
@@ -613,6 +621,7 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
         init_scale=config.init_scale,
         share_zone_params=config.share_zone_params,
         device=config.device,
+        decision_values=config.decision_values,
     )
     agents.load_state_dict(ckpt["agents"])
     agents.eval()
@@ -639,10 +648,9 @@ def load_decentralized_agents(
         raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE}")
     data = _read_config(cfg_file)
     algo = data.get("algo")
-    if algo != "decentralized":
+    if algo != Decentralized.name:
         raise ValueError(f"{run_dir} is a {algo!r} run, not a decentralized one")
     out = {}
-    for name in TrainConfig.from_dict(data).make_field().zone_names:
-        trained = load_trained_agents(run_dir / ZONE_RUN_DIR.format(name=name), device=device)
-        out[name] = trained
+    for cfg, path in Decentralized().unit_runs(TrainConfig.from_dict(data), run_dir):
+        out[cfg.zone] = load_trained_agents(path, device=device)
     return out
