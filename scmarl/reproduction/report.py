@@ -224,13 +224,18 @@ def _fmt(est: Mapping[str, Any] | None, fmt: str) -> str:
     return f"{fmt.format(est['mean'])} [{fmt.format(est['low'])}, {fmt.format(est['high'])}]"
 
 
-def _table_md(t: Mapping[str, Any], paper_keys=True) -> list[str]:
+def _table_md(t: Mapping[str, Any], paper_keys=True, count: str = "seeds") -> list[str]:
     cols = list(REPORT_METRICS)
-    head = "| scheduler | seeds | " + " | ".join(REPORT_METRICS[c][0] for c in cols) + " |"
+    head = f"| scheduler | {count} | " + " | ".join(REPORT_METRICS[c][0] for c in cols) + " |"
     lines = [head, "|---|---:|" + "---:|" * len(cols)]
     for name, metrics in t["schedulers"].items():
         first = next(iter(metrics.values()), None)
-        n = f"{first['n_training']}×{first['n_noise']}" if first else "0"
+        if not first:
+            n = "0"
+        elif count == "seeds":
+            n = f"{first['n_training']}×{first['n_noise']}"
+        else:
+            n = str(first["n_training"])
         cells = [_fmt(metrics.get(c), REPORT_METRICS[c][1]) for c in cols]
         lines.append(f"| {name} | {n} | " + " | ".join(cells) + " |")
         if paper_keys and name in PAPER_TABLES:
@@ -271,6 +276,9 @@ def format_report(results: Mapping[str, Any], discussion: str | None = None) -> 
         f"Protocol: `{p['profile']}` training profile, {p['episodes']:,} episodes per run; "
         f"{planned} training seeds planned per algorithm. Intervals are 95 % bootstrap "
         "intervals over training seeds, noise seeds nested (docs/reproduction.md).",
+        "",
+        "Seeds in a table: training seeds × noise seeds. Wall times are of this machine "
+        "(2 cores) while other runs shared it; see Table 2.",
         "",
         "Training seeds finished: "
         + ", ".join(f"{a} {len(s)}/{planned}" for a, s in p["seeds_done"].items())
@@ -398,7 +406,7 @@ def format_report(results: Mapping[str, Any], discussion: str | None = None) -> 
 
 def _pooled_md(pooled: Mapping[str, Any], what: str) -> list[str]:
     lines = [f"Mean over {what} [95 % CI]:", ""]
-    return lines + _table_md({"schedulers": pooled}, paper_keys=False)
+    return lines + _table_md({"schedulers": pooled}, paper_keys=False, count="seasons")
 
 
 def _oracle_md(orc: Mapping[str, Any]) -> list[str]:
