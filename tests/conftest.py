@@ -17,17 +17,10 @@ TINY_RUN_ALGOS = ("scmarl", "dmarl", "centralized", "decentralized")
 @pytest.fixture(scope="session")
 def tiny_runs(tmp_path_factory) -> dict:
     """One tiny trained run folder per algorithm (a few seconds in all)."""
+    from tiny import TINY_RUNS
+
     from scmarl.training import TrainConfig, train
 
     out = tmp_path_factory.mktemp("tiny_runs")
-    config = dict(
-        num_envs=2,
-        episodes=4,
-        episode_days=3,
-        steps_per_day=4,
-        optimization_steps=1,
-        logger="none",
-        progress=False,
-        out_dir=str(out),
-    )
+    config = TINY_RUNS | dict(out_dir=str(out))
     return {algo: train(TrainConfig(algo=algo, **config)).run_dir for algo in TINY_RUN_ALGOS}

@@ -6,6 +6,7 @@ import json
 
 import pytest
 import torch
+from tiny import TINY_RUNS, TINY_TRAIN
 
 from scmarl.algorithms import (
     ALGORITHMS,
@@ -94,16 +95,7 @@ def tagged():
 
 def test_a_registered_algorithm_trains_without_library_edits(tmp_path, tagged):
     """One class and one registration: TrainConfig, train, metrics and loading follow."""
-    kw = dict(
-        num_envs=2,
-        episodes=4,
-        episode_days=3,
-        steps_per_day=4,
-        optimization_steps=1,
-        logger="none",
-        progress=False,
-        out_dir=str(tmp_path),
-    )
+    kw = TINY_RUNS | dict(out_dir=str(tmp_path))
     result = train(TrainConfig(algo=tagged.name, **kw))
     assert result.run_dir.name == f"{tagged.name}_seed0"
     assert tagged.seen == ["process_batch", "process_batch"]
@@ -122,16 +114,7 @@ def test_a_registered_algorithm_trains_without_library_edits(tmp_path, tagged):
 def test_decision_values_reach_the_zones_and_survive_loading(tmp_path):
     """c enters the SCMARL zones as the configured values, in training and after loading."""
     cfg = TrainConfig(
-        algo="scmarl",
-        num_envs=2,
-        episodes=2,
-        episode_days=2,
-        steps_per_day=4,
-        optimization_steps=1,
-        logger="none",
-        progress=False,
-        out_dir=str(tmp_path),
-        decision_values=(-2.0, 2.0),
+        algo="scmarl", out_dir=str(tmp_path), decision_values=(-2.0, 2.0), **TINY_TRAIN
     )
     run = train(cfg)
     trained = load_trained_agents(run.run_dir)

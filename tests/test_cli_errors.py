@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from tiny import TINY_TRAIN
 
 from scmarl.cli import EXIT_USAGE, main
 from scmarl.training.config import TrainConfig
@@ -24,16 +25,6 @@ from scmarl.weather.readers import (
     read_weather_csv,
 )
 
-#: A training run of one tiny update.
-TINY_TRAIN = dict(
-    episodes=2,
-    num_envs=2,
-    episode_days=2,
-    steps_per_day=4,
-    optimization_steps=1,
-    logger="none",
-    progress=False,
-)
 #: Random bytes standing in for a binary file (not UTF-8).
 GARBAGE = bytes(range(256)) * 8
 

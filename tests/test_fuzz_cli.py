@@ -34,6 +34,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from tiny import TINY_TRAIN
 
 from scmarl.cli import EXIT_USAGE, build_parser, main
 from scmarl.field import Field
@@ -56,16 +57,6 @@ COMPUTE = (
     ("scmarl.surrogate.train", "train_surrogate"),
     ("scmarl.physics.benchmark", "run_solver_benchmark"),
     ("scmarl.envs.benchmark", "run_env_benchmark"),
-)
-#: A training run of one tiny update (for the prepared JSON config).
-TINY_TRAIN = dict(
-    episodes=2,
-    num_envs=2,
-    episode_days=2,
-    steps_per_day=4,
-    optimization_steps=1,
-    logger="none",
-    progress=False,
 )
 #: Files prepared in the scratch folder: name → content (``None``: a folder).
 PREPARED: dict[str, str | bytes | None] = {

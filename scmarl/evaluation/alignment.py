@@ -159,6 +159,21 @@ class AlignmentCount:
         """Successes among the c = 0 evaluations."""
         return self.successes - self.successes_irrigate
 
+    def as_dict(self) -> dict:
+        """JSON-ready: the fields, the fraction and the c = 0 counts."""
+        return {
+            "tolerance": self.label,
+            "tolerance_mm": list(self.tolerance_mm),
+            "successes": self.successes,
+            "failures": self.failures,
+            "fraction": self.fraction,
+            "n_irrigate": self.n_irrigate,
+            "successes_irrigate": self.successes_irrigate,
+            "n_skip": self.n_skip,
+            "successes_skip": self.successes_skip,
+            "zone_disagreements": list(self.zone_disagreements),
+        }
+
 
 @dataclass(frozen=True)
 class AlignmentResult:
@@ -186,21 +201,7 @@ class AlignmentResult:
             "algo": self.algo,
             "n_states": self.config.n_states,
             "seed": self.config.seed,
-            "counts": [
-                {
-                    "tolerance": c.label,
-                    "tolerance_mm": list(c.tolerance_mm),
-                    "successes": c.successes,
-                    "failures": c.failures,
-                    "fraction": c.fraction,
-                    "n_irrigate": c.n_irrigate,
-                    "successes_irrigate": c.successes_irrigate,
-                    "n_skip": c.n_skip,
-                    "successes_skip": c.successes_skip,
-                    "zone_disagreements": list(c.zone_disagreements),
-                }
-                for c in self.counts
-            ],
+            "counts": [c.as_dict() for c in self.counts],
         }
 
 

@@ -99,18 +99,7 @@ def tolerance_label(tol: float | str) -> str:
 def count_dict(c: AlignmentCount) -> dict[str, Any]:
     """An :class:`~scmarl.evaluation.alignment.AlignmentCount` as the JSON entry
     :meth:`~scmarl.evaluation.alignment.AlignmentResult.as_dict` writes for it."""
-    return {
-        "tolerance": c.label,
-        "tolerance_mm": list(c.tolerance_mm),
-        "successes": c.successes,
-        "failures": c.failures,
-        "fraction": c.fraction,
-        "n_irrigate": c.n_irrigate,
-        "successes_irrigate": c.successes_irrigate,
-        "n_skip": c.n_skip,
-        "successes_skip": c.successes_skip,
-        "zone_disagreements": list(c.zone_disagreements),
-    }
+    return c.as_dict()
 
 
 def _counts(
