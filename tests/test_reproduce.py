@@ -23,7 +23,7 @@ from scmarl.reproduction.stats import (
 #: Tiny training settings over the paper profile (seconds per run).
 TINY = dict(num_envs=2, episodes=4, episode_days=3, steps_per_day=4, optimization_steps=1)
 #: The parts that need no Ray, surrogate or MPC.
-QUICK_PARTS = ("curves", "table2", "table1", "table3", "heldout", "generated", "oracle")
+QUICK_PARTS = ("agents", "curves", "table2", "table1", "table3", "heldout", "generated", "oracle")
 
 
 def _config(out, **kw) -> ReproduceConfig:
@@ -170,6 +170,24 @@ def test_a_rerun_recomputes_nothing(repro_dir, monkeypatch):
     reproduce(_config(repro_dir, parts=QUICK_PARTS[:-1] + ("table1",)), log_fn=lambda _: None)
     after = {p.name: p.read_text() for p in (repro_dir / "parts").glob("*.json")}
     assert before == after
+
+
+def test_exported_agents_load_as_the_trained_ones(repro_dir):
+    """The kept agents are the runs' agents, in smaller files that load the same way."""
+    import torch
+
+    from scmarl.training import load_decentralized_agents, load_trained_agents
+
+    rep = Reproduction(_config(repro_dir))
+    for algo in ("scmarl", "centralized"):
+        run = rep.finished(algo)[0]
+        kept = repro_dir / "agents" / algo / run.name
+        a, b = load_trained_agents(run).agents.state_dict(), load_trained_agents(kept).agents
+        assert all(torch.equal(a[k], b.state_dict()[k]) for k in a)
+        old = (run / "checkpoints" / "last.pt").stat().st_size
+        assert (kept / "checkpoints" / "last.pt").stat().st_size < old
+    zones = load_decentralized_agents(repro_dir / "agents" / "decentralized" / "seed_0")
+    assert len(zones) == 3
 
 
 def test_tables_wait_for_enough_seeds(tmp_path):

@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 
 #: Sub-folders and files of the reproduction folder.
 PARTS_DIR, SEASONS_DIR, FIGURES_DIR = "parts", "seasons", "figures"
-ALIGNMENT_RUNS_DIR = "alignment_runs"
+ALIGNMENT_RUNS_DIR, AGENTS_DIR = "alignment_runs", "agents"
 #: Alignment at or above this counts as the paper's claim ("the local agents align with the
 #: coordinator"); the paper's own figure is 98.4 %.
 ALIGNMENT_CLAIM_THRESHOLD = 0.95
@@ -173,6 +173,38 @@ class Reproduction:
             train_surrogate(SurrogateConfig(), out_dir=path.parent)
         metrics = path.parent / "metrics.json"
         return {"path": str(path), "metrics": json.loads(metrics.read_text())}
+
+    def part_agents(self) -> dict:
+        """The finished runs' trained agents alone (no optimiser state or metric history), in
+        run folders that :func:`~scmarl.training.load_trained_agents` reads, under
+        ``agents/{algo}/seed_{s}``: small enough to keep with the results."""
+        from scmarl.training.checkpoint import load_checkpoint, save_checkpoint
+        from scmarl.training.trainer import CHECKPOINT_FILE, CONFIG_FILE
+
+        out: dict[str, Any] = {}
+        for algo in self.cfg.algos:
+            for seed, run in sorted(self.finished(algo).items()):
+                dest = self.out / AGENTS_DIR / algo / run.name
+                for ckpt_file in sorted(run.rglob(CHECKPOINT_FILE)):
+                    unit = ckpt_file.parent.parent
+                    target = dest / unit.relative_to(run)
+                    if not (target / CHECKPOINT_FILE).exists():
+                        ckpt = load_checkpoint(ckpt_file, map_location="cpu")
+                        (target / CHECKPOINT_FILE).parent.mkdir(parents=True, exist_ok=True)
+                        save_checkpoint(
+                            target / CHECKPOINT_FILE,
+                            update=ckpt["update"],
+                            config=ckpt["config"],
+                            agents=ckpt["agents"],
+                            history=(ckpt.get("history") or [])[-1:],
+                        )
+                    atomic_write_text(target / CONFIG_FILE, (unit / CONFIG_FILE).read_text())
+                if (run / CONFIG_FILE).exists():
+                    dest.mkdir(parents=True, exist_ok=True)
+                    atomic_write_text(dest / CONFIG_FILE, (run / CONFIG_FILE).read_text())
+                size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
+                out.setdefault(algo, {})[seed] = {"path": str(dest), "bytes": size}
+        return out
 
     # ------------------------------------------------------------------ curves and Table 2
     def part_curves(self) -> dict:
@@ -755,6 +787,7 @@ def alignment_summary(per_seed: dict) -> dict:
 PART_METHODS = {
     "train": "part_train",
     "surrogate": "part_surrogate",
+    "agents": "part_agents",
     "curves": "part_curves",
     "table2": "part_table2",
     "table1": "part_table1",
@@ -784,7 +817,7 @@ def reproduce(config: ReproduceConfig, log_fn: Callable[[str], None] = print) ->
         value = getattr(rep, PART_METHODS[name])()
         if value is None:
             log_fn(f"[reproduce] {name}: skipped (its inputs are not ready)")
-        elif name in ("train", "surrogate", "table2"):
+        elif name in ("train", "surrogate", "table2", "agents"):
             inputs = {"seeds": config.training_seeds}
             if rep._done(name, inputs) != json_safe(value, str):
                 rep._save(name, inputs, value, t0)

@@ -79,6 +79,7 @@ PAPER_ALIGNMENT = 1967 / 2000
 PARTS = (
     "train",
     "surrogate",
+    "agents",
     "curves",
     "table2",
     "table1",
