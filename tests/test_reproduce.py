@@ -132,6 +132,9 @@ def test_oracle_gaps_are_scheduler_minus_oracle(repro_dir):
     for label in ("scmarl", "triggered"):
         depth = np.mean([r["irrigation_mean_depth_mm"] for r in rows if r["label"] == label])
         assert o[label]["gap_irrigation_mm"] == pytest.approx(depth - oracle_depth)
+        # the oracle minimises this cost: no scheduler's schedule may beat it by much
+        ref = o["oracle"]["cost"]
+        assert o[label]["gap_cost"] >= -1e-9 - 0.05 * ref
 
 
 def test_table1_numbers_are_the_seasons_numbers(repro_dir):

@@ -548,12 +548,49 @@ class Reproduction:
                 self.season_config(),
                 range(self.cfg.noise_seeds),
             )
+            costs = self.schedule_costs(season, rows)
             per = {}
             for label in sorted({r["label"] for r in rows if r["weather"] == key}):
                 mine = [r for r in rows if r["weather"] == key and r["label"] == label]
                 per[label] = gaps_to_oracle(solved["metrics"], mine)
+                cost = costs.get(label)
+                ref = solved["summary"]["cost"]
+                per[label]["gap_cost"] = None if cost is None else cost - ref
+                rel = None if cost is None or ref == 0 else (cost - ref) / ref
+                per[label]["gap_cost_relative"] = rel
             result[key] = {"oracle": solved, "schedulers": per}
         return self._save("oracle", inputs, result, t0)
+
+    def schedule_costs(self, season, rows: Sequence[dict]) -> dict[str, float]:
+        """Each scheduler's mean cost on the oracle's objective and model (the applied
+        schedules of its stored seasons of this season, noise-free), by label."""
+        from scmarl.evaluation.compare import load_stored_season
+        from scmarl.evaluation.oracle import SeasonZoneModel, schedule_cost
+        from scmarl.evaluation.season import SeasonRunner, load_evaluation_weather
+
+        key = season_key(season)
+        runner = SeasonRunner(weather=load_evaluation_weather(*season), config=self.season_config())
+        model = SeasonZoneModel.from_runner(runner)
+        per: dict[str, list[float]] = {}
+        for r in rows:
+            if r["weather"] != key:
+                continue
+            job = SeasonJob(r["label"], r["label"], None, r["training_seed"], r["noise_seed"], key)
+            path = next(
+                (
+                    self.out / SEASONS_DIR / part / job.file_name()
+                    for part in ("table1", "heldout")
+                    if (self.out / SEASONS_DIR / part / job.file_name()).exists()
+                ),
+                None,
+            )
+            if path is None:
+                continue
+            res = load_stored_season(path)
+            per.setdefault(r["label"], []).append(
+                schedule_cost(model, res.decision, res.irrigation_mm)
+            )
+        return {label: sum(v) / len(v) for label, v in per.items()}
 
 
 def oracle_season(season, store_dir: Path, config, noise_seeds: Sequence[int]) -> dict:
@@ -610,6 +647,8 @@ ORACLE_GAPS = {
     "gap_band_violation": "band_violation_integral_total",
     "gap_zone_days_below_band": "zone_days_below_band",
 }
+#: Also reported: ``gap_cost`` (the scheduler's applied schedule scored on the oracle's
+#: objective and noise-free model, minus the oracle's cost) and ``gap_cost_relative``.
 
 
 def gaps_to_oracle(oracle_metrics: dict, rows: Sequence[dict]) -> dict:
