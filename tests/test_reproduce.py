@@ -115,7 +115,8 @@ def test_results_have_the_issue_layout(repro_dir):
             assert c["training_seeds"] == [0, 1]
     a = res["table3"]["alignment"]["scmarl"]
     assert 0.0 <= a["ci95"][0] <= a["mean"] <= a["ci95"][1] <= 1.0
-    assert set(res["heldout"]) == {"lethbridge_cda_2023", "pooled"}
+    assert set(res["heldout"]) == {"lethbridge_cda_2023", "pooled", "comparison", "pair"}
+    assert res["heldout"]["pair"] == ["scmarl", "dmarl"]
     assert res["generated"]["scmarl"]["irrigation_mean_depth_mm"]["seasons"] == 2
     report = (repro_dir / "REPORT.md").read_text()
     assert "## Table 1" in report and "## Verdicts" in report and "## Table 3" in report

@@ -489,6 +489,9 @@ class Reproduction:
                 n: metric_estimates(rows, n, weather=key) for n in HELDOUT_SCHEDULERS
             }
         result["pooled"] = {n: pooled_estimates(rows, n) for n in HELDOUT_SCHEDULERS}
+        # SCMARL − DMARL over all held-out seasons: per training seed, one value per season
+        pair = pair_table(rows, "scmarl", "dmarl", ())
+        result["comparison"], result["pair"] = pair["comparison"], pair["pair"]
         return self._save("heldout", inputs, result, t0)
 
     def part_generated(self) -> dict | None:

@@ -152,7 +152,13 @@ def collect_results(rep) -> dict[str, Any]:
         out["table3"] = None
     out["table4"] = _strip_rows(res.get("table4"))
     ho = res.get("heldout")
-    out["heldout"] = None if ho is None else ho["seasons"] | {"pooled": ho["pooled"]}
+    out["heldout"] = (
+        None
+        if ho is None
+        else ho["seasons"]
+        | {"pooled": ho["pooled"]}
+        | ({"comparison": ho["comparison"], "pair": ho["pair"]} if "comparison" in ho else {})
+    )
     gen = res.get("generated")
     out["generated"] = None if gen is None else gen["schedulers"]
     orc = res.get("oracle")
@@ -375,9 +381,15 @@ def format_report(results: Mapping[str, Any], discussion: str | None = None) -> 
     if ho:
         lines += ["", "## Beyond the paper: held-out seasons", ""]
         lines += _pooled_md(ho["pooled"], "all held-out seasons (one value per season)")
+        if ho.get("comparison"):
+            lines += _comparison_md(ho) + [
+                "",
+                "(Here each training seed's values are its held-out seasons, one noise seed "
+                "each, paired season by season.)",
+            ]
         lines += ["", "<details><summary>Per season</summary>", ""]
         for season, per in ho.items():
-            if season == "pooled":
+            if season in ("pooled", "comparison", "pair"):
                 continue
             lines += ["", f"**{season}**", ""]
             lines += _table_md({"schedulers": per}, paper_keys=False)
