@@ -365,9 +365,9 @@ def test_global_flags_and_sub_commands_never_give_a_traceback(no_compute, head, 
     assert_no_traceback(argv)
 
 
-#: Every float flag of every command: (command, option).
+#: Every float flag of every command: (command, option, number of values it takes).
 FLOAT_FLAGS = sorted(
-    (command, action.option_strings[0])
+    (command, action.option_strings[0], action.nargs if isinstance(action.nargs, int) else 1)
     for command, parser in COMMANDS.items()
     for action in parser._actions
     if getattr(action.type, "__name__", None) in ("float", "FLOAT (or none)")
@@ -383,8 +383,12 @@ def test_non_finite_float_flags_are_refused(no_compute, flag, value):
     """Found by fuzzing: ``train --lr nan`` (and ``inf``, and ``--gamma``, ``--clip-epsilon``,
     ..., ``evaluate --initial-theta-offset nan``, ``--solver.newton-tol inf``) printed a config
     and would have trained with it."""
-    command, option = flag
-    kind, code, err = run_cli([*command, f"{option}={value}"])  # "-inf" looks like a flag
+    command, option, n = flag
+    if n == 1:
+        args = [f"{option}={value}"]  # "-inf" alone looks like a flag
+    else:  # several values: the bad one first, the others fine ("-inf" would read as a flag)
+        args = [option, value.lstrip("-"), *["1.0"] * (n - 1)]
+    kind, code, err = run_cli([*command, *args])
     assert (kind, code) == ("exit", EXIT_USAGE), (flag, value, err)
     assert option in err and "finite" in err, err
 
