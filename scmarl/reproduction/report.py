@@ -373,6 +373,9 @@ def format_report(results: Mapping[str, Any], discussion: str | None = None) -> 
                 f"{100 * u['mean']:.1f} % | {u['c0_aligned']}/{u['c0_states']} | "
                 f"{100 * one.get('mean', float('nan')):.1f} % |"
             )
+    diag = (al or {}).get("diagnostics", {}).get("mean", {})
+    if diag:
+        lines += _diagnostics_md(diag)
     t4 = results.get("table4")
     if t4:
         lines += ["", "## Table 4: SCMARL + MPC vs LB-MA-MPC", ""]
@@ -414,6 +417,30 @@ def format_report(results: Mapping[str, Any], discussion: str | None = None) -> 
     if discussion:
         lines += ["", discussion.strip()]
     return "\n".join(lines) + "\n"
+
+
+def _diagnostics_md(diag: Mapping[str, Any]) -> list[str]:
+    """The evaluation-only alignment diagnostics (means over the studied runs)."""
+    lines = [
+        "",
+        "Without retraining (`scmarl.evaluation.alignment_study`, mean over the studied runs): "
+        "alignment at u_min under other definitions of the zones' deterministic action, and "
+        "the counterfactual a(c=1) − a(c=0) on the same states.",
+        "",
+        "| algorithm | median | mean | mode | sample | a(c=1) − a(c=0) per zone [mm] |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for algo, d in diag.items():
+        defs = (d.get("action_definitions") or {}).get("definitions") or {}
+        cells = []
+        for name in ("median", "mean", "mode", "sample"):
+            counts = (defs.get(name) or {}).get("counts") or [{}]
+            f = counts[0].get("fraction")
+            cells.append("—" if f is None else f"{100 * f:.1f} %")
+        diff = (d.get("c_sensitivity") or {}).get("mean_diff_mm") or {}
+        shown = " / ".join(f"{v:+.2f}" for v in diff.values()) if diff else "c is not an input"
+        lines.append(f"| {algo} | " + " | ".join(cells) + f" | {shown} |")
+    return lines
 
 
 def _pooled_md(pooled: Mapping[str, Any], what: str) -> list[str]:
