@@ -113,6 +113,8 @@ def collect_results(rep) -> dict[str, Any]:
         "protocol": {
             "profile": "paper",
             "episodes": plan(cfg, ["scmarl"], [0])[0].config.episodes,
+            "episodes_trained": plan(cfg, ["scmarl"], [0])[0].num_updates
+            * plan(cfg, ["scmarl"], [0])[0].config.num_envs,
             "train_overrides": cfg.train_overrides,
             "training_seeds": common,
             "planned_training_seeds": cfg.training_seeds,
@@ -179,9 +181,13 @@ def collect_results(rep) -> dict[str, Any]:
 def verdicts(results: Mapping[str, Any]) -> dict[str, dict]:
     """One verdict per paper claim, with the interval that decides it."""
     out: dict[str, dict] = {}
-    for table, claim in (("table1", "SCMARL vs DMARL"), ("table4", "SCMARL + MPC vs LB-MA-MPC")):
+    for table, claim in (
+        ("table1", "SCMARL vs DMARL"),
+        ("heldout", "SCMARL vs DMARL on the held-out seasons"),
+        ("table4", "SCMARL + MPC vs LB-MA-MPC"),
+    ):
         t = results.get(table)
-        if not t:
+        if not t or "comparison" not in t:
             continue
         for metric, c in t["comparison"].items():
             if metric not in ("irrigation_total_sum_zones_m", "iwue_paper_kg_m3"):
@@ -279,7 +285,8 @@ def format_report(results: Mapping[str, Any], discussion: str | None = None) -> 
     lines = [
         "# Reproduction of the SCMARL paper at its own protocol",
         "",
-        f"Protocol: `{p['profile']}` training profile, {p['episodes']:,} episodes per run; "
+        f"Protocol: `{p['profile']}` training profile, {p['episodes']:,} episodes per run "
+        f"({p.get('episodes_trained', p['episodes']):,} in whole updates); "
         f"{planned} training seeds planned per algorithm. Intervals are 95 % bootstrap "
         "intervals over training seeds, noise seeds nested (docs/reproduction.md).",
         "",
