@@ -404,11 +404,7 @@ class Reproduction:
         seeds = list(ALIGNMENT_EXPERIMENT_SEEDS)
         plans = {}
         for name, fields in ALIGNMENT_EXPERIMENTS.items():
-            env_kwargs = fields.get("env_kwargs")
-            base = {k: v for k, v in fields.items() if k != "env_kwargs"}
-            if env_kwargs:
-                base["env_kwargs"] = env_kwargs
-            plans[name] = plan(self.cfg, ["scmarl"], seeds, out=root / name, base=base)
+            plans[name] = plan(self.cfg, ["scmarl"], seeds, out=root / name, base=dict(fields))
         todo = [r for runs in plans.values() for r in runs]
         if "train" in self.cfg.parts:
             run_sweep(todo, root, workers=self.cfg.workers, progress=self.cfg.progress)
@@ -416,10 +412,9 @@ class Reproduction:
 
         acfg = AlignmentConfig(n_states=self.cfg.alignment_states, tolerances=ALIGNMENT_TOLERANCES)
         base_runs = self.finished("scmarl")
+        trained = {n: [r for r in rs if inspect_run(r)[0]] for n, rs in plans.items()}
         inputs = {
-            "experiments": {
-                n: [r.seed for r in rs if inspect_run(r)[0]] for n, rs in plans.items()
-            },
+            "experiments": {n: [r.seed for r in rs] for n, rs in trained.items()},
             "baseline": sorted(base_runs),
         }
         done = self._done("alignment", inputs)
@@ -435,25 +430,18 @@ class Reproduction:
                 if s in base_runs
             },
         }
-        for name, runs in plans.items():
-            per = {
-                r.seed: alignment_record(evaluate_alignment(r.run_dir, acfg))
-                for r in runs
-                if inspect_run(r)[0]
-            }
+        for name, runs in trained.items():
+            per = {r.seed: alignment_record(evaluate_alignment(r.run_dir, acfg)) for r in runs}
             result["experiments"][name] = {"changed": ALIGNMENT_EXPERIMENTS[name], "per_seed": per}
         for exp in result["experiments"].values():
             if exp["per_seed"]:
                 exp["summary"] = alignment_summary(exp["per_seed"])
-        try:
-            from scmarl.evaluation.alignment_study import study_runs
-        except ImportError:  # the evaluation-only study is optional
-            study_runs = None
-        if study_runs is not None:
-            dirs = {f"scmarl/seed_{s}": base_runs[s] for s in seeds if s in base_runs}
-            dmarl = self.finished("dmarl")
-            dirs |= {f"dmarl/seed_{s}": dmarl[s] for s in seeds if s in dmarl}
-            result["diagnostics"] = study_runs(list(dirs.values()))
+        from scmarl.evaluation.alignment_study import study_runs
+
+        dmarl = self.finished("dmarl")
+        dirs = [base_runs[s] for s in seeds if s in base_runs]
+        dirs += [dmarl[s] for s in seeds if s in dmarl]
+        result["diagnostics"] = study_runs(dirs)
         return self._save("alignment", inputs, result, t0)
 
     # ------------------------------------------------------------------ beyond the paper
@@ -579,14 +567,8 @@ class Reproduction:
             if r["weather"] != key:
                 continue
             job = SeasonJob(r["label"], r["label"], None, r["training_seed"], r["noise_seed"], key)
-            path = next(
-                (
-                    self.out / SEASONS_DIR / part / job.file_name()
-                    for part in ("table1", "heldout")
-                    if (self.out / SEASONS_DIR / part / job.file_name()).exists()
-                ),
-                None,
-            )
+            found = [self.out / SEASONS_DIR / p / job.file_name() for p in ("table1", "heldout")]
+            path = next((p for p in found if p.exists()), None)
             if path is None:
                 continue
             res = load_stored_season(path)

@@ -109,12 +109,12 @@ def collect_results(rep) -> dict[str, Any]:
     res = {n: (p or {}).get("result") for n, p in parts.items()}
     seeds_done = {a: sorted(rep.finished(a)) for a in cfg.algos}
     common = sorted(set.intersection(*(set(v) for v in seeds_done.values()))) if seeds_done else []
+    first_run = plan(cfg, ["scmarl"], [0])[0]  # every protocol run has the same budget
     out: dict[str, Any] = {
         "protocol": {
             "profile": "paper",
-            "episodes": plan(cfg, ["scmarl"], [0])[0].config.episodes,
-            "episodes_trained": plan(cfg, ["scmarl"], [0])[0].num_updates
-            * plan(cfg, ["scmarl"], [0])[0].config.num_envs,
+            "episodes": first_run.config.episodes,
+            "episodes_trained": first_run.num_updates * first_run.config.num_envs,
             "train_overrides": cfg.train_overrides,
             "training_seeds": common,
             "planned_training_seeds": cfg.training_seeds,
