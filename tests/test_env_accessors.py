@@ -39,7 +39,7 @@ def test_read_only_properties_are_copies_of_the_state(env):
     td = env.reset()
     assert torch.equal(env.u_max_m, env._u_max_m)
     assert torch.equal(env.heads, env._heads) and torch.equal(env.day, env._day)
-    assert env.soil_parameters is env._soil and env.stress_parameters is env._stress
+    assert env.soil_parameters is env.dynamics.soil and env.stress_parameters is env.dynamics.stress
     for name in ("u_max_m", "heads", "day"):
         value = getattr(env, name)
         value.add_(1)
@@ -49,9 +49,9 @@ def test_read_only_properties_are_copies_of_the_state(env):
     td = step_mdp(env.step(_zero_actions(env, td)))
     assert env.day.tolist() == [1, 1]
     for key in ("rain_mm", "rooting_depth_m", "obs_kc"):
-        assert torch.equal(env.weather_at(key), env._weather_at(key, None, env._day))
+        assert torch.equal(env.weather_at(key), env._weather_at(key, env._start, env._day))
         day0 = torch.zeros(2, dtype=torch.int64)
-        assert torch.equal(env.weather_at(key, day0), env._weather_at(key, None, day0))
+        assert torch.equal(env.weather_at(key, day0), env._weather_at(key, env._start, day0))
 
 
 def test_weather_at_needs_a_reset_and_a_known_key():

@@ -74,7 +74,9 @@ def test_reward_sum_with_env_keys(layout):
     td = step_mdp(env.step(env.rand_action(td)))
     first = {g: td[episode_key(g)].clone() for g in groups}
     td["_reset"] = torch.tensor([[True], [False], [False]])
-    td = env.reset(td)
+    # A TransformedEnv takes torchrl 0.14's rule: a state in the reset tensordict is honoured
+    # unless set_state=False (the base env already ignores it unless set_state=True).
+    td = env.reset(td, set_state=False)
     for g in groups:
         assert bool((td[episode_key(g)][0] == 0).all())
         torch.testing.assert_close(td[episode_key(g)][1:], first[g][1:])

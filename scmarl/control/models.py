@@ -24,9 +24,10 @@ from typing import Protocol, runtime_checkable
 import torch
 from torch import Tensor
 
+from scmarl.dynamics import FieldDynamics
 from scmarl.field import Field
-from scmarl.physics.root_zone import layer_mean, nodal_theta
-from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
+from scmarl.physics.root_zone import layer_mean
+from scmarl.physics.solver import DailyForcing, SolverConfig
 from scmarl.physics.units import MM_PER_M
 
 #: Implicit-Euler steps per day of the physics MPC model. Measured against the default 48 on
@@ -214,11 +215,9 @@ class PhysicsZoneModel:
             device=h.device
         )  # [H, M, N]
         config = solver_config or SolverConfig(steps_per_day=steps_per_day)
-        self.solver = RichardsSolver(field.grid, config)
-        soil = field.soil_parameters(torch.float64, device)
-        stress = field.stress_parameters(torch.float64, device)
-        self._soil = type(soil)(*[t.unsqueeze(-1) for t in soil])  # [M, 1]
-        self._stress = type(stress)(*[t.unsqueeze(-1) for t in stress])
+        # the field's step function, for M × B columns (B candidates per zone)
+        self.dynamics = FieldDynamics(field, config, device=device).batched()
+        self.solver = self.dynamics.solver
 
     def predict(self, u_mm: Tensor) -> Tensor:
         """θ_RZ ``[M, H]`` or ``[M, B, H]`` at the end of each day for amounts ``u_mm`` [mm]."""
@@ -228,7 +227,6 @@ class PhysicsZoneModel:
             u = u.unsqueeze(1)
         m, b, _ = u.shape
         heads = self.heads.unsqueeze(1).expand(m, b, -1)
-        soil_nodal = type(self._soil)(*[t.unsqueeze(-1) for t in self._soil])  # [M, 1, 1]
         out = []
         for k in range(self.horizon):
 
@@ -243,8 +241,8 @@ class PhysicsZoneModel:
                 root_depth=col(self.root_depth),
                 canopy_fraction=col(self.canopy),
             )
-            heads = self.solver.step(heads, self._soil, self._stress, forcing).heads
-            theta = nodal_theta(heads, soil_nodal)
+            heads = self.dynamics.step(heads, forcing).heads
+            theta = self.dynamics.theta(heads)
             out.append(layer_mean(theta, self._weights[k].unsqueeze(1)))  # [M, B]
         th = torch.stack(out, -1)
         return th.squeeze(1) if squeeze else th

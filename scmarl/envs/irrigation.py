@@ -38,6 +38,22 @@ Zone layouts (``IrrigationEnvConfig.zone_layout`` or the ``zone_layout`` argumen
   ``balance_error`` [mm, ``[B, M]``] and ``day`` ``[B, 1]`` (days simulated in the episode).
   After a reset the balance terms and the forcing are 0 and θ_RZ is the initial state's.
 
+State (``"state"``, root; in the observation spec, so rollouts carry it, and in the state spec,
+so a step continues from the state it is given, as in torchrl's ``pendulum.py``):
+
+* ``heads`` ``[B, M, N]`` (physics dtype): the nodal pressure heads of every column [m];
+* ``day`` ``[B, 1]`` int64: days simulated in the episode (0 after a reset);
+* ``weather_start`` ``[B, 1]`` int64: the column of the episode's first day in the field's weather
+  window (day ``d`` of the episode uses column ``weather_start + d``).
+
+A step reads the state of its input tensordict when it has one, otherwise the env's own last
+state, so stepping a tensordict of an earlier day again branches from it (with the env's noise
+draws and the weather windows drawn at the last reset). ``env.reset(td, set_state=True)`` starts
+the episodes (or the fields flagged by a ``"_reset"`` mask) from ``td``'s state instead of the
+field's initial heads, keeping the weather windows (drawn first when there are none). The
+dynamics of a day are :class:`~scmarl.dynamics.FieldDynamics`, the same step function as the
+season's actual field, the EKF, the horizon rollouts and the MPC's physics model.
+
 Noise (all switchable in the config): process noise N(0, 0.0002²) on every head after each day
 (after the balance has been recorded); output noise N(0, 0.0005²) on the θ the agents see; the
 agents see the weather source's noisy ET0/Kc/rain while the solver uses the true values.
@@ -65,6 +81,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import _update_during_reset
 
+from scmarl.dynamics import FieldDynamics
 from scmarl.envs.observations import (  # ZONE_LAYOUTS: re-exported, it used to live here
     WEATHER_FEATURES,
     ZONE_LAYOUTS,
@@ -85,7 +102,6 @@ from scmarl.envs.rewards import (  # re-exported: irrigation.DEFAULT_Q_HI etc. k
 )
 from scmarl.envs.weather_source import WeatherSource, weather_columns
 from scmarl.field import Field
-from scmarl.physics.root_zone import layer_mean, nodal_theta
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig, WaterBalance
 from scmarl.physics.units import MM_PER_M
 from scmarl.rng import randn
@@ -117,6 +133,10 @@ RESET_KEY = "_reset"
 DIAGNOSTICS_KEY = "diagnostics"
 #: Water-balance diagnostics [mm], in :class:`~scmarl.physics.solver.WaterBalance` order.
 BALANCE_KEYS = WaterBalance._fields
+#: Root key of the env's state (heads, day, weather position): observed and fed back each step.
+STATE_KEY = "state"
+#: Entries of the state sub-tensordict (see :class:`IrrigationEnv`).
+STATE_KEYS = ("heads", "day", "weather_start")
 
 
 @dataclass(frozen=True)
@@ -263,8 +283,10 @@ def _check_real_action(key: tuple[str, str], value) -> None:
 class IrrigationEnv(EnvBase):
     """B fields of M management zones: a coordinator group and M zone groups, or one stacked.
 
-    See the module docstring for the keys, shapes and noise. The environment is stateful
-    (heads, weather windows and day counters live in the env) and batch-locked.
+    See the module docstring for the keys, shapes, state and noise. The state (heads, day,
+    weather position) is in the tensordict: a step continues from the state it is given, and
+    ``reset(td, set_state=True)`` starts from one. The weather windows are drawn at reset and
+    kept in the env; the env is batch-locked.
 
     Args:
         field: the field (default :meth:`~scmarl.field.Field.lethbridge`).
@@ -302,6 +324,19 @@ class IrrigationEnv(EnvBase):
         (('zones',), torch.Size([2, 3, 3, 24]), torch.Size([2, 3, 3, 1]))
         >>> td["next", "zones", "reward"].shape, td["next", "zones", "done"].shape
         (torch.Size([2, 3, 3, 1]), torch.Size([2, 3, 3, 1]))
+
+        Branch from a state: step day 1 again with other actions, or start from a given state.
+
+        >>> day1 = td[:, 1].exclude("next")
+        >>> _ = day1["coordinator", "action"].fill_(1)
+        >>> dry = env.step(env.set_zone_actions(day1.clone(), torch.zeros(2, 3)))
+        >>> wet = env.step(env.set_zone_actions(day1.clone(), torch.full((2, 3), 0.02)))
+        >>> wet["next", "state", "day"].flatten().tolist(), bool(
+        ...     (wet["next", "state", "heads"] > dry["next", "state", "heads"]).any())
+        ([2, 2], True)
+        >>> start = env.reset(day1.clone(), set_state=True)
+        >>> bool((start["state", "heads"] == day1["state", "heads"]).all())
+        True
     """
 
     batch_locked = True
@@ -349,11 +384,9 @@ class IrrigationEnv(EnvBase):
                 f"needs {cfg.episode_days + 1} (one look-ahead day)"
             )
         self.weather = weather
-        self.solver = RichardsSolver(self.field.grid, cfg.solver)
         dev = self.device
-        self._soil = self.field.soil_parameters(dtype, dev)
-        self._soil_nodal = self._soil.nodal()
-        self._stress = self.field.stress_parameters(dtype, dev)
+        # The one step function of the field (also the season's, the EKF's and the rollouts').
+        self.dynamics = FieldDynamics(self.field, cfg.solver, dtype=dtype, device=dev)
         self._nu_lo, self._nu_hi = self.field.band(dtype, dev)
         _, u_max_mm = self.field.irrigation_bounds_mm(dtype, dev)
         self._u_max_m = u_max_mm / MM_PER_M
@@ -403,16 +436,21 @@ class IrrigationEnv(EnvBase):
         return self._day.clone()
 
     @property
+    def solver(self) -> RichardsSolver:
+        """The Richards solver of :attr:`dynamics`."""
+        return self.dynamics.solver
+
+    @property
     def soil_parameters(self):
         """The zones' :class:`~scmarl.physics.hydraulics.SoilParameters`, as the solver takes
         them (env dtype and device; shared with the env: do not modify in place)."""
-        return self._soil
+        return self.dynamics.soil
 
     @property
     def stress_parameters(self):
         """The zones' :class:`~scmarl.physics.uptake.StressParameters`, as the solver takes
         them (env dtype and device; shared with the env: do not modify in place)."""
-        return self._stress
+        return self.dynamics.stress
 
     def weather_at(self, key: str, day: Tensor | None = None) -> Tensor:
         """Weather ``key`` of each field's episode window on ``day`` (default: the current
@@ -432,7 +470,7 @@ class IrrigationEnv(EnvBase):
             raise RuntimeError("the weather windows are drawn at reset; call reset() first")
         if key not in self._weather:
             raise KeyError(f"unknown weather key {key!r}; the env has {tuple(self._weather)}")
-        return self._weather_at(key, None, self._day if day is None else day)
+        return self._weather_at(key, self._start, self._day if day is None else day)
 
     @property
     def group_map(self) -> dict[str, list[str]]:
@@ -604,6 +642,15 @@ class IrrigationEnv(EnvBase):
             diag[k] = Unbounded((m,), dtype=pdt, device=dev)
         diag["day"] = Unbounded((1,), dtype=torch.int64, device=dev)
         obs[DIAGNOSTICS_KEY] = Composite(diag, device=dev)
+        # The state is observed (so rollouts carry it) and fed back (so a step continues from
+        # the state it is given), as in torchrl's pendulum.
+        state = Composite(
+            heads=Unbounded((m, n), dtype=pdt, device=dev),
+            day=Bounded(0, self.config.episode_days, shape=(1,), dtype=torch.int64, device=dev),
+            weather_start=Unbounded((1,), dtype=torch.int64, device=dev),
+            device=dev,
+        )
+        obs[STATE_KEY] = state
         self.full_observation_spec_unbatched = Composite(obs, device=dev)
 
         act = {cg: group(cg, action=Categorical(2, shape=(1,), dtype=torch.int64, device=dev))}
@@ -635,7 +682,7 @@ class IrrigationEnv(EnvBase):
         for g in groups:
             done[g] = group(g, **flags((self.group_size(g), 1)))
         self.full_done_spec_unbatched = Composite(done, device=dev)
-        self.full_state_spec_unbatched = Composite(device=dev)
+        self.full_state_spec_unbatched = Composite({STATE_KEY: state.clone()}, device=dev)
 
     # ------------------------------------------------------------------ state
     def _init_state(self) -> None:
@@ -709,18 +756,16 @@ class IrrigationEnv(EnvBase):
         return out
 
     # ------------------------------------------------------------------ helpers
-    def _root_zone(self, theta: Tensor, root_depth: Tensor) -> Tensor:
-        """θ_RZ [B', M] of profiles [B', M, N] for rooting depths [B']."""
-        w = self.field.grid.root_zone_weights(root_depth)  # [B', N]
-        return layer_mean(theta, w.unsqueeze(-2))
-
-    def _weather_at(self, key: str, rows: Tensor | None, day: Tensor) -> Tensor:
-        col = (self._start if rows is None else self._start[rows]) + day
+    def _weather_at(
+        self, key: str, start: Tensor, day: Tensor, rows: Tensor | None = None
+    ) -> Tensor:
+        """Weather ``key`` on day ``day`` of windows starting at ``start`` (``[B']`` each, for
+        the fields ``rows``, default all)."""
         data = self._weather[key] if rows is None else self._weather[key][rows]
-        return data.gather(1, col.unsqueeze(-1)).squeeze(-1)
+        return data.gather(1, (start + day).unsqueeze(-1)).squeeze(-1)
 
     def _observe_theta(self, heads: Tensor) -> tuple[Tensor, Tensor]:
-        theta = nodal_theta(heads, self._soil_nodal)
+        theta = self.dynamics.theta(heads)
         std = self.config.output_noise_std
         obs = theta + std * self._randn(*theta.shape) if std > 0 else theta
         return theta, obs
@@ -728,7 +773,7 @@ class IrrigationEnv(EnvBase):
     def _observations(self) -> dict:
         """Group observations of the current state (all fields), as ``{group: {key: value}}``."""
         # The one layout shared with the RL scheduler (scmarl.envs.observations).
-        wx = {k: self._weather_at("obs_" + k, None, self._day) for k in WEATHER_FEATURES}
+        wx = {k: self._weather_at("obs_" + k, self._start, self._day) for k in WEATHER_FEATURES}
         obs = group_observations(
             self._theta_obs,
             wx["et0_mm"],
@@ -772,23 +817,81 @@ class IrrigationEnv(EnvBase):
         return band_reward(theta_rz, self._nu_lo, self._nu_hi, q_lo=cfg.q_lo, q_hi=cfg.q_hi)
 
     # ------------------------------------------------------------------ reset / step
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+    _supports_set_state = True
+
+    def _resolve_set_state(self, set_state, tensordict, select_reset_only):
+        # torchrl 0.14 honours a state found in a reset tensordict when set_state is not given
+        # (with a FutureWarning); this env follows 0.15's rule already: only set_state=True
+        # does, so a tensordict of the last step with a "_reset" mask gives a fresh episode.
+        return super()._resolve_set_state(bool(set_state), tensordict, select_reset_only)
+
+    def _spare_days(self) -> int:
+        """Latest start of an episode in the current weather windows (0: only the first day)."""
+        return self._weather["rain_mm"].shape[1] - 1 - self.config.episode_days
+
+    def _given_state(self, tensordict: TensorDictBase | None) -> tuple[Tensor, ...] | None:
+        """``(heads [B, M, N], day [B], start [B])`` from ``tensordict``'s state entries, or
+        ``None`` when it has none; ``ValueError`` for a partial or malformed state."""
+        if tensordict is None:
+            return None
+        found = [tensordict.get((STATE_KEY, k), None) for k in STATE_KEYS]
+        if all(v is None for v in found):
+            return None
+        if any(v is None for v in found):
+            missing = [(STATE_KEY, k) for k, v in zip(STATE_KEYS, found, strict=True) if v is None]
+            raise KeyError(f"the state is given in part only: missing {missing}")
+        b, m, n = self.batch_size[0], self.n_zones, self.n_nodes
+        heads, day, start = found
+        if heads.numel() != b * m * n or day.numel() != b or start.numel() != b:
+            raise ValueError(
+                f"the state must hold heads [{b}, {m}, {n}], day [{b}, 1] and weather_start "
+                f"[{b}, 1]; got {tuple(heads.shape)}, {tuple(day.shape)}, {tuple(start.shape)}"
+            )
+        ints = []
+        for key, v in (("day", day), ("weather_start", start)):
+            if v.is_floating_point() or v.is_complex() or v.dtype == torch.bool:
+                raise ValueError(f"{(STATE_KEY, key)} must be an integer tensor, got {v.dtype}")
+            ints.append(v.reshape(b).to(device=self.device, dtype=torch.int64))
+        heads = heads.reshape(b, m, n).to(device=self.device, dtype=self.dtype)
+        return heads, *ints
+
+    def _check_state(self, heads: Tensor | None, day: Tensor, start: Tensor) -> None:
+        """Refuse a state outside the episode or the weather windows (and non-finite heads)."""
+        ed, spare = self.config.episode_days, self._spare_days()
+        bad = (day < 0) | (day >= ed) | (start < 0) | (start > spare)
+        if bool(bad.any()):
+            i = int(bad.nonzero()[0, 0])
+            raise ValueError(
+                f"field {i}: a state needs 0 <= day < {ed} (episode_days) and 0 <= weather_start "
+                f"<= {spare} (the windows' last start); got day {int(day[i])}, weather_start "
+                f"{int(start[i])}"
+            )
+        if heads is not None and not bool(torch.isfinite(heads).all()):
+            raise ValueError("the state's heads hold NaN/inf")
+
+    def _reset(
+        self, tensordict: TensorDictBase | None = None, *, set_state: bool = False, **kwargs
+    ) -> TensorDictBase:
         b, m = self.batch_size[0], self.n_zones
         mask = None if tensordict is None else self._complete_reset_masks(tensordict)
+        given = self._given_state(tensordict) if set_state else None
+        if set_state and given is None:
+            raise KeyError(f"reset(set_state=True) needs the state entries {STATE_KEYS}")
         if mask is None or self._weather is None:
             rows = torch.arange(b, device=self.device)
         else:
             rows = mask.reshape(b, -1).any(-1).nonzero().squeeze(-1)
         k = int(rows.numel())
-        if k:
+        if k and (given is None or self._weather is None):
+            # A given state keeps the windows it indexes (drawn first if there are none).
             new = self._draw_weather(k)
             if self._weather is None or k == b:
                 self._weather = new
             else:
                 for key, val in new.items():
                     self._weather[key][rows] = val
-            cols = self._weather["rain_mm"].shape[1]
-            spare = cols - 1 - self.config.episode_days
+        if k and given is None:
+            spare = self._spare_days()
             if self.config.random_start and spare > 0:
                 u = torch.rand(k, generator=self._generator, dtype=torch.float64)
                 start = torch.clamp((u * (spare + 1)).floor().long(), max=spare)
@@ -801,11 +904,16 @@ class IrrigationEnv(EnvBase):
             if sigma > 0:
                 heads = heads * torch.exp(sigma * self._randn(k, m, 1))
             self._heads[rows] = heads
+        elif k:
+            heads, day, start = (v[rows] for v in given)
+            self._check_state(heads, day, start)
+            self._heads[rows], self._day[rows], self._start[rows] = heads, day, start
+        if k:
             theta, obs = self._observe_theta(self._heads[rows])
             self._theta_obs[rows] = obs
-            zr = self._weather_at("rooting_depth_m", rows, self._day[rows])
-            self._theta_rz_true[rows] = self._root_zone(theta, zr)
-            self._theta_rz[rows] = self._root_zone(obs, zr)
+            zr = self._weather_at("rooting_depth_m", self._start[rows], self._day[rows], rows)
+            self._theta_rz_true[rows] = self.dynamics.root_zone(theta, zr)
+            self._theta_rz[rows] = self.dynamics.root_zone(obs, zr)
         zeros = torch.zeros(b, m, dtype=self.dtype, device=self.device)
         diag = {key: zeros.clone() for key in BALANCE_KEYS}
         diag.update(
@@ -819,11 +927,20 @@ class IrrigationEnv(EnvBase):
         )
         out = self._observations()
         out[DIAGNOSTICS_KEY] = diag
+        out[STATE_KEY] = self._state_entries()
         flags = self._flags(self._day >= self.config.episode_days)
         for g in (self.coordinator_group, *self.zone_groups):
             out[g].update(flags.pop(g))
         out.update(flags)
         return self._pack(out)
+
+    def _state_entries(self) -> dict[str, Tensor]:
+        """The current state as the ``"state"`` entries (copies: the env updates in place)."""
+        return {
+            "heads": self._heads.clone(),
+            "day": self._day.unsqueeze(-1).clone(),
+            "weather_start": self._start.unsqueeze(-1).clone(),
+        }
 
     def _read_actions(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
         """Validated (c [B], a [B, M] in m/day, physics dtype)."""
@@ -898,11 +1015,18 @@ class IrrigationEnv(EnvBase):
         cfg = self.config
         c, a = self._read_actions(tensordict)
         u_mm = c.unsqueeze(-1) * a * MM_PER_M  # [B, M]
-        day = self._day
+        given = self._given_state(tensordict)
+        if given is None:  # no state entries: continue from the env's own last state
+            heads, day, start = self._heads, self._day, self._start
+        else:  # the state it is given: a rollout may branch from any state it passed
+            heads, day, start = given
         if bool((day >= cfg.episode_days).any()):
             raise RuntimeError("step() on a field whose episode is over: reset it first")
+        if given is not None:
+            self._check_state(None, day, start)
+        self._start = start.clone()  # never a view of the caller's tensordict
         wx = {
-            k: self._weather_at(k, None, day).unsqueeze(-1)
+            k: self._weather_at(k, start, day).unsqueeze(-1)
             for k in ("rain_mm", "et0_mm", "kc", "rooting_depth_m", "canopy_fraction")
         }
         forcing = DailyForcing(
@@ -913,7 +1037,7 @@ class IrrigationEnv(EnvBase):
             root_depth=wx["rooting_depth_m"],
             canopy_fraction=wx["canopy_fraction"],
         )
-        result = self.solver.step(self._heads, self._soil, self._stress, forcing)
+        result = self.dynamics.step(heads, forcing)
         heads = result.heads
         std = cfg.process_noise_std
         if std > 0:
@@ -922,8 +1046,8 @@ class IrrigationEnv(EnvBase):
         theta, obs = self._observe_theta(heads)
         self._theta_obs = obs
         zr = wx["rooting_depth_m"].squeeze(-1)
-        self._theta_rz_true = self._root_zone(theta, zr)
-        self._theta_rz = self._root_zone(obs, zr)
+        self._theta_rz_true = self.dynamics.root_zone(theta, zr)
+        self._theta_rz = self.dynamics.root_zone(obs, zr)
         self._day = day + 1
 
         rz_theta = self._theta_rz if cfg.reward_theta == "observed" else self._theta_rz_true
@@ -955,6 +1079,7 @@ class IrrigationEnv(EnvBase):
             day=self._day.unsqueeze(-1).clone(),
         )
         out[DIAGNOSTICS_KEY] = diag
+        out[STATE_KEY] = self._state_entries()
         flags = self._flags(self._day >= cfg.episode_days)
         for g in (self.coordinator_group, *self.zone_groups):
             out[g].update(flags.pop(g))

@@ -45,10 +45,10 @@ from dataclasses import dataclass, replace
 import torch
 from torch import Tensor
 
+from scmarl.dynamics import FieldDynamics
 from scmarl.estimation.sensor import DEFAULT_SENSOR_NOISE_STD, SoilMoistureSensor
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters
-from scmarl.physics.root_zone import root_zone_moisture
 from scmarl.physics.solver import (
     DEFAULT_H_CRIT,
     ColumnGroup,
@@ -176,7 +176,8 @@ class ZoneEKF:
         field: the field (soil, grid, bands).
         x0: initial estimate ``[M, N]`` [m].
         config: covariances and clipping (default :meth:`EKFConfig.scaled`).
-        solver: the scheduler's model (default a :class:`RichardsSolver` on the field's grid).
+        dynamics: the scheduler's model of the field (default
+            :class:`~scmarl.dynamics.FieldDynamics` with the default solver).
         sensor: the sensor model H (default :class:`SoilMoistureSensor` of the field).
         device: device of the state.
 
@@ -195,17 +196,15 @@ class ZoneEKF:
         field: Field,
         x0: Tensor,
         config: EKFConfig | None = None,
-        solver: RichardsSolver | None = None,
+        dynamics: FieldDynamics | None = None,
         sensor: SoilMoistureSensor | None = None,
         device: torch.device | str | None = None,
     ):
         self.field = field
         self.config = config or EKFConfig()
         dtype = torch.float64
-        self.solver = solver or RichardsSolver(field.grid)
+        self.dynamics = dynamics or FieldDynamics(field, dtype=dtype, device=device)
         self.sensor = sensor or SoilMoistureSensor(field, dtype=dtype, device=device)
-        self.soil = field.soil_parameters(dtype, device)
-        self.stress = field.stress_parameters(dtype, device)
         m, n = field.n_zones, field.grid.n_nodes
         x0 = torch.as_tensor(x0, dtype=dtype, device=device)
         if x0.shape != (m, n) or not bool(torch.isfinite(x0).all()):
@@ -225,9 +224,8 @@ class ZoneEKF:
         extra: tuple[Tensor, SoilParameters, StressParameters, DailyForcing] | None = None,
     ) -> DayResult | None:
         """Prediction step with the day's applied inputs; returns ``extra``'s result (if any)."""
-        f_x, a, extra_out = step_with_jacobian(
-            self.solver, self.x, self.soil, self.stress, forcing, extra
-        )
+        d = self.dynamics
+        f_x, a, extra_out = step_with_jacobian(d.solver, self.x, d.soil, d.stress, forcing, extra)
         self.apply_prediction(f_x, a)
         return extra_out
 
@@ -235,7 +233,7 @@ class ZoneEKF:
         """The prediction's solver columns (with their Jacobian), for a solver call shared with
         other columns (:func:`~scmarl.physics.solver.step_column_groups`); pass the result to
         :meth:`apply_prediction`."""
-        return ColumnGroup(self.x, self.soil, self.stress, forcing, jacobian=True)
+        return self.dynamics.columns(self.x, forcing, jacobian=True)
 
     def apply_prediction(self, f_x: Tensor, a: Tensor) -> None:
         """x ← F(x) (clipped), P ← A P Aᵀ + Q, from a day computed elsewhere."""
@@ -265,7 +263,7 @@ class ZoneEKF:
 
     def theta_rz(self, root_depth: Tensor | float) -> Tensor:
         """Estimated θ_RZ ``[M]``."""
-        return root_zone_moisture(self.x, self.soil, self.field.grid, root_depth)
+        return self.dynamics.theta_rz(self.x, root_depth)
 
 
 class OpenLoopEstimator:
@@ -282,13 +280,11 @@ class OpenLoopEstimator:
         self,
         field: Field,
         x0: Tensor,
-        solver: RichardsSolver | None = None,
+        dynamics: FieldDynamics | None = None,
         device: torch.device | str | None = None,
     ):
         self.field = field
-        self.solver = solver or RichardsSolver(field.grid)
-        self.soil = field.soil_parameters(torch.float64, device)
-        self.stress = field.stress_parameters(torch.float64, device)
+        self.dynamics = dynamics or FieldDynamics(field, device=device)
         self.x = torch.as_tensor(x0, dtype=torch.float64, device=device).clone()
 
     def predict(self, forcing: DailyForcing, extra=None) -> DayResult | None:
@@ -296,13 +292,13 @@ class OpenLoopEstimator:
         groups = [self.columns(forcing)]
         if extra is not None:
             groups.append(ColumnGroup(*extra))
-        outs = step_column_groups(self.solver, groups)
+        outs = step_column_groups(self.dynamics.solver, groups)
         self.apply_prediction(outs[0].heads)
         return outs[1] if extra is not None else None
 
     def columns(self, forcing: DailyForcing) -> ColumnGroup:
         """The model's solver columns for a shared solver call (see :class:`ZoneEKF`)."""
-        return ColumnGroup(self.x, self.soil, self.stress, forcing, jacobian=False)
+        return self.dynamics.columns(self.x, forcing, jacobian=False)
 
     def apply_prediction(self, f_x: Tensor, a: Tensor | None = None) -> None:
         """x ← F(x) from a day computed elsewhere."""
@@ -314,4 +310,4 @@ class OpenLoopEstimator:
 
     def theta_rz(self, root_depth: Tensor | float) -> Tensor:
         """Model θ_RZ ``[M]``."""
-        return root_zone_moisture(self.x, self.soil, self.field.grid, root_depth)
+        return self.dynamics.theta_rz(self.x, root_depth)

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from scmarl.dynamics import FieldDynamics
 from scmarl.field import Field
-from scmarl.physics.root_zone import root_zone_moisture
-from scmarl.physics.solver import DailyForcing, DayResult, RichardsSolver, add_process_noise
+from scmarl.physics.solver import DailyForcing, DayResult, add_process_noise
 
 #: Model-noise std on the heads of the actual field, per node per day [m] (paper §6.1.2).
 DEFAULT_MODEL_NOISE_STD = 0.0007
@@ -44,7 +44,8 @@ class ActualField:
         field: the field.
         heads: initial true heads ``[M, N]`` (default ``field.initial_heads()``).
         config: noise settings.
-        solver: the solver (default one on the field's grid).
+        dynamics: the field's dynamics (default :class:`~scmarl.dynamics.FieldDynamics` with the
+            default solver; the season runner shares one with the estimator).
         generator: source of the model noise (seeded by the caller).
         device: device of the state.
 
@@ -61,16 +62,14 @@ class ActualField:
         field: Field,
         heads: Tensor | None = None,
         config: ActualFieldConfig | None = None,
-        solver: RichardsSolver | None = None,
+        dynamics: FieldDynamics | None = None,
         generator: torch.Generator | None = None,
         device: torch.device | str | None = None,
     ):
         self.field = field
         self.config = config or ActualFieldConfig()
-        self.solver = solver or RichardsSolver(field.grid)
+        self.dynamics = dynamics or FieldDynamics(field, device=device)
         self.generator = generator
-        self.soil = field.soil_parameters(torch.float64, device)
-        self.stress = field.stress_parameters(torch.float64, device)
         h = field.initial_heads(device=device) if heads is None else heads
         h = torch.as_tensor(h, dtype=torch.float64, device=device)
         if h.shape != (field.n_zones, field.grid.n_nodes) or not bool(torch.isfinite(h).all()):
@@ -81,7 +80,7 @@ class ActualField:
         """``(heads, soil, stress, forcing)``, to advance in another solver call (see
         :func:`~scmarl.estimation.ekf.step_with_jacobian`); then pass the result to
         :meth:`commit`."""
-        return self.heads, self.soil, self.stress, forcing
+        return self.heads, self.dynamics.soil, self.dynamics.stress, forcing
 
     def commit(self, result: DayResult) -> DayResult:
         """Accept a day computed elsewhere and add the model noise (after the balance)."""
@@ -95,9 +94,8 @@ class ActualField:
 
     def step(self, forcing: DailyForcing) -> DayResult:
         """Advance one day with the true forcing, then add the model noise."""
-        out = self.solver.step(self.heads, self.soil, self.stress, forcing)
-        return self.commit(out)
+        return self.commit(self.dynamics.step(self.heads, forcing))
 
     def theta_rz(self, root_depth: Tensor | float) -> Tensor:
         """True θ_RZ ``[M]``."""
-        return root_zone_moisture(self.heads, self.soil, self.field.grid, root_depth)
+        return self.dynamics.theta_rz(self.heads, root_depth)

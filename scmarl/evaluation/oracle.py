@@ -50,12 +50,12 @@ from torch import Tensor
 
 from scmarl.control.models import DEFAULT_MPC_STEPS_PER_DAY
 from scmarl.control.mpc import MPCConfig, ZoneMPC, mpc_cost
+from scmarl.dynamics import FieldDynamics
 from scmarl.envs.rewards import DEFAULT_R_C
 from scmarl.estimation.sensor import theta_profile
 from scmarl.evaluation.season import SeasonConfig, SeasonResult, SeasonRunner
 from scmarl.field import Field
-from scmarl.physics.hydraulics import water_content
-from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
+from scmarl.physics.solver import DailyForcing, SolverConfig
 from scmarl.physics.units import MM_PER_M
 from scmarl.schedulers.base import Decision, Scheduler, SchedulerInput
 from scmarl.schedulers.rules import TriggeredScheduler
@@ -256,11 +256,9 @@ class SeasonZoneModel:
         zr = self.root_depth.unsqueeze(-1).expand(self.horizon, m).contiguous()
         self._weights = field.grid.root_zone_weights(zr).to(h.device)  # [T, M, N]
         backend = CPU_BACKEND if h.device.type == "cpu" else "auto"
-        self.solver = RichardsSolver(
-            field.grid, SolverConfig(steps_per_day=int(steps_per_day), backend=backend)
-        )
-        self._soil = field.soil_parameters(torch.float64, h.device)
-        self._stress = field.stress_parameters(torch.float64, h.device)
+        config = SolverConfig(steps_per_day=int(steps_per_day), backend=backend)
+        self.dynamics = FieldDynamics(field, config, device=h.device)
+        self.solver = self.dynamics.solver
         self._ref: tuple[Tensor, Tensor, Tensor] | None = None  # (u [M,T], heads, theta)
         #: column-days simulated so far (a cost counter)
         self.column_days = 0
@@ -293,9 +291,6 @@ class SeasonZoneModel:
             device=dev,
         )
 
-    def _cols(self, params, zones: Tensor):
-        return type(params)(*[t[zones] for t in params])
-
     def step(self, heads: Tensor, zones: Tensor, day: int, u_mm: Tensor) -> Tensor:
         """Columns ``heads [C, N]`` of zones ``zones [C]`` advanced over ``day`` with ``u_mm``
         ``[C]``."""
@@ -310,15 +305,11 @@ class SeasonZoneModel:
             root_depth=self.root_depth[day].expand(full),
             canopy_fraction=self.canopy[day].expand(full),
         )
-        soil, stress = self._cols(self._soil, zones), self._cols(self._stress, zones)
-        return self.solver.step(heads, soil, stress, forcing).heads
+        return self.dynamics.of_zones(zones).step(heads, forcing).heads
 
     def theta_rz(self, heads: Tensor, zones: Tensor, day: int) -> Tensor:
         """θ_RZ ``[C]`` of columns at the end of ``day``."""
-        s = self._cols(self._soil, zones)
-        th = water_content(
-            heads, s.theta_r[:, None], s.theta_s[:, None], s.alpha[:, None], s.n[:, None]
-        )
+        th = self.dynamics.of_zones(zones).theta(heads)
         return (self._weights[day, zones] * th).sum(-1)
 
     def predict(self, u_mm: Tensor) -> Tensor:

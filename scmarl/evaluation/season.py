@@ -39,17 +39,17 @@ from torch import Tensor
 
 from scmarl.crop.kc import series_kc
 from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
+from scmarl.dynamics import FieldDynamics
 from scmarl.estimation.ekf import EKFConfig, OpenLoopEstimator, ZoneEKF
 from scmarl.estimation.sensor import SensorConfig, SoilMoistureSensor
 from scmarl.evaluation.actual_field import ActualField, ActualFieldConfig
 from scmarl.field import Field, Zone
 from scmarl.physics.grid import Grid
 from scmarl.physics.hydraulics import SoilParameters, VanGenuchten, pressure_head
-from scmarl.physics.root_zone import root_zone_moisture, theta_profile
+from scmarl.physics.root_zone import theta_profile
 from scmarl.physics.solver import (
     ColumnGroup,
     DailyForcing,
-    RichardsSolver,
     SolverConfig,
     WaterBalance,
     step_column_groups,
@@ -353,7 +353,8 @@ class SeasonRunner:
         self.kc_all = series_kc(w).to(dtype=torch.float64, device=device)
         self.rain_all = torch.tensor(w.precip_mm, dtype=torch.float64, device=device)
         self.et0_all = torch.tensor(w.et0_mm, dtype=torch.float64, device=device)
-        self.solver = RichardsSolver(self.field.grid, self.config.solver)
+        # One step function for the actual field and the estimator (and one solver call a day).
+        self.dynamics = FieldDynamics(self.field, self.config.solver, device=device)
 
     @property
     def dates(self) -> tuple[date, ...]:
@@ -453,10 +454,10 @@ class SeasonRunner:
 
             label = seasons[0].name if len(seasons) == 1 else f"{len(seasons)} seasons"
             days = tqdm(days, desc=f"season {label}", leave=False)
-        soil = f.soil_parameters(torch.float64, dev)
+        dyn = self.dynamics
         for t in days:
             zr, fcan = float(zr_all[t]), float(fc_all[t])
-            states = [self._scheduler_input(ss, t, zr, fcan, soil) for ss in seasons]
+            states = [self._scheduler_input(ss, t, zr, fcan) for ss in seasons]
             decisions = _decide_all([ss.scheduler for ss in seasons], states)
             groups, owners = [], []
             for ss, dec in zip(seasons, decisions, strict=True):
@@ -475,9 +476,7 @@ class SeasonRunner:
                 groups.append(ColumnGroup(*ss.actual.columns(true_day)))
                 owners.append((ss, "actual"))
             # One solver call for every season's estimator prediction and actual field.
-            for (ss, role), out in zip(
-                owners, step_column_groups(self.solver, groups), strict=True
-            ):
+            for (ss, role), out in zip(owners, step_column_groups(dyn.solver, groups), strict=True):
                 if role == "est":
                     ss.est.apply_prediction(out.heads, out.jacobian)
                     continue
@@ -489,12 +488,8 @@ class SeasonRunner:
                 if ss.est is not None:
                     ss.est.update(y)
                 x_now = ss.actual.heads if ss.est is None else ss.est.x
-                ss.rec["theta_rz_true"][t] = (
-                    root_zone_moisture(ss.actual.heads, soil, f.grid, zr).cpu().numpy()
-                )
-                ss.rec["theta_rz_est"][t] = (
-                    root_zone_moisture(x_now, soil, f.grid, zr).cpu().numpy()
-                )
+                ss.rec["theta_rz_true"][t] = dyn.theta_rz(ss.actual.heads, zr).cpu().numpy()
+                ss.rec["theta_rz_est"][t] = dyn.theta_rz(x_now, zr).cpu().numpy()
         return [self._result(ss, rain, et0, kc, zr_all) for ss in seasons]
 
     def _start_season(self, scheduler, seed, initial_heads, initial_estimate) -> _Season:
@@ -506,14 +501,14 @@ class SeasonRunner:
             scheduler.reset()
         truth0 = f.initial_heads(device=dev) if initial_heads is None else initial_heads
         truth0 = torch.as_tensor(truth0, dtype=torch.float64, device=dev)
-        actual = ActualField(f, truth0, cfg.actual, self.solver, g_model, dev)
+        actual = ActualField(f, truth0, cfg.actual, self.dynamics, g_model, dev)
         sensor = SoilMoistureSensor(f, cfg.sensor, device=dev)
         x0 = self.initial_estimate(truth0) if initial_estimate is None else initial_estimate
         x0 = torch.as_tensor(x0, dtype=torch.float64, device=dev)
         if cfg.estimator == "ekf":
-            est = ZoneEKF(f, x0, cfg.ekf, self.solver, sensor, dev)
+            est = ZoneEKF(f, x0, cfg.ekf, self.dynamics, sensor, dev)
         elif cfg.estimator == "open_loop":
-            est = OpenLoopEstimator(f, x0, self.solver, dev)
+            est = OpenLoopEstimator(f, x0, self.dynamics, dev)
         else:
             est = None
         sl = slice(self.i0, self.i1 + 1)
@@ -539,15 +534,13 @@ class SeasonRunner:
             t_start=time.perf_counter(),
         )
 
-    def _scheduler_input(self, ss: _Season, t: int, zr: float, fcan: float, soil) -> SchedulerInput:
+    def _scheduler_input(self, ss: _Season, t: int, zr: float, fcan: float) -> SchedulerInput:
         """What the scheduler of season ``ss`` sees on day ``t`` (and its records of it)."""
-        cfg, f = self.config, self.field
+        cfg, dyn = self.config, self.dynamics
         x_seen = ss.actual.heads if ss.est is None else ss.est.x
-        th_seen = root_zone_moisture(x_seen, soil, f.grid, zr)
+        th_seen = dyn.theta_rz(x_seen, zr)
         ss.rec["theta_rz_seen"][t] = th_seen.cpu().numpy()
-        ss.rec["theta_rz_true_start"][t] = (
-            root_zone_moisture(ss.actual.heads, soil, f.grid, zr).cpu().numpy()
-        )
+        ss.rec["theta_rz_true_start"][t] = dyn.theta_rz(ss.actual.heads, zr).cpu().numpy()
         forecast = hz_zr = hz_fc = None
         if cfg.forecast_horizon is not None:
             i = self.i0 + t
@@ -569,12 +562,12 @@ class SeasonRunner:
             date=self.dates[t],
             heads=x_seen.clone(),
             theta_rz=th_seen,
-            theta=theta_profile(x_seen, soil),
+            theta=dyn.theta(x_seen),
             rain_mm=float(ss.rain_o[t]),
             et0_mm=float(ss.et0_o[t]),
             kc=float(ss.kc_o[t]),
             root_depth=zr,
-            field=f,
+            field=self.field,
             forecast=forecast,
             canopy_fraction=fcan,
             horizon_root_depth=hz_zr,

@@ -6,9 +6,9 @@ The MPC schedulers need, every day, a decision sequence c_0..c_{H−1} over the 
 * start from the state estimate of the day (the EKF's heads);
 * on rollout day k the agents see the rolled-out θ profile and the *forecast* weather of lead k
   (ET0, Kc, rain; lead 0 included, so the whole horizon is forecast-driven);
-* their actions drive the Richards model (:class:`~scmarl.physics.solver.RichardsSolver`, by
-  default with the adaptive stepping the agents are trained with) with the forecast weather and
-  the season's rooting depth and canopy, to the next day.
+* their actions drive the field's dynamics (:class:`~scmarl.dynamics.FieldDynamics`, the step
+  function of the environment the agents were trained in; by default with its adaptive
+  stepping) with the forecast weather and the season's rooting depth and canopy, to the next day.
 
 :class:`AgentRollout` rolls a joint policy (SCMARL, DMARL or centralized; one field-wide c per
 day). :class:`DecentralizedRollout` rolls the decentralized hybrid agents of the LB-MA-MPC
@@ -30,9 +30,9 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from scmarl.dynamics import FieldDynamics
 from scmarl.field import Field
-from scmarl.physics.root_zone import root_zone_moisture, theta_profile
-from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
+from scmarl.physics.solver import DailyForcing
 from scmarl.schedulers.base import Decision, SchedulerInput
 from scmarl.schedulers.rl import RLScheduler
 
@@ -173,29 +173,15 @@ class HorizonPlan(NamedTuple):
     days: int
 
 
-class _RolloutModel:
-    """The Richards model of the field for rollouts (no gradient)."""
-
-    def __init__(self, field: Field, steps_per_day: int | None, device=None):
-        self.field = field
-        self.device = device
-        spd = None if steps_per_day is None else int(steps_per_day)
-        self.solver = RichardsSolver(field.grid, SolverConfig(steps_per_day=spd))
-        self.soil = field.soil_parameters(torch.float64, device)
-        self.stress = field.stress_parameters(torch.float64, device)
-
-    def theta(self, heads: Tensor) -> Tensor:
-        return theta_profile(heads, self.soil)
-
-    def theta_rz(self, heads: Tensor, root_depth: Tensor | float) -> Tensor:
-        return root_zone_moisture(heads, self.soil, self.field.grid, float(root_depth))
-
-    def step(self, heads: Tensor, u_mm: Tensor, w: HorizonWeather, k: int) -> Tensor:
-        forcing = DailyForcing(
-            w.rain_mm[k], u_mm, w.et0_mm[k], w.kc[k], float(w.root_depth[k]), float(w.canopy[k])
-        )
-        with torch.no_grad():
-            return self.solver.step(heads, self.soil, self.stress, forcing).heads
+def horizon_day(dynamics: FieldDynamics, heads: Tensor, u_mm: Tensor, w: HorizonWeather, k: int):
+    """Heads at the end of horizon day ``k`` with the applied amounts ``u_mm [M]`` (no
+    gradient), and their θ_RZ ``[M]``."""
+    forcing = DailyForcing(
+        w.rain_mm[k], u_mm, w.et0_mm[k], w.kc[k], float(w.root_depth[k]), float(w.canopy[k])
+    )
+    with torch.no_grad():
+        heads = dynamics.step(heads, forcing).heads
+    return heads, dynamics.theta_rz(heads, float(w.root_depth[k]))
 
 
 def zone_actions(
@@ -253,7 +239,7 @@ class AgentRollout:
             raise ValueError(
                 f"the agents control {agents.n_zones} zones, the field has {self.field.n_zones}"
             )
-        self.model = _RolloutModel(self.field, steps_per_day, device)
+        self.model = FieldDynamics.with_steps_per_day(self.field, steps_per_day, device=device)
 
     @property
     def name(self) -> str:
@@ -287,8 +273,7 @@ class AgentRollout:
             u = a if c else torch.zeros_like(a)
             out["zone_decisions"][:, k] = c
             out["raw"][:, k], out["applied"][:, k] = a, u
-            x = self.model.step(x, u, weather, k)
-            out["theta"][:, k] = self.model.theta_rz(x, weather.root_depth[k])
+            x, out["theta"][:, k] = horizon_day(self.model, x, u, weather, k)
             days = k + 1
             if stop_if_idle and k == 0 and not c:
                 break
@@ -325,7 +310,7 @@ class DecentralizedRollout:
             if a.n_zones != 1:
                 raise ValueError(f"the agent of zone {z} controls {a.n_zones} zones, not 1")
         self.rule = check_unification_rule(rule)
-        self.model = _RolloutModel(self.field, steps_per_day, device)
+        self.model = FieldDynamics.with_steps_per_day(self.field, steps_per_day, device=device)
 
     def zone_actions(self, theta: Tensor, weather: HorizonWeather, k: int) -> tuple[Tensor, Tensor]:
         """Every zone agent on its own zone's profile ``theta [M, N]`` with the forcing of day
@@ -348,8 +333,7 @@ class DecentralizedRollout:
             c, a = self.zone_actions(self.model.theta(x), weather, k)
             u = torch.where(c, a, torch.zeros_like(a))
             out["zone_decisions"][:, k], out["raw"][:, k], out["applied"][:, k] = c, a, u
-            x = self.model.step(x, u, weather, k)
-            out["theta"][:, k] = self.model.theta_rz(x, weather.root_depth[k])
+            x, out["theta"][:, k] = horizon_day(self.model, x, u, weather, k)
             days = k + 1
             if stop_if_idle and k == 0 and not bool(unify_decisions(c[:, None], self.rule)[0]):
                 break

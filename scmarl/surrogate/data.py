@@ -35,10 +35,11 @@ from torch import Tensor
 
 from scmarl.crop.kc import series_kc
 from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
+from scmarl.dynamics import FieldDynamics
 from scmarl.field import Field
 from scmarl.physics.hydraulics import pressure_head
-from scmarl.physics.root_zone import layer_mean, nodal_theta
-from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
+from scmarl.physics.root_zone import layer_mean
+from scmarl.physics.solver import DailyForcing
 from scmarl.physics.units import MM_PER_M
 from scmarl.surrogate.model import (
     DEFAULT_DATA_END,
@@ -246,9 +247,8 @@ def generate_surrogate_data(
     def uni(lo, hi):
         return lo + (hi - lo) * torch.rand(shape, generator=g, dtype=f64)
 
-    soil = f.soil_parameters(f64)
-    stress = f.stress_parameters(f64)
-    nod = soil.nodal()
+    dyn = FieldDynamics.with_steps_per_day(f, int(steps_per_day))
+    stress, nod = dyn.stress, dyn.soil_nodal
     lo_band, hi_band = f.band(f64)
     u_min, u_max = f.irrigation_bounds_mm(f64)
     theta_wp = stress[0]
@@ -270,9 +270,8 @@ def generate_surrogate_data(
 
     def theta_rz(h, z):
         w = f.grid.root_zone_weights(z)  # [S, N]
-        return layer_mean(nodal_theta(h, nod), w[:, None, None, :])
+        return layer_mean(dyn.theta(h), w[:, None, None, :])
 
-    solver = RichardsSolver(f.grid, SolverConfig(steps_per_day=int(steps_per_day)))
     theta = torch.zeros(s_n, k, m, t_n + 1, dtype=f64)
     irr = torch.zeros(s_n, k, m, t_n, dtype=f64)
     theta[..., 0] = theta_rz(heads, zr[:, 0])
@@ -296,7 +295,7 @@ def generate_surrogate_data(
         forcing = DailyForcing(
             rain[:, t][col], u, et0[:, t][col], kc[:, t][col], zr[:, t][col], fc[:, t][col]
         )
-        heads = solver.step(heads, soil, stress, forcing).heads
+        heads = dyn.step(heads, forcing).heads
         theta[..., t + 1] = theta_rz(heads, zr[:, t])
 
     def zone_major(x):  # [S, K, M, ...] -> [M, S*K, ...]
