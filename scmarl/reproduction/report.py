@@ -78,7 +78,18 @@ def plot_learning_curves(curves: Mapping[str, Mapping[str, Any]], fig_dir: Path)
             ax.set_xlabel("episode")
             ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
         axes[0][0].set_ylabel("episode reward (mean, 95 % CI)")
-        axes[0][0].legend(fontsize=7)
+        # one legend for the figure: a panel need not hold every algorithm
+        labelled = {}
+        for ax in axes[0]:
+            for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+                labelled.setdefault(label, handle)
+        fig.legend(
+            list(labelled.values()),
+            list(labelled),
+            loc="upper left",
+            ncol=len(labelled),
+            fontsize=7,
+        )
         title = "learning curves" + (
             "" if window is None else f", episodes {window[0]}–{window[1]}"
         )
