@@ -53,6 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from scmarl.algorithms import get_algorithm
+from scmarl.flags import NONE_WORDS
 from scmarl.io import atomic_write_text
 from scmarl.training.config import SWEEP_MANAGED_FIELDS
 from scmarl.training.profiles import DEFAULT_PROFILE
@@ -75,8 +76,8 @@ TAG_SEPARATOR = "__"
 _TAG_UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]")
 #: Separators of ``--set`` values: between values, and between the layer sizes of ``hidden``.
 VALUE_SEPARATOR, HIDDEN_SEPARATOR = ",", "x"
-#: Spellings of ``None`` and of the booleans in ``--set`` values (case-insensitive).
-NONE_WORDS = ("none", "null")
+#: Spellings of the booleans in ``--set`` values (case-insensitive); ``None``'s are
+#: :data:`scmarl.flags.NONE_WORDS`, the command line's.
 TRUE_WORDS, FALSE_WORDS = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
 #: Fields that do not change a run's results: an existing run folder may differ in them.
 RESULT_NEUTRAL_FIELDS = (
