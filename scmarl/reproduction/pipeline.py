@@ -411,11 +411,12 @@ class Reproduction:
         from scmarl.training.sweep import inspect_run
 
         acfg = AlignmentConfig(n_states=self.cfg.alignment_states, tolerances=ALIGNMENT_TOLERANCES)
-        base_runs = self.finished("scmarl")
+        base_runs, dmarl = self.finished("scmarl"), self.finished("dmarl")
         trained = {n: [r for r in rs if inspect_run(r)[0]] for n, rs in plans.items()}
         inputs = {
             "experiments": {n: [r.seed for r in rs] for n, rs in trained.items()},
             "baseline": sorted(base_runs),
+            "diagnosed_dmarl": sorted(dmarl),
         }
         done = self._done("alignment", inputs)
         if done is not None:
@@ -438,9 +439,8 @@ class Reproduction:
                 exp["summary"] = alignment_summary(exp["per_seed"])
         from scmarl.evaluation.alignment_study import study_runs
 
-        dmarl = self.finished("dmarl")
-        dirs = [base_runs[s] for s in seeds if s in base_runs]
-        dirs += [dmarl[s] for s in seeds if s in dmarl]
+        # the diagnostics need no retraining: every finished protocol seed of both algorithms
+        dirs = [base_runs[s] for s in sorted(base_runs)] + [dmarl[s] for s in sorted(dmarl)]
         result["diagnostics"] = study_runs(dirs)
         return self._save("alignment", inputs, result, t0)
 
