@@ -173,7 +173,9 @@ class HorizonPlan(NamedTuple):
     days: int
 
 
-def horizon_day(dynamics: FieldDynamics, heads: Tensor, u_mm: Tensor, w: HorizonWeather, k: int):
+def horizon_day(
+    dynamics: FieldDynamics, heads: Tensor, u_mm: Tensor, w: HorizonWeather, k: int
+) -> tuple[Tensor, Tensor]:
     """Heads at the end of horizon day ``k`` with the applied amounts ``u_mm [M]`` (no
     gradient), and their θ_RZ ``[M]``."""
     forcing = DailyForcing(
