@@ -121,6 +121,15 @@ def test_results_have_the_issue_layout(repro_dir):
     report = (repro_dir / "REPORT.md").read_text()
     assert "## Table 1" in report and "## Verdicts" in report and "## Table 3" in report
     assert (repro_dir / "figures" / "learning_curves.png").exists()
+    # the oracle: every scheduler's gaps over its seasons, and the figure of them
+    pooled = res["oracle_pooled"]
+    assert pooled["oracle"]["seasons"] == 1
+    g = pooled["schedulers"]["scmarl"]["gap_irrigation_mm"]
+    assert g["mean"] == pytest.approx(
+        res["oracle"]["lethbridge_cda_2022"]["scmarl"]["gap_irrigation_mm"]
+    )
+    assert res["oracle"]["lethbridge_cda_2022"]["scmarl"]["cost_seasons"] == 4  # 2 seeds × 2
+    assert (repro_dir / "figures" / "oracle_gaps.png").exists()
 
 
 def test_oracle_gaps_are_scheduler_minus_oracle(repro_dir):
@@ -198,3 +207,42 @@ def test_tables_wait_for_enough_seeds(tmp_path):
     rep = Reproduction(_config(tmp_path, min_training_seeds=2))
     assert rep.part_table1() is None and rep.part_table3() is None
     assert rep.part_heldout() is None
+
+
+def test_a_folder_without_season_files_resumes_from_its_rows(repro_dir, tmp_path, monkeypatch):
+    """A folder restored without its season files (parts and kept agents only, as the
+    repository keeps them): the agents count as finished runs, a grown part runs only the
+    seasons it lacks, and a part whose other settings changed runs all of them again."""
+    import shutil
+
+    import scmarl.reproduction.pipeline as pipeline
+
+    shutil.copytree(repro_dir / "parts", tmp_path / "parts")
+    ran: list = []
+    real = pipeline.run_jobs
+
+    def counting(jobs, *a, **k):
+        ran.extend(jobs)
+        return real(jobs, *a, **k)
+
+    monkeypatch.setattr(pipeline, "run_jobs", counting)
+    cfg = _config(tmp_path, runs_dir=repro_dir / "agents", noise_seeds=3, parts=("table1",))
+    assert Reproduction(cfg).finished("scmarl") == {
+        s: repro_dir / "agents" / "scmarl" / f"seed_{s}" for s in (0, 1)
+    }
+    reproduce(cfg, log_fn=lambda _: None)
+    old = json.loads((repro_dir / "parts" / "table1.json").read_text())["result"]["rows"]
+    new = json.loads((tmp_path / "parts" / "table1.json").read_text())["result"]["rows"]
+    assert ran and {j.noise_seed for j in ran} == {2}
+    assert len(new) == len(old) + len(ran)
+    assert [r for r in new if r["noise_seed"] < 2] == old
+    assert {r["noise_seed"] for r in new} == {0, 1, 2}
+    # another season length: no row is valid, every season runs
+    ran.clear()
+    reproduce(
+        _config(
+            tmp_path, runs_dir=repro_dir / "agents", noise_seeds=3, season_days=5, parts=("table1",)
+        ),
+        log_fn=lambda _: None,
+    )
+    assert len(ran) == len(new)

@@ -244,9 +244,13 @@ class Reproduction:
         from scmarl.training.sweep import t_interval
 
         out = {}
+        kept = (self.load_part("table2") or {}).get("result") or {}
         for algo in self.cfg.algos:
             walls = [w for p in self.finished(algo).values() if (w := _wall_s(p)) is not None]
             if not walls:
+                # runs restored from kept agents have no run record: keep the stored timing
+                if algo in kept:
+                    out[algo] = kept[algo]
                 continue
             mean, half = t_interval([w / 60.0 for w in walls])
             out[algo] = {
@@ -310,7 +314,7 @@ class Reproduction:
         jobs = self._agent_jobs(names[:2], seeds, self.cfg.noise_seeds, wk)
         for n in TABLE1_CONTEXT:
             jobs += self._agent_jobs([n], ctx_seeds[n], self.cfg.noise_seeds, wk)
-        rows = self._run(jobs, weathers, "table1")
+        rows = self._run(jobs, weathers, "table1", inputs)
         result = pair_table(rows, "scmarl", "dmarl", names)
         result["rows"] = rows
         return self._save("table1", inputs, result, t0)
@@ -327,17 +331,48 @@ class Reproduction:
 
         return SeasonConfig(forecast_horizon=self.context().horizon, n_days=self.cfg.season_days)
 
-    def _run(self, jobs, weathers, part: str, config=None) -> list[dict]:
+    def season_dir(self, part: str) -> Path:
+        """The folder of a part's stored seasons. Shortened seasons (``season_days``) have
+        their own, so a season file is never read back under another season length."""
+        days = self.cfg.season_days
+        return self.out / SEASONS_DIR / (part if days is None else f"{part}_{days}days")
+
+    def _run(self, jobs, weathers, part: str, inputs: dict, config=None) -> list[dict]:
+        """The rows of ``jobs``: a stored season's file first, else the row the part's JSON
+        already holds (:meth:`kept_rows`), else the season is run."""
+        store = self.season_dir(part)
+        kept = self.kept_rows(part, inputs)
+        todo = [j for j in jobs if (store / j.file_name()).exists() or row_key(j) not in kept]
         results = run_jobs(
-            jobs,
+            todo,
             weathers,
             self.context(),
-            self.out / SEASONS_DIR / part,
+            store,
             config=config or self.season_config(),
             progress=self.cfg.progress,
             desc=part,
         )
-        return metric_rows(jobs, results)
+        fresh = dict(zip(map(row_key, todo), metric_rows(todo, results), strict=True))
+        return [fresh[row_key(j)] if row_key(j) in fresh else kept[row_key(j)] for j in jobs]
+
+    def kept_rows(self, part: str, inputs: dict) -> dict[tuple, dict]:
+        """The season rows in ``parts/{part}.json``, by :func:`row_key`, if that JSON was
+        computed with the same settings as ``inputs``: only the keys that grow (training
+        seeds, noise seeds, seasons) may differ.
+
+        So a folder whose season files are gone (one restored from the repository's
+        ``benchmarks/reproduction``) resumes a grown part without running its old seasons
+        again. A row is trusted exactly as a stored season file is: both rest on the runs and
+        surrogate in the folder, so replacing those means deleting the parts that used them.
+        """
+        old = self.load_part(part)
+        if old is None:
+            return {}
+        fixed_old = {k: v for k, v in old["inputs"].items() if k not in GROWING_INPUTS}
+        fixed_new = {k: v for k, v in json_safe(inputs, str).items() if k not in GROWING_INPUTS}
+        if fixed_old != fixed_new:
+            return {}
+        return {row_key(r): r for r in old["result"].get("rows", [])}
 
     def part_table4(self) -> dict | None:
         """Table 4: SCMARL + MPC vs LB-MA-MPC (majority, any, all)."""
@@ -356,7 +391,7 @@ class Reproduction:
         jobs += self._agent_jobs(
             ["lb-ma-mpc"], seeds, noise, wk, labels={"lb-ma-mpc": list(UNIFICATION_RULES)}
         )
-        rows = self._run(jobs, weathers, "table4")
+        rows = self._run(jobs, weathers, "table4", inputs)
         labels = ("scmarl+mpc", *(f"lb-ma-mpc[{r}]" for r in UNIFICATION_RULES))
         result = pair_table(rows, "scmarl+mpc", f"lb-ma-mpc[{UNIFICATION_RULES[0]}]", labels)
         result["against_rules"] = {
@@ -469,7 +504,7 @@ class Reproduction:
             jobs = []
             for n in HELDOUT_SCHEDULERS:
                 jobs += self._agent_jobs([n], seeds[n], self.cfg.heldout_noise_seeds, key)
-            rows += self._run(jobs, weathers, "heldout")
+            rows += self._run(jobs, weathers, "heldout", inputs)
         result = {"seasons": {}, "pooled": {}, "rows": rows}
         for station, year in self.cfg.heldout_seasons:
             key = season_key((station, year))
@@ -506,7 +541,7 @@ class Reproduction:
                 ss = seeds[name]
                 pick = [ss[k % len(ss)]] if ss else []
                 jobs += self._agent_jobs([name], pick, 1, key)
-            rows += self._run(jobs, {key: w}, "generated")
+            rows += self._run(jobs, {key: w}, "generated", inputs)
         result = {
             "schedulers": {s: pooled_estimates(rows, s) for s in HELDOUT_SCHEDULERS},
             "rows": rows,
@@ -535,7 +570,7 @@ class Reproduction:
             key = season_key(season)
             solved = oracle_season(
                 season,
-                self.out / SEASONS_DIR / "oracle",
+                self.season_dir("oracle"),
                 self.season_config(),
                 range(self.cfg.noise_seeds),
             )
@@ -544,17 +579,24 @@ class Reproduction:
             for label in sorted({r["label"] for r in rows if r["weather"] == key}):
                 mine = [r for r in rows if r["weather"] == key and r["label"] == label]
                 per[label] = gaps_to_oracle(solved["metrics"], mine)
-                cost = costs.get(label)
+                cost, n_costed = costs.get(label, (None, 0))
                 ref = solved["summary"]["cost"]
                 per[label]["gap_cost"] = None if cost is None else cost - ref
+                per[label]["cost_seasons"] = n_costed
                 rel = None if cost is None or ref == 0 else (cost - ref) / ref
                 per[label]["gap_cost_relative"] = rel
             result[key] = {"oracle": solved, "schedulers": per}
+        from scmarl.reproduction.report import plot_oracle_gaps
+
+        flat = {k: {"oracle": v["oracle"]["summary"]} | v["schedulers"] for k, v in result.items()}
+        plot_oracle_gaps(flat, self.out / FIGURES_DIR)
         return self._save("oracle", inputs, result, t0)
 
-    def schedule_costs(self, season, rows: Sequence[dict]) -> dict[str, float]:
+    def schedule_costs(self, season, rows: Sequence[dict]) -> dict[str, tuple[float, int]]:
         """Each scheduler's mean cost on the oracle's objective and model (the applied
-        schedules of its stored seasons of this season, noise-free), by label."""
+        schedules of its stored seasons of this season, noise-free) and the number of stored
+        seasons it rests on, by label. A row whose season file is gone (a kept row, see
+        :meth:`kept_rows`) has no schedule to score."""
         from scmarl.evaluation.compare import load_stored_season
         from scmarl.evaluation.oracle import SeasonZoneModel, schedule_cost
         from scmarl.evaluation.season import SeasonRunner, load_evaluation_weather
@@ -567,7 +609,7 @@ class Reproduction:
             if r["weather"] != key:
                 continue
             job = SeasonJob(r["label"], r["label"], None, r["training_seed"], r["noise_seed"], key)
-            found = [self.out / SEASONS_DIR / p / job.file_name() for p in ("table1", "heldout")]
+            found = [self.season_dir(p) / job.file_name() for p in ("table1", "heldout")]
             path = next((p for p in found if p.exists()), None)
             if path is None:
                 continue
@@ -575,7 +617,7 @@ class Reproduction:
             per.setdefault(r["label"], []).append(
                 schedule_cost(model, res.decision, res.irrigation_mm)
             )
-        return {label: sum(v) / len(v) for label, v in per.items()}
+        return {label: (sum(v) / len(v), len(v)) for label, v in per.items()}
 
 
 def oracle_season(season, store_dir: Path, config, noise_seeds: Sequence[int]) -> dict:
@@ -633,7 +675,8 @@ ORACLE_GAPS = {
     "gap_zone_days_below_band": "zone_days_below_band",
 }
 #: Also reported: ``gap_cost`` (the scheduler's applied schedule scored on the oracle's
-#: objective and noise-free model, minus the oracle's cost) and ``gap_cost_relative``.
+#: objective and noise-free model, minus the oracle's cost), ``gap_cost_relative`` and
+#: ``cost_seasons`` (the stored seasons the cost is the mean of).
 
 
 def gaps_to_oracle(oracle_metrics: dict, rows: Sequence[dict]) -> dict:
@@ -649,6 +692,20 @@ def gaps_to_oracle(oracle_metrics: dict, rows: Sequence[dict]) -> dict:
 
 
 # ----------------------------------------------------------------------------- helpers
+#: Inputs of a season part that only grow (more training seeds, noise seeds or seasons): a
+#: part's kept rows stay valid when these change and nothing else does.
+GROWING_INPUTS = ("seeds", "context", "noise", "seasons")
+
+
+def row_key(job_or_row: SeasonJob | dict) -> tuple:
+    """``(label, training seed, noise seed, weather)``: what identifies a season's row."""
+    if isinstance(job_or_row, SeasonJob):
+        j = job_or_row
+        return (j.label, j.training_seed, j.noise_seed, j.weather_key)
+    r = job_or_row
+    return (r["label"], r["training_seed"], r["noise_seed"], r["weather"])
+
+
 def season_key(season: tuple[str, int]) -> str:
     """``("lethbridge_cda", 2022)`` → ``"lethbridge_cda_2022"``."""
     return f"{season[0]}_{season[1]}"

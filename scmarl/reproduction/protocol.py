@@ -57,8 +57,8 @@ DEFAULT_HELDOUT_NOISE_SEEDS = 1
 DEFAULT_GENERATED_SEASONS = 200
 #: Seed of the generated seasons (not one the generator's tests or training draws use).
 GENERATED_SEASONS_SEED = 20_261_218
-#: Seasons of the oracle: the paper's season and the Lethbridge held-out seasons.
-ORACLE_SEASONS = (PAPER_SEASON, *HELDOUT_SEASONS[:5])
+#: Seasons of the oracle: the paper's season and every held-out season.
+ORACLE_SEASONS = (PAPER_SEASON, *HELDOUT_SEASONS)
 #: Random states of the alignment study per training seed (paper Table 3: 2,000).
 DEFAULT_ALIGNMENT_STATES = 2000
 #: Training seeds of each alignment experiment (a retraining with one setting changed).

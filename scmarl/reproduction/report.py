@@ -32,6 +32,18 @@ PAPER_TABLES = {
     "scmarl+mpc": (0.774, 1.134),
     "lb-ma-mpc[majority]": (0.806, 1.067),
 }
+#: Figure of every scheduler's gaps to the oracle, one point per season.
+ORACLE_FIGURE = "oracle_gaps.png"
+#: Gaps to the oracle summarised over its seasons (report, figure, ``oracle_pooled``): gap key →
+#: (label, format).
+ORACLE_SUMMARY_GAPS = {
+    "gap_cost_relative": ("extra cost / oracle's cost", "{:+.2f}"),
+    "gap_irrigation_mm": ("irrigation [mm]", "{:+.1f}"),
+    "gap_irrigation_events": ("events", "{:+.1f}"),
+    "gap_iwue_paper_kg_m3": ("IWUE paper [kg/m³]", "{:+.3f}"),
+    "gap_yield_kg_m2": ("yield [kg/m²]", "{:+.4f}"),
+    "gap_zone_days_below_band": ("zone-days below band", "{:+.1f}"),
+}
 #: Metrics shown in the report's tables: key → (label, format).
 REPORT_METRICS = {
     "irrigation_total_sum_zones_m": ("irrigation, sum of zones [m]", "{:.3f}"),
@@ -102,6 +114,84 @@ def plot_learning_curves(curves: Mapping[str, Mapping[str, Any]], fig_dir: Path)
         os.replace(tmp, path)
         out.append(str(path))
     return out
+
+
+def plot_oracle_gaps(orc: Mapping[str, Any], fig_dir: Path) -> str | None:
+    """One panel per gap of :data:`ORACLE_SUMMARY_GAPS`: each scheduler's gap to the oracle on
+    every oracle season (points) and its mean over seasons (bar). ``None`` without seasons."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = sorted({k for d in orc.values() for k in d if k != "oracle"})
+    if not names:
+        return None
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    keys = list(ORACLE_SUMMARY_GAPS)
+    fig, axes = plt.subplots(1, len(keys), figsize=(2.6 * len(keys), 3.2), squeeze=False)
+    jitter = np.random.default_rng(0)
+    for ax, key in zip(axes[0], keys, strict=True):
+        for i, name in enumerate(names):
+            vals = [d[name][key] for d in orc.values() if d.get(name, {}).get(key) is not None]
+            if not vals:
+                continue
+            x = i + jitter.uniform(-0.18, 0.18, len(vals))
+            ax.scatter(x, vals, s=7, alpha=0.6, color=f"C{i}")
+            ax.hlines(np.mean(vals), i - 0.3, i + 0.3, color="k", lw=1.5)
+        ax.axhline(0.0, color="0.6", lw=0.8, ls="--")
+        ax.set_xticks(range(len(names)), names, rotation=60, fontsize=7)
+        ax.set_title(ORACLE_SUMMARY_GAPS[key][0], fontsize=8)
+    fig.suptitle(
+        f"scheduler − oracle on {len(orc)} seasons (points: seasons; bar: mean; "
+        "cost: relative to the oracle's)",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    path = fig_dir / ORACLE_FIGURE
+    tmp = path.with_name("tmp_" + path.name)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return str(path)
+
+
+def oracle_pooled(orc: Mapping[str, Any]) -> dict[str, Any]:
+    """Each scheduler's gaps to the oracle over the oracle's seasons (one value per season,
+    bootstrapped over seasons), and the oracle's own distance from its lower bound.
+
+    Examples:
+        >>> orc = {
+        ...     "a": {"oracle": {"optimality_gap": 0.2}, "x": {"gap_irrigation_mm": 4.0}},
+        ...     "b": {"oracle": {"optimality_gap": 0.4}, "x": {"gap_irrigation_mm": 4.0}},
+        ... }
+        >>> p = oracle_pooled(orc)
+        >>> p["schedulers"]["x"]["gap_irrigation_mm"]["mean"], p["oracle"]["seasons"]
+        (4.0, 2)
+    """
+    from scmarl.reproduction.stats import nested_bootstrap
+
+    names = sorted({k for d in orc.values() for k in d if k != "oracle"})
+    per: dict[str, dict] = {}
+    for name in names:
+        per[name] = {}
+        for key in ORACLE_SUMMARY_GAPS:
+            vals = [d[name][key] for d in orc.values() if d.get(name, {}).get(key) is not None]
+            if vals:
+                per[name][key] = nested_bootstrap(vals).to_dict() | {"seasons": len(vals)}
+    gaps = [d["oracle"]["optimality_gap"] for d in orc.values()]
+    gaps = [g for g in gaps if g is not None]
+    own = {"seasons": len(orc)}
+    if gaps:
+        own |= {
+            "optimality_gap_mean": sum(gaps) / len(gaps),
+            "optimality_gap_range": [
+                min(gaps),
+                max(gaps),
+            ],
+        }
+    return {"schedulers": per, "oracle": own}
 
 
 # ----------------------------------------------------------------------------- results.json
@@ -183,6 +273,7 @@ def collect_results(rep) -> dict[str, Any]:
             for season, v in orc.items()
         }
     )
+    out["oracle_pooled"] = None if orc is None else oracle_pooled(out["oracle"])
     out["alignment_study"] = res.get("alignment")
     out["surrogate"] = res.get("surrogate")
     out["verdicts"] = verdicts(out)
@@ -422,7 +513,7 @@ def format_report(results: Mapping[str, Any], discussion: str | None = None) -> 
     orc = results.get("oracle")
     if orc:
         lines += ["", "## Beyond the paper: gap to a perfect-information oracle", ""]
-        lines += _oracle_md(orc)
+        lines += _oracle_md(orc, results.get("oracle_pooled"))
     fig = "figures/" + CURVES_FIGURE
     lines += [
         "",
@@ -466,20 +557,51 @@ def _pooled_md(pooled: Mapping[str, Any], what: str) -> list[str]:
     return lines + _table_md({"schedulers": pooled}, paper_keys=False, count="seasons")
 
 
-def _oracle_md(orc: Mapping[str, Any]) -> list[str]:
+def _oracle_md(orc: Mapping[str, Any], pooled: Mapping[str, Any] | None) -> list[str]:
+    """The gaps over all oracle seasons, the figure, and one compact table per season."""
+    keys = list(ORACLE_SUMMARY_GAPS)
     lines = []
+    if pooled:
+        own = pooled["oracle"]
+        lines += [
+            f"Scheduler − oracle, mean over {own['seasons']} seasons [95 % CI over seasons]. "
+            "The cost is each scheduler's applied schedule scored on the oracle's objective "
+            "and noise-free model, relative to the oracle's cost.",
+            "",
+            "| scheduler | " + " | ".join(ORACLE_SUMMARY_GAPS[k][0] for k in keys) + " |",
+            "|---|" + "---:|" * len(keys),
+        ]
+        for name, gaps in pooled["schedulers"].items():
+            cells = [_fmt(gaps.get(k), ORACLE_SUMMARY_GAPS[k][1]) for k in keys]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        if "optimality_gap_mean" in own:
+            lo, hi = own["optimality_gap_range"]
+            lines += [
+                "",
+                "The oracle's relaxed lower bound lies "
+                f"{100 * own['optimality_gap_mean']:.0f} % below its cost on average "
+                f"({100 * lo:.0f}–{100 * hi:.0f} % of the cost, `optimality_gap`; "
+                "docs/oracle.md explains the bound).",
+            ]
+        lines += ["", f"![gaps to the oracle](figures/{ORACLE_FIGURE})"]
+    lines += ["", "<details><summary>Per season</summary>", ""]
     for season, d in orc.items():
         o = d["oracle"]
-        lines += ["", f"**{season}**: oracle " + json.dumps(o, default=str)[:400], ""]
+        lines += [
+            "",
+            f"**{season}**: oracle cost {o['cost']:.4g} (lower bound {o['relaxed_cost']:.4g}), "
+            f"{o['n_events']} events, {o['irrigation_mean_depth_mm']:.1f} mm, "
+            f"solved in {o['solve_s']:.0f} s",
+            "",
+        ]
         rows = {k: v for k, v in d.items() if k != "oracle"}
         if not rows:
             continue
-        keys = sorted({k for v in rows.values() for k in v if k.startswith("gap_")})
         lines += ["| scheduler | " + " | ".join(keys) + " |", "|---|" + "---:|" * len(keys)]
         for name, g in rows.items():
             cells = ["—" if g.get(k) is None else f"{g[k]:.4g}" for k in keys]
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return lines
+    return lines + ["", "</details>"]
 
 
 def write_results(rep) -> dict[str, Any]:

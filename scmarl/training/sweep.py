@@ -367,7 +367,9 @@ def unit_runs(config: TrainConfig, run_dir: Path) -> list[tuple[TrainConfig, Pat
 def _checkpoint(path: Path) -> dict | None:
     if not path.exists():
         return None
-    return load_checkpoint(path, map_location="cpu")
+    # the update and config are all a run's state needs; a finished run's agents kept alone
+    # (no optimiser or RNG state, ``scmarl reproduce``'s ``agents/``) count as finished too
+    return load_checkpoint(path, map_location="cpu", required=("update", "config"))
 
 
 def _mismatch(saved: Mapping[str, Any], config: TrainConfig) -> list[str]:
