@@ -246,3 +246,31 @@ def test_a_folder_without_season_files_resumes_from_its_rows(repro_dir, tmp_path
         log_fn=lambda _: None,
     )
     assert len(ran) == len(new)
+
+
+def test_alignment_keeps_experiments_whose_runs_are_not_here(repro_dir, tmp_path):
+    """The retraining runs of the alignment experiments are not among the kept agents: in a
+    folder without them the part keeps the stored experiments instead of dropping them."""
+    import shutil
+
+    from scmarl.reproduction.protocol import ALIGNMENT_EXPERIMENT_SEEDS, ALIGNMENT_EXPERIMENTS
+    from scmarl.training import train
+
+    full = tmp_path / "full"
+    shutil.copytree(repro_dir, full)
+    cfg = _config(full, parts=("alignment",), alignment_states=16)
+    for name, fields in ALIGNMENT_EXPERIMENTS.items():
+        out = full / "alignment_runs" / name
+        for run in plan(cfg, ["scmarl"], ALIGNMENT_EXPERIMENT_SEEDS, out=out, base=dict(fields)):
+            train(run.config)
+    reproduce(cfg, log_fn=lambda _: None)
+    stored = (full / "parts" / "alignment.json").read_text()
+    experiments = json.loads(stored)["result"]["experiments"]
+    assert set(experiments) == {"paper profile (baseline)", *ALIGNMENT_EXPERIMENTS}
+    assert all(len(e["per_seed"]) == 2 for e in experiments.values())
+
+    restored = tmp_path / "restored"
+    shutil.copytree(full / "parts", restored / "parts")
+    cfg = _config(restored, runs_dir=full / "agents", parts=("alignment",), alignment_states=16)
+    reproduce(cfg, log_fn=lambda _: None)
+    assert (restored / "parts" / "alignment.json").read_text() == stored

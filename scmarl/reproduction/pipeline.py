@@ -448,8 +448,21 @@ class Reproduction:
         acfg = AlignmentConfig(n_states=self.cfg.alignment_states, tolerances=ALIGNMENT_TOLERANCES)
         base_runs, dmarl = self.finished("scmarl"), self.finished("dmarl")
         trained = {n: [r for r in rs if inspect_run(r)[0]] for n, rs in plans.items()}
+        # an experiment none of whose runs is here (a folder restored from the kept results,
+        # which hold no retraining runs) keeps its stored evaluation rather than losing it
+        stored = self.load_part("alignment") or {"inputs": {}, "result": {}}
+        kept = {
+            n: stored["result"]["experiments"][n]
+            for n, rs in trained.items()
+            if not rs and (stored["result"].get("experiments", {}).get(n) or {}).get("per_seed")
+        }
         inputs = {
-            "experiments": {n: [r.seed for r in rs] for n, rs in trained.items()},
+            "experiments": {
+                n: stored["inputs"].get("experiments", {}).get(n, [])
+                if n in kept
+                else [r.seed for r in rs]
+                for n, rs in trained.items()
+            },
             "baseline": sorted(base_runs),
             "diagnosed_dmarl": sorted(dmarl),
         }
@@ -467,6 +480,9 @@ class Reproduction:
             },
         }
         for name, runs in trained.items():
+            if name in kept:
+                result["experiments"][name] = kept[name]
+                continue
             per = {r.seed: alignment_record(evaluate_alignment(r.run_dir, acfg)) for r in runs}
             result["experiments"][name] = {"changed": ALIGNMENT_EXPERIMENTS[name], "per_seed": per}
         for exp in result["experiments"].values():
