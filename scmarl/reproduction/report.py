@@ -43,6 +43,7 @@ ORACLE_SUMMARY_GAPS = {
     "gap_iwue_paper_kg_m3": ("IWUE paper [kg/m³]", "{:+.3f}"),
     "gap_yield_kg_m2": ("yield [kg/m²]", "{:+.4f}"),
     "gap_zone_days_below_band": ("zone-days below band", "{:+.1f}"),
+    "gap_band_violation": ("band violation [θ·day]", "{:+.3f}"),
 }
 #: Metrics shown in the report's tables: key → (label, format).
 REPORT_METRICS = {
@@ -184,13 +185,8 @@ def oracle_pooled(orc: Mapping[str, Any]) -> dict[str, Any]:
     gaps = [g for g in gaps if g is not None]
     own = {"seasons": len(orc)}
     if gaps:
-        own |= {
-            "optimality_gap_mean": sum(gaps) / len(gaps),
-            "optimality_gap_range": [
-                min(gaps),
-                max(gaps),
-            ],
-        }
+        own["optimality_gap_mean"] = sum(gaps) / len(gaps)
+        own["optimality_gap_range"] = [min(gaps), max(gaps)]
     return {"schedulers": per, "oracle": own}
 
 
@@ -597,9 +593,12 @@ def _oracle_md(orc: Mapping[str, Any], pooled: Mapping[str, Any] | None) -> list
         rows = {k: v for k, v in d.items() if k != "oracle"}
         if not rows:
             continue
-        lines += ["| scheduler | " + " | ".join(keys) + " |", "|---|" + "---:|" * len(keys)]
+        # every gap of the season, and how many stored schedules its cost is the mean of
+        cols = sorted({k for v in rows.values() for k in v if k.startswith("gap_")})
+        cols.append("cost_seasons")
+        lines += ["| scheduler | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
         for name, g in rows.items():
-            cells = ["—" if g.get(k) is None else f"{g[k]:.4g}" for k in keys]
+            cells = ["—" if g.get(k) is None else f"{g[k]:.4g}" for k in cols]
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines + ["", "</details>"]
 
