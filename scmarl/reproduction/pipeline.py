@@ -98,6 +98,7 @@ class Reproduction:
         self.out = config.out_path
         self.now = now
         self._finished: dict[str, dict[int, Path]] = {}
+        self._kept: dict[str, dict | None] = {}  # a part's stored JSON, read once per part
         (self.out / PARTS_DIR).mkdir(parents=True, exist_ok=True)
 
     # ------------------------------------------------------------------ bookkeeping
@@ -126,6 +127,7 @@ class Reproduction:
             "result": json_safe(result, str),
         }
         atomic_write_text(self.part_path(name), json.dumps(doc, indent=1))
+        self._kept.pop(name, None)
         return doc["result"]
 
     def finished(self, algo: str) -> dict[int, Path]:
@@ -365,7 +367,10 @@ class Reproduction:
         again. A row is trusted exactly as a stored season file is: both rest on the runs and
         surrogate in the folder, so replacing those means deleting the parts that used them.
         """
-        old = self.load_part(part)
+        # the held-out and generated parts ask once per season: read their JSON once
+        if part not in self._kept:
+            self._kept[part] = self.load_part(part)
+        old = self._kept[part]
         if old is None:
             return {}
         fixed_old = {k: v for k, v in old["inputs"].items() if k not in GROWING_INPUTS}
@@ -450,18 +455,13 @@ class Reproduction:
         trained = {n: [r for r in rs if inspect_run(r)[0]] for n, rs in plans.items()}
         # an experiment none of whose runs is here (a folder restored from the kept results,
         # which hold no retraining runs) keeps its stored evaluation rather than losing it
-        stored = self.load_part("alignment") or {"inputs": {}, "result": {}}
-        kept = {
-            n: stored["result"]["experiments"][n]
-            for n, rs in trained.items()
-            if not rs and (stored["result"].get("experiments", {}).get(n) or {}).get("per_seed")
-        }
+        stored = self.load_part("alignment")
+        old = stored["result"]["experiments"] if stored else {}
+        old_seeds = stored["inputs"]["experiments"] if stored else {}
+        kept = {n: old[n] for n, rs in trained.items() if not rs and old.get(n, {}).get("per_seed")}
         inputs = {
             "experiments": {
-                n: stored["inputs"].get("experiments", {}).get(n, [])
-                if n in kept
-                else [r.seed for r in rs]
-                for n, rs in trained.items()
+                n: old_seeds[n] if n in kept else [r.seed for r in rs] for n, rs in trained.items()
             },
             "baseline": sorted(base_runs),
             "diagnosed_dmarl": sorted(dmarl),
@@ -602,10 +602,9 @@ class Reproduction:
                 rel = None if cost is None or ref == 0 else (cost - ref) / ref
                 per[label]["gap_cost_relative"] = rel
             result[key] = {"oracle": solved, "schedulers": per}
-        from scmarl.reproduction.report import plot_oracle_gaps
+        from scmarl.reproduction.report import oracle_by_season, plot_oracle_gaps
 
-        flat = {k: {"oracle": v["oracle"]["summary"]} | v["schedulers"] for k, v in result.items()}
-        plot_oracle_gaps(flat, self.out / FIGURES_DIR)
+        plot_oracle_gaps(oracle_by_season(result), self.out / FIGURES_DIR)
         return self._save("oracle", inputs, result, t0)
 
     def schedule_costs(self, season, rows: Sequence[dict]) -> dict[str, tuple[float, int]]:

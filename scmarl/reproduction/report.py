@@ -108,12 +108,7 @@ def plot_learning_curves(curves: Mapping[str, Mapping[str, Any]], fig_dir: Path)
         )
         fig.suptitle(title, fontsize=10)
         fig.tight_layout()
-        path = fig_dir / name
-        tmp = path.with_name("tmp_" + path.name)
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        os.replace(tmp, path)
-        out.append(str(path))
+        out.append(_save_figure(fig, fig_dir / name))
     return out
 
 
@@ -126,16 +121,16 @@ def plot_oracle_gaps(orc: Mapping[str, Any], fig_dir: Path) -> str | None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    names = sorted({k for d in orc.values() for k in d if k != "oracle"})
-    if not names:
+    values = _gap_values(orc)
+    if not values:
         return None
     fig_dir.mkdir(parents=True, exist_ok=True)
-    keys = list(ORACLE_SUMMARY_GAPS)
+    names, keys = list(values), list(ORACLE_SUMMARY_GAPS)
     fig, axes = plt.subplots(1, len(keys), figsize=(2.6 * len(keys), 3.2), squeeze=False)
     jitter = np.random.default_rng(0)
     for ax, key in zip(axes[0], keys, strict=True):
         for i, name in enumerate(names):
-            vals = [d[name][key] for d in orc.values() if d.get(name, {}).get(key) is not None]
+            vals = values[name][key]
             if not vals:
                 continue
             x = i + jitter.uniform(-0.18, 0.18, len(vals))
@@ -150,12 +145,39 @@ def plot_oracle_gaps(orc: Mapping[str, Any], fig_dir: Path) -> str | None:
         fontsize=9,
     )
     fig.tight_layout()
-    path = fig_dir / ORACLE_FIGURE
+    return _save_figure(fig, fig_dir / ORACLE_FIGURE)
+
+
+def _save_figure(fig, path: Path) -> str:
+    """Write ``fig`` to ``path`` atomically (a reader never sees half a PNG) and close it."""
+    import matplotlib.pyplot as plt
+
     tmp = path.with_name("tmp_" + path.name)
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
     os.replace(tmp, path)
     return str(path)
+
+
+def oracle_by_season(part: Mapping[str, Any]) -> dict[str, Any]:
+    """The oracle part's result as ``results.json`` holds it: season → ``{"oracle": its
+    summary, scheduler: its gaps, ...}``."""
+    return {
+        season: {"oracle": v["oracle"].get("summary", v["oracle"])} | v["schedulers"]
+        for season, v in part.items()
+    }
+
+
+def _gap_values(orc: Mapping[str, Any]) -> dict[str, dict[str, list[float]]]:
+    """scheduler → gap of :data:`ORACLE_SUMMARY_GAPS` → its value on every season that has it."""
+    names = sorted({k for d in orc.values() for k in d if k != "oracle"})
+    return {
+        name: {
+            key: [d[name][key] for d in orc.values() if d.get(name, {}).get(key) is not None]
+            for key in ORACLE_SUMMARY_GAPS
+        }
+        for name in names
+    }
 
 
 def oracle_pooled(orc: Mapping[str, Any]) -> dict[str, Any]:
@@ -173,14 +195,14 @@ def oracle_pooled(orc: Mapping[str, Any]) -> dict[str, Any]:
     """
     from scmarl.reproduction.stats import nested_bootstrap
 
-    names = sorted({k for d in orc.values() for k in d if k != "oracle"})
-    per: dict[str, dict] = {}
-    for name in names:
-        per[name] = {}
-        for key in ORACLE_SUMMARY_GAPS:
-            vals = [d[name][key] for d in orc.values() if d.get(name, {}).get(key) is not None]
-            if vals:
-                per[name][key] = nested_bootstrap(vals).to_dict() | {"seasons": len(vals)}
+    per = {
+        name: {
+            key: nested_bootstrap(vals).to_dict() | {"seasons": len(vals)}
+            for key, vals in gaps.items()
+            if vals
+        }
+        for name, gaps in _gap_values(orc).items()
+    }
     gaps = [d["oracle"]["optimality_gap"] for d in orc.values()]
     gaps = [g for g in gaps if g is not None]
     own = {"seasons": len(orc)}
@@ -261,14 +283,7 @@ def collect_results(rep) -> dict[str, Any]:
     gen = res.get("generated")
     out["generated"] = None if gen is None else gen["schedulers"]
     orc = res.get("oracle")
-    out["oracle"] = (
-        None
-        if orc is None
-        else {
-            season: {"oracle": v["oracle"].get("summary", v["oracle"])} | v["schedulers"]
-            for season, v in orc.items()
-        }
-    )
+    out["oracle"] = None if orc is None else oracle_by_season(orc)
     out["oracle_pooled"] = None if orc is None else oracle_pooled(out["oracle"])
     out["alignment_study"] = res.get("alignment")
     out["surrogate"] = res.get("surrogate")
@@ -613,4 +628,13 @@ def write_results(rep) -> dict[str, Any]:
     return results
 
 
-__all__ = ["collect_results", "format_report", "plot_learning_curves", "verdicts", "write_results"]
+__all__ = [
+    "collect_results",
+    "format_report",
+    "oracle_by_season",
+    "oracle_pooled",
+    "plot_learning_curves",
+    "plot_oracle_gaps",
+    "verdicts",
+    "write_results",
+]
