@@ -81,6 +81,7 @@ nav:
       - Your own field and weather: tutorials/own_field_and_weather.md
   - API reference:
       - reference/index.md
+      - Settings: reference/settings.md
       - Physics: reference/physics.md
       - Fields: reference/field.md
       - Environment: reference/envs.md

@@ -37,12 +37,13 @@ import torch
 
 from scmarl.control import MPCConfig, PhysicsZoneModel, SurrogateZoneModel, ZoneMPC
 from scmarl.control.models import DEFAULT_MPC_STEPS_PER_DAY
-from scmarl.control.mpc import DEFAULT_HORIZON, METHODS
+from scmarl.control.mpc import METHODS
 from scmarl.crop.kc import series_kc
-from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE
 from scmarl.evaluation.season import load_evaluation_weather
 from scmarl.field import Field
 from scmarl.physics.grid import Grid
+from scmarl.settings.control import DEFAULT_HORIZON
+from scmarl.settings.crop import DEFAULT_CROP_SCHEDULE
 from scmarl.weather.forecast import forecast_weather
 
 #: First day of the benchmark's forecast window (mid-season: 14 dry, hot days).

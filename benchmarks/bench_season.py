@@ -19,8 +19,9 @@ import time
 
 import torch
 
-from scmarl.evaluation import SeasonConfig, SeasonRunner, season_metrics, write_outputs
+from scmarl.evaluation import SeasonRunner, season_metrics, write_outputs
 from scmarl.schedulers import NeverIrrigate, TriggeredScheduler
+from scmarl.settings.season import SeasonConfig
 
 #: Torch CPU threads for the benchmark (small batches run fastest on one thread).
 DEFAULT_THREADS = 1

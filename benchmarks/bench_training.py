@@ -81,11 +81,11 @@ def main() -> None:
     policy_time = [0.0]
     policy_marks = []  # cumulative policy time at the end of each collection
     solver = {}
-    make_agents, episode_metrics = trainer.make_agents, trainer.episode_metrics
+    build_agents, episode_metrics = trainer.build_agents, trainer.episode_metrics
 
-    def timed_agents(env, *a, **kw):
+    def timed_agents(config, env, *a, **kw):
         solver.update(dataclasses.asdict(env.base_env.config.solver))
-        agents = make_agents(env, *a, **kw)
+        agents = build_agents(config, env, *a, **kw)
         start = {}
 
         def pre(module, inputs):
@@ -104,13 +104,13 @@ def main() -> None:
         policy_marks.append(policy_time[0])
         return episode_metrics(*a, **kw)
 
-    trainer.make_agents, trainer.episode_metrics = timed_agents, marked_metrics
+    trainer.build_agents, trainer.episode_metrics = timed_agents, marked_metrics
     try:
         t0 = time.perf_counter()
         result = trainer.train(cfg)
         wall = time.perf_counter() - t0
     finally:
-        trainer.make_agents, trainer.episode_metrics = make_agents, episode_metrics
+        trainer.build_agents, trainer.episode_metrics = build_agents, episode_metrics
     h = result.history
     policy = [b - a for a, b in zip([0.0, *policy_marks], policy_marks, strict=False)]
     # Wall time per update as the trainer lives it (logging and checkpoints included).

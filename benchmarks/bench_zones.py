@@ -6,8 +6,8 @@ For every (layout, M) it builds the trainer's pieces exactly as ``scmarl train``
 a ``torchrl.collectors.Collector`` and times, per update,
 
 * ``collection_s_per_update``: the collection of one batch (env + policy inference);
-* ``prepare_s_per_update``: :func:`scmarl.losses.ppo.prepare_batch` (successor augmentation,
-  training rewards, GAE);
+* ``prepare_s_per_update``: :meth:`scmarl.algorithms.Algorithm.prepare_batch` (successor
+  augmentation, training rewards, GAE);
 * ``optimise_s_per_update``: the PPO optimisation of the profile's schedule (``ppo_update`` or
   ``ppo_update_subsampled``);
 * ``ppo_s_per_update`` = prepare + optimise: the PPO part of one update.
@@ -36,9 +36,9 @@ import time
 import torch
 from torchrl.collectors import Collector
 
-from scmarl.envs.irrigation import ZONE_LAYOUTS
+from scmarl.algorithms import build_agents, get_algorithm
 from scmarl.losses import ppo as ppo_lib
-from scmarl.modules import make_agents
+from scmarl.settings.env import ZONE_LAYOUTS
 from scmarl.training import DEFAULT_PROFILE, PROFILE_NAMES, TrainConfig, make_env
 
 #: Zone counts measured by default.
@@ -95,14 +95,8 @@ def measure(cfg: TrainConfig, updates: int, warmup: int) -> dict:
     torch.manual_seed(cfg.seed)
     env = make_env(cfg)
     base = env.base_env
-    agents = make_agents(
-        env,
-        cfg.algo,
-        hidden=cfg.hidden,
-        init_scale=cfg.init_scale,
-        share_zone_params=cfg.share_zone_params,
-        device=cfg.device,
-    )
+    algorithm = get_algorithm(cfg.algo)
+    agents = build_agents(cfg, env)
     losses = ppo_lib.make_group_losses(
         agents,
         gamma=cfg.gamma,
@@ -129,7 +123,7 @@ def measure(cfg: TrainConfig, updates: int, warmup: int) -> dict:
     for batch in collector:
         _sync(cfg.device)
         t0 = time.perf_counter()
-        ppo_lib.prepare_batch(
+        algorithm.prepare_batch(
             batch,
             agents,
             losses,

@@ -99,7 +99,7 @@ class CommandLineParser(argparse.ArgumentParser):
 
 
 def _bench_solver(args: argparse.Namespace) -> int:
-    from scmarl.physics.benchmark import format_table, run_solver_benchmark
+    from scmarl.bench.solver import format_table, run_solver_benchmark
 
     rows = run_solver_benchmark(
         batch_sizes=args.batch,
@@ -120,7 +120,7 @@ def _bench_solver(args: argparse.Namespace) -> int:
 
 
 def _bench_env(args: argparse.Namespace) -> int:
-    from scmarl.envs.benchmark import run_env_benchmark
+    from scmarl.bench.env import run_env_benchmark
 
     run_env_benchmark(
         args.batch_sizes, args.steps, json=args.json, warmup=args.warmup, device=args.device
@@ -148,9 +148,22 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks that print numbers")
     bench_sub = bench.add_subparsers(dest="target", required=True)
     solver = bench_sub.add_parser("solver", help="batched Richards solver vs LSODA baseline")
-    solver.add_argument("--batch", type=positive_int, nargs="+", default=[1, 64, 1024, 4096])
+    from scmarl.bench.defaults import (
+        BENCHMARK_BATCH_SIZES,
+        ENV_BENCH_BATCH_SIZES,
+        ENV_BENCH_STEPS,
+        ENV_BENCH_WARMUP,
+        SOLVER_BASELINE_COLUMNS,
+        SOLVER_BENCH_DAYS,
+        SOLVER_BENCH_DTYPES,
+    )
+    from scmarl.settings.solver import BACKEND_CHOICES, DEFAULT_BACKEND, TIME_STEPPING_CHOICES
+
     solver.add_argument(
-        "--dtype", nargs="+", default=["float64", "float32"], choices=["float64", "float32"]
+        "--batch", type=positive_int, nargs="+", default=list(BENCHMARK_BATCH_SIZES)
+    )
+    solver.add_argument(
+        "--dtype", nargs="+", default=list(SOLVER_BENCH_DTYPES), choices=SOLVER_BENCH_DTYPES
     )
     solver.add_argument(
         "--device",
@@ -160,12 +173,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="devices to time (default: cpu, and cuda when available)",
     )
     solver.add_argument(
-        "--days", type=positive_int, default=6, help="simulated days per measurement"
+        "--days",
+        type=positive_int,
+        default=SOLVER_BENCH_DAYS,
+        help="simulated days per measurement",
     )
     solver.add_argument(
         "--baseline-columns",
         type=positive_int,
-        default=3,
+        default=SOLVER_BASELINE_COLUMNS,
         help="columns run one at a time with LSODA for the baseline",
     )
     solver.add_argument(
@@ -175,19 +191,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--time-stepping",
         nargs="+",
         default=["adaptive"],
-        choices=["adaptive", "fixed"],
+        choices=TIME_STEPPING_CHOICES,
         help="time controls to time (default: adaptive, the solver's default)",
     )
     solver.add_argument(
         "--backend",
-        default="auto",
-        choices=["auto", "torch", "numba"],
+        default=DEFAULT_BACKEND,
+        choices=BACKEND_CHOICES,
         help="auto: the compiled integrator on the CPU, torch elsewhere",
     )
     solver.add_argument("--json", action="store_true", help="print one JSON object")
     solver.set_defaults(func=_bench_solver)
-    from scmarl.cli_defaults import ENV_BENCH_BATCH_SIZES, ENV_BENCH_STEPS, ENV_BENCH_WARMUP
-
     env = bench_sub.add_parser("env", help="environment steps/s vs the solver alone")
     env.add_argument(
         "--batch-sizes", type=positive_int, nargs="+", default=list(ENV_BENCH_BATCH_SIZES)

@@ -26,14 +26,9 @@ from torch import Tensor
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters
 from scmarl.physics.root_zone import layer_mean, nodal_theta, root_zone_moisture
-from scmarl.physics.solver import (
-    ColumnGroup,
-    DailyForcing,
-    DayResult,
-    RichardsSolver,
-    SolverConfig,
-)
+from scmarl.physics.solver import ColumnGroup, DailyForcing, DayResult, RichardsSolver
 from scmarl.physics.uptake import StressParameters
+from scmarl.settings.solver import SolverConfig
 
 
 class FieldDynamics:

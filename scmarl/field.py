@@ -29,6 +29,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from scmarl.io import numbered_csv_rows  # one strict CSV reader
 from scmarl.physics.grid import Grid
 from scmarl.physics.hydraulics import (
     DEFAULT_MUALEM_L,
@@ -419,8 +420,6 @@ class Field:
             >>> Field.from_csv(path) == Field.lethbridge()
             True
         """
-        from scmarl.weather.readers import numbered_csv_rows  # one strict CSV reader
-
         path = Path(path)
         rows = numbered_csv_rows(path, what="field file")
         if not rows:

@@ -14,10 +14,8 @@ refused, :func:`finite_float`), ``str``, ``bool`` (``--x`` /
 ``list[int]`` (several values: ``--hidden 64 64``), ``tuple[int, int]`` (exactly two values) and
 ``dict[str, Any]`` (a JSON object). Other fields are skipped by :func:`dataclass_flag_specs`.
 
-This module imports nothing heavy: ``scmarl --help`` builds every parser from it without torch.
-Dataclasses that live in torch modules are described by light copies of their specs
-(:mod:`scmarl.cli_defaults`), which ``tests/test_cli_light.py`` compares with
-:func:`dataclass_flag_specs` of the real class.
+This module imports nothing heavy: ``scmarl --help`` builds every parser from it without torch,
+from the settings classes themselves (:mod:`scmarl.settings`, which import no torch either).
 
 Examples:
     >>> import argparse
@@ -516,21 +514,3 @@ def build_nested(cls: type, values: Mapping[str, Any], base: Any = None) -> Any:
 
 def _is_dict_field(f: dataclasses.Field) -> bool:
     return bool(_DICT.match(annotation_text(f.type)))
-
-
-def format_specs(specs: Sequence[FlagSpec], width: int = 80) -> str:
-    """Python source of ``specs``, for a light copy such as :mod:`scmarl.cli_defaults`.
-
-    Long help texts are split into implicitly concatenated strings of at most ``width``
-    characters, so the source stays within the line length.
-    """
-    import textwrap
-
-    lines = ["("]
-    for s in specs:
-        chunks = textwrap.wrap(s.help, width, drop_whitespace=False) or [""]
-        lines += ["    FlagSpec(", f"        {s.name!r},", f"        {s.type!r},"]
-        lines.append(f"        {s.default!r},")
-        lines += [f"        {c!r}" for c in chunks[:-1]] + [f"        {chunks[-1]!r},", "    ),"]
-    lines.append(")")
-    return "\n".join(lines)

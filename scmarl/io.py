@@ -22,8 +22,13 @@ Examples:
 
 from __future__ import annotations
 
+import codecs
+import csv
+import io
+import itertools
 import json
 import os
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -117,3 +122,49 @@ def load_plain(path: str | Path, map_location: Any = None) -> Any:
         raise PlainLoadError(path, detail[0] if detail else repr(err), False) from None
     except Exception as err:  # torch raises several types for a damaged file
         raise PlainLoadError(path, f"{type(err).__name__}: {first_line(err)}", False) from err
+
+
+#: A line break as the ``csv`` module counts lines (``open(..., newline="")``).
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")
+_LINE_BREAK_BYTES = re.compile(rb"\r\n|\r|\n")
+
+
+def numbered_csv_rows(
+    path: str | Path, limit: int | None = None, *, what: str = "weather file"
+) -> list[tuple[int, list[str]]]:
+    """The CSV rows of ``path`` with the 1-based line each starts on (the first ``limit`` only).
+
+    A UTF-8 byte-order mark at the start is skipped. The ``csv`` module reads strictly (an
+    unterminated quote or a stray character after a closing quote is an error).
+
+    Args:
+        path: the file.
+        limit: read only this many rows.
+        what: how messages name the file's kind (``"not a text weather file"``).
+
+    Raises:
+        ValueError: the file is not UTF-8 text (or holds NUL bytes) or not CSV, naming it and
+            the line (of the row, for a CSV error).
+    """
+    path = Path(path)
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        offset = e.start + (len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0)
+        line = len(_LINE_BREAK_BYTES.findall(data, 0, offset)) + 1
+        raise ValueError(f"{path}, line {line}: not a text {what} (not UTF-8: {e})") from None
+    nul = text.find("\x00")
+    if nul >= 0:
+        line = len(_LINE_BREAK.findall(text, 0, nul)) + 1
+        raise ValueError(f"{path}, line {line}: not a text {what} (holds NUL bytes)")
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    out: list[tuple[int, list[str]]] = []
+    start = 1
+    try:
+        for row in itertools.islice(reader, limit):
+            out.append((start, row))
+            start = reader.line_num + 1
+    except csv.Error as e:
+        raise ValueError(f"{path}, line {start}: not a CSV {what} ({e})") from None
+    return out

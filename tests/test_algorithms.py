@@ -10,6 +10,7 @@ from tiny import TINY_RUNS, TINY_TRAIN
 
 from scmarl.algorithms import (
     ALGORITHMS,
+    CENTRAL_REWARD_KEY,
     DMARL,
     SCMARL,
     Centralized,
@@ -19,17 +20,14 @@ from scmarl.algorithms import (
     stacked_algorithm_names,
 )
 from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
-from scmarl.losses.ppo import CENTRAL_REWARD_KEY, make_group_losses
-from scmarl.modules import ALGORITHMS as AGENT_ALGORITHMS
-from scmarl.modules import STACKED_ALGORITHMS, make_agents
+from scmarl.losses.ppo import make_group_losses
 from scmarl.training import TRAIN_ALGORITHMS, TrainConfig, load_trained_agents, train
 
 
-def test_registry_names_match_the_cli_copies():
+def test_the_registry_is_the_one_list_of_names():
     assert tuple(ALGORITHMS) == TRAIN_ALGORITHMS
     assert TRAIN_ALGORITHMS == ("scmarl", "dmarl", "centralized", "decentralized")
-    assert tuple(n for n, c in ALGORITHMS.items() if not c.composite) == AGENT_ALGORITHMS
-    assert stacked_algorithm_names() == STACKED_ALGORITHMS
+    assert stacked_algorithm_names() == ("scmarl", "dmarl")
     assert [ALGORITHMS[n] for n in TRAIN_ALGORITHMS] == [SCMARL, DMARL, Centralized, Decentralized]
 
 
@@ -40,13 +38,13 @@ def test_unknown_and_duplicate_names_are_refused():
         register_algorithm(DMARL)
     env = IrrigationEnv(batch_size=1, config=IrrigationEnvConfig(episode_days=2), seed=0)
     with pytest.raises(ValueError, match="no agents of its own"):
-        make_agents(env, "decentralized")
+        get_algorithm("decentralized").make_agents(env)
 
 
 def test_the_algorithm_holds_its_keys():
     env = IrrigationEnv(batch_size=2, config=IrrigationEnvConfig(episode_days=2), seed=0)
-    central = make_agents(env, "centralized")
-    assert isinstance(central.algorithm, Centralized)
+    central = get_algorithm("centralized").make_agents(env)
+    assert central.algo == Centralized.name and not hasattr(central, "algorithm")  # no back-pointer
     assert central.action_keys == {"centralized": ("coordinator", "joint_action")}
     losses = make_group_losses(central)
     gl = losses["centralized"]
@@ -55,9 +53,12 @@ def test_the_algorithm_holds_its_keys():
     # The GAE is the loss's own value estimator, with the loss's keys.
     assert gl.gae is gl.loss.value_estimator
     assert gl.gae.tensor_keys.advantage == ("coordinator", "advantage")
-    dmarl = make_agents(env, "dmarl")
+    dmarl = get_algorithm("dmarl").make_agents(env)
     assert set(dmarl.reward_keys.values()) == {"reward"}
-    assert dmarl.augmentation is None and make_agents(env, "scmarl").augmentation is not None
+    assert (
+        dmarl.augmentation is None
+        and get_algorithm("scmarl").make_agents(env).augmentation is not None
+    )
 
 
 def test_decentralized_unit_runs(tmp_path):
@@ -103,7 +104,7 @@ def test_a_registered_algorithm_trains_without_library_edits(tmp_path, tagged):
     assert [r["train/tagged/frames_seen"] for r in rows] == [6.0, 6.0]
     assert "train/zone_1/loss_objective" in rows[-1]
     trained = load_trained_agents(result.run_dir)
-    assert trained.agents.algo == tagged.name and isinstance(trained.agents.algorithm, Tagged)
+    assert trained.agents.algo == tagged.name
     # The same seed as DMARL: the same networks, the same training.
     reference = train(TrainConfig(algo="dmarl", **kw))
     ref = load_trained_agents(reference.run_dir).agents.state_dict()

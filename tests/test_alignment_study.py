@@ -181,3 +181,15 @@ def test_helpers():
         torch.tensor([0.0]), torch.zeros(1, 1), torch.ones(1, 1), torch.zeros(1), torch.ones(1)
     )
     assert float(p) < 1e-6
+
+
+def test_the_untrained_control_keeps_the_runs_decision_values(tmp_path):
+    """initial_agents builds the agents as the trainer does, decision_values included."""
+    from tiny import TINY_TRAIN
+
+    from scmarl.training import TrainConfig, train
+
+    cfg = TrainConfig(decision_values=(-1.0, 1.0), out_dir=str(tmp_path), **TINY_TRAIN)
+    trained = load_trained_agents(train(cfg).run_dir)
+    assert trained.agents.augmentation.decision_values == (-1.0, 1.0)
+    assert initial_agents(trained).agents.augmentation.decision_values == (-1.0, 1.0)

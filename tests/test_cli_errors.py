@@ -144,7 +144,10 @@ OUT_COMMANDS = {
     "train": (["train", "--config", "{cfg}", "--out", "{out}"], "scmarl.training.trainer.train"),
     "evaluate": (["evaluate", "--out", "{out}"], "scmarl.evaluation.cli.load_evaluation_weather"),
     "compare": (["compare", "--out", "{out}"], "scmarl.evaluation.compare.ensure_inputs"),
-    "sweep": (["sweep", "--config", "{cfg}", "--out", "{out}"], "scmarl.training.sweep.run_sweep"),
+    "sweep": (
+        ["sweep", "--config", "{cfg}", "--out", "{out}"],
+        "scmarl.training.sweep.ray.run_sweep",
+    ),
     "surrogate": (
         ["surrogate", "train", "--out", "{out}"],
         "scmarl.surrogate.train.train_surrogate",

@@ -1,6 +1,7 @@
 """The command line starts fast: building every parser imports no torch (or numpy, torchrl,
-matplotlib, Ray), and the light copies the parsers use stay equal to their originals; every
-settings field is a flag, with the precedence defaults < profile < --config < flags."""
+matplotlib, Ray), because the parsers are built from the torch-free settings classes
+(:mod:`scmarl.settings`) and the torch-free algorithm registry; every settings field is a flag,
+with the precedence defaults < profile < --config < flags."""
 
 from __future__ import annotations
 
@@ -13,9 +14,8 @@ import sys
 
 import pytest
 
-from scmarl import cli_defaults
 from scmarl.cli import build_parser, main
-from scmarl.flags import dataclass_flag_specs, format_specs, skipped_fields
+from scmarl.flags import dataclass_flag_specs, skipped_fields
 
 #: Modules the parsers must not import (each costs from 0.1 s to seconds).
 HEAVY_MODULES = (
@@ -81,48 +81,92 @@ def test_building_the_parsers_and_every_help_imports_no_torch():
         )
 
 
-def _original(ref: str):
-    module, name = ref.split(":")
-    value = getattr(importlib.import_module(module), name)
-    return tuple(value) if isinstance(value, dict) else value
+#: Light modules: the settings and the registries (what the parsers are built from).
+LIGHT_MODULES = (
+    "scmarl.settings",
+    "scmarl.settings.solver",
+    "scmarl.settings.estimation",
+    "scmarl.settings.weather",
+    "scmarl.settings.crop",
+    "scmarl.settings.season",
+    "scmarl.settings.env",
+    "scmarl.settings.agents",
+    "scmarl.settings.control",
+    "scmarl.settings.surrogate",
+    "scmarl.settings.alignment",
+    "scmarl.settings.compare",
+    "scmarl.settings.oracle",
+    "scmarl.settings.checks",
+    "scmarl.algorithms",
+    "scmarl.training.config",
+    "scmarl.schedulers.registry",
+    "scmarl.bench.defaults",
+)
 
 
-@pytest.mark.parametrize("name", sorted(cli_defaults.COPIED_FROM))
-def test_light_constants_equal_their_originals(name):
-    assert getattr(cli_defaults, name) == _original(cli_defaults.COPIED_FROM[name]), (
-        f"scmarl.cli_defaults.{name} differs from {cli_defaults.COPIED_FROM[name]}: copy it"
+def test_settings_and_registries_import_no_torch():
+    """Every settings class and default, and the algorithm registry, without torch."""
+    probe = (
+        "import importlib, json, sys\n"
+        f"for m in {list(LIGHT_MODULES)!r}: importlib.import_module(m)\n"
+        "print(json.dumps(sorted(sys.modules)))"
     )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr[-3000:]
+    loaded = set(json.loads(out.stdout.splitlines()[-1]))
+    assert not [m for m in HEAVY_MODULES if m in loaded], sorted(set(HEAVY_MODULES) & loaded)
 
 
-@pytest.mark.parametrize("name", sorted(cli_defaults.SPECS_FROM))
-def test_light_flag_specs_equal_the_dataclass(name):
-    """Fails when a field is added to (or changed in) the dataclass but not the light copy."""
-    real = dataclass_flag_specs(_original(cli_defaults.SPECS_FROM[name]))
-    copy = list(getattr(cli_defaults, name))
-    assert copy == real, f"update scmarl.cli_defaults.{name} to:\n{format_specs(real)}"
+@pytest.mark.parametrize(
+    "ref",
+    [
+        "scmarl.physics.solver:SolverConfig",
+        "scmarl.estimation.ekf:EKFConfig",
+        "scmarl.estimation.sensor:SensorConfig",
+        "scmarl.weather.sampler:ObservationNoise",
+        "scmarl.weather.forecast:ForecastNoise",
+        "scmarl.evaluation.actual_field:ActualFieldConfig",
+        "scmarl.evaluation.season:SeasonConfig",
+        "scmarl.control.mpc:MPCConfig",
+        "scmarl.schedulers.mpc:HorizonMPCConfig",
+        "scmarl.surrogate.model:SurrogateConfig",
+        "scmarl.envs.irrigation:IrrigationEnvConfig",
+        "scmarl.evaluation.oracle:OracleConfig",
+    ],
+)
+def test_each_settings_class_has_one_home(ref):
+    """The computing modules use the class of :mod:`scmarl.settings`, not a copy of it."""
+    module, name = ref.split(":")
+    cls = getattr(importlib.import_module(module), name)
+    assert cls.__module__.startswith("scmarl.settings."), cls.__module__
+    assert getattr(importlib.import_module("scmarl.settings"), name) is cls
 
 
 def test_only_the_crop_schedule_of_the_season_has_no_flag():
-    from scmarl.control.mpc import MPCConfig
-    from scmarl.evaluation.season import SeasonConfig
-    from scmarl.surrogate.model import SurrogateConfig
+    from scmarl.evaluation.parsers import MPC_CONFIG_FLAGS, SEASON_CONFIG_FLAGS
+    from scmarl.settings import MPCConfig, SeasonConfig, SurrogateConfig
+    from scmarl.surrogate.cli import SURROGATE_CONFIG_FLAGS
 
-    assert skipped_fields(SeasonConfig, cli_defaults.SEASON_CONFIG_FLAGS) == ["crop_schedule"]
-    assert skipped_fields(MPCConfig, cli_defaults.MPC_CONFIG_FLAGS) == []
-    assert skipped_fields(SurrogateConfig, cli_defaults.SURROGATE_CONFIG_FLAGS) == []
+    assert skipped_fields(SeasonConfig, SEASON_CONFIG_FLAGS) == ["crop_schedule"]
+    assert skipped_fields(MPCConfig, MPC_CONFIG_FLAGS) == []
+    assert skipped_fields(SurrogateConfig, SURROGATE_CONFIG_FLAGS) == []
+    assert [s.default for s in SEASON_CONFIG_FLAGS if s.name == "ekf.r"] == [SeasonConfig().ekf.r]
 
 
-def test_moved_names_are_the_same_objects():
+def test_package_exports_are_the_homes_objects():
+    """The packages export each name from its one home (no copy anywhere)."""
+    from scmarl import control, envs, estimation, settings, training, weather
     from scmarl.losses import defaults, ppo
-    from scmarl.training import TrainConfig as from_package
-    from scmarl.training.config import TrainConfig
-    from scmarl.training.trainer import LOGGERS, TRAIN_ALGORITHMS, training_field
-    from scmarl.training.trainer import TrainConfig as from_trainer
+    from scmarl.training.config import TRAIN_ALGORITHMS, TrainConfig
 
-    assert from_package is TrainConfig and from_trainer is TrainConfig
+    assert training.TrainConfig is TrainConfig and training.TRAIN_ALGORITHMS is TRAIN_ALGORITHMS
     assert ppo.DEFAULT_LR is defaults.DEFAULT_LR and ppo.SCHEDULES is defaults.SCHEDULES
     assert tuple(ppo.NEXT_DECISION_CHOICES) == defaults.NEXT_DECISIONS
-    assert LOGGERS and TRAIN_ALGORITHMS[-1] == "decentralized" and training_field().n_zones == 3
+    assert envs.IrrigationEnvConfig is settings.IrrigationEnvConfig
+    assert estimation.EKFConfig is settings.EKFConfig
+    assert control.MPCConfig is settings.MPCConfig
+    assert weather.ForecastNoise is settings.ForecastNoise
+    assert TRAIN_ALGORITHMS[-1] == "decentralized"
 
 
 def _options(argv: list[str]) -> set[str]:

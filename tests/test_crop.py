@@ -20,7 +20,7 @@ from scmarl.crop.kc import (
     gdd_start_index,
     series_kc,
 )
-from scmarl.crop.schedules import CropSchedule, SeasonalRamp, day_of_year
+from scmarl.settings.crop import CropSchedule, SeasonalRamp, day_of_year
 from scmarl.weather.series import WeatherSeries
 
 F64 = torch.float64

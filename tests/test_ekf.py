@@ -17,11 +17,12 @@ from scmarl.estimation import (
     ZoneEKF,
     step_with_jacobian,
 )
-from scmarl.evaluation import SeasonConfig, SeasonRunner, scaled_heads, theta_offset_heads
+from scmarl.evaluation import SeasonRunner, scaled_heads, theta_offset_heads
 from scmarl.field import Field
 from scmarl.physics.hydraulics import capacity
 from scmarl.physics.solver import DailyForcing, RichardsSolver
 from scmarl.schedulers import FixedSchedule
+from scmarl.settings.season import SeasonConfig
 
 #: Days of the closed-loop convergence test (the full-season numbers are in the report).
 CONVERGENCE_DAYS = 15
@@ -29,11 +30,6 @@ CONVERGENCE_DAYS = 15
 CONVERGENCE_DEADLINE_DAYS = 10
 #: Days of the run with the paper's covariances.
 PAPER_DAYS = 6
-
-
-@pytest.fixture(scope="module")
-def field() -> Field:
-    return Field.lethbridge()
 
 
 def test_jacobian_by_autograd_matches_finite_differences(field):

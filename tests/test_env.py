@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
 import torch
+from helpers import FAST_SOLVER, make_env
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.envs import Compose, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs import ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type, step_mdp
 from torchrl.modules import ProbabilisticActor, ValueOperator
 from torchrl.objectives.value import GAE
@@ -22,26 +21,10 @@ from scmarl.envs import (
     IrrigationEnv,
     IrrigationEnvConfig,
     augment_next_state,
-    make_observation_scaling,
 )
-from scmarl.field import Field
 from scmarl.modules import make_scmarl_policy
-from scmarl.physics.solver import SolverConfig
 
-# Coarse time steps keep the tests fast; the physics is tested elsewhere.
-FAST_SOLVER = SolverConfig(steps_per_day=4)
 CG = "coordinator"
-
-
-def make_field(m: int) -> Field:
-    base = Field.lethbridge()
-    zones = [dataclasses.replace(base.zones[i % 3], name=f"Z{i + 1}") for i in range(m)]
-    return Field(zones=tuple(zones), grid=base.grid)
-
-
-def make_env(m=3, b=2, days=3, seed=0, **cfg) -> IrrigationEnv:
-    config = IrrigationEnvConfig(episode_days=days, solver=FAST_SOLVER, **cfg)
-    return IrrigationEnv(make_field(m), batch_size=b, config=config, seed=seed)
 
 
 def coordinator_actor(env, key="observation") -> ProbabilisticActor:
@@ -94,22 +77,6 @@ def spec_check(env):
 
 
 # --------------------------------------------------------------------------- specs
-@pytest.mark.parametrize("m", [1, 3, 8])
-@pytest.mark.parametrize("b", [1, 16])
-@pytest.mark.parametrize("transformed", [False, True])
-def test_check_env_specs(m, b, transformed):
-    env = make_env(m=m, b=b, days=2)
-    if transformed:
-        aug = DecisionAugmentation.from_env(env, coordinator_policy=coordinator_actor(env))
-        env = TransformedEnv(env, Compose(make_observation_scaling(env), aug))
-    spec_check(env)
-    td = env.reset()
-    assert td[CG, "observation"].shape == (b, 1, 21 * m + 3)
-    for z in env.zone_groups:
-        assert td[z, "observation"].shape == (b, 1, 24)
-        if transformed:
-            assert td[z, AUGMENTED_KEY].shape == (b, 1, 25)
-            assert bool((td[z, "observation"].abs() <= 2).all())
 
 
 def test_group_names_configurable():
@@ -341,25 +308,6 @@ def test_fixed_weather_source_and_initial_perturbation():
 
 
 # --------------------------------------------------------------------------- bad actions
-def test_bad_actions_raise():
-    env = make_env(m=2, b=2)
-    spec_check(env)
-    td = env.reset()
-    bad = td.clone().update(actions(env, torch.tensor([1, 1]), 0.01))
-    bad["zone_2", "action"][0] = float("nan")
-    with pytest.raises(ValueError, match="NaN"):
-        env.step(bad)
-    with pytest.raises(ValueError, match="u_max"):
-        env.step(td.clone().update(actions(env, torch.tensor([1, 1]), 0.05)))
-    with pytest.raises(ValueError, match="u_max"):
-        env.step(td.clone().update(actions(env, torch.tensor([1, 1]), -0.01)))
-    with pytest.raises(ValueError, match="0 or 1"):
-        env.step(td.clone().update(actions(env, torch.tensor([2, 1]), 0.01)))
-    clip = make_env(m=2, b=2, clip_actions=True)
-    out = clip.step(clip.reset().update(actions(clip, torch.tensor([1, 0]), 0.05)))
-    u = out["next", "diagnostics", "irrigation_mm"]
-    torch.testing.assert_close(u[0], torch.full((2,), 31.84, dtype=torch.float64))
-    assert bool((u[1] == 0).all())
 
 
 def test_config_validation():
@@ -373,7 +321,7 @@ def test_config_validation():
 
 # --------------------------------------------------------------------------- benchmark
 def test_benchmark_runs(capsys):
-    from scmarl.envs.benchmark import run_env_benchmark
+    from scmarl.bench.env import run_env_benchmark
 
     config = IrrigationEnvConfig(episode_days=1, solver=FAST_SOLVER)
     rows = run_env_benchmark(batch_sizes=(1, 2), steps=1, warmup=0, json=True, config=config)

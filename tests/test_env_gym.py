@@ -95,6 +95,7 @@ def test_stable_baselines3_ppo_trains_on_box_layout():
     sb3 = pytest.importorskip("stable_baselines3")
     from gymnasium.wrappers import RescaleAction
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
+    from stable_baselines3.common.logger import Logger
 
     env = IrrigationGymEnv(config=SB3_CONFIG, action_layout="box")
     # SB3 only recommends a [-1, 1] action Box (a warning); RescaleAction gives one.
@@ -104,6 +105,8 @@ def test_stable_baselines3_ppo_trains_on_box_layout():
     model = sb3.PPO(
         "MlpPolicy", env, n_steps=SB3_N_STEPS, batch_size=32, n_epochs=2, seed=0, device="cpu"
     )
+    # No log output: SB3's default logger makes a folder in the temporary directory.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=SB3_TIMESTEPS)
     assert model.num_timesteps >= SB3_TIMESTEPS
     obs, _ = env.reset(seed=0)

@@ -5,17 +5,17 @@ from __future__ import annotations
 
 import pytest
 import torch
+from helpers import FAST_SOLVER
 from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from scmarl.dynamics import FieldDynamics
 from scmarl.envs import FixedWeatherSource, IrrigationEnv, IrrigationEnvConfig
 from scmarl.evaluation.actual_field import ActualField, ActualFieldConfig
-from scmarl.physics.solver import DailyForcing, SolverConfig
+from scmarl.physics.solver import DailyForcing
 from scmarl.schedulers.horizon import HorizonWeather, horizon_day
 
 DAYS = 4
-SOLVER = SolverConfig(steps_per_day=4)
 RAIN = [0.0, 6.0, 0.0, 0.0, 2.0, 0.0, 0.0]
 ET0 = [5.0, 3.0, 6.0, 4.0, 5.0, 6.0, 5.0]
 KC = [0.9, 1.0, 1.1, 1.1, 1.0, 0.9, 1.0]
@@ -28,7 +28,7 @@ def make_env(*, noise: bool = True, layout: str = "groups", seed: int = 0) -> Ir
         RAIN, ET0, KC, rooting_depth_m=ROOT, canopy_fraction=CANOPY
     )
     std = {} if noise else {"process_noise_std": 0.0, "output_noise_std": 0.0}
-    cfg = IrrigationEnvConfig(episode_days=DAYS, random_start=True, solver=SOLVER, **std)
+    cfg = IrrigationEnvConfig(episode_days=DAYS, random_start=True, solver=FAST_SOLVER, **std)
     return IrrigationEnv(batch_size=3, weather=src, config=cfg, seed=seed, zone_layout=layout)
 
 
@@ -101,7 +101,7 @@ def test_reset_to_a_given_state_steps_like_the_shared_dynamics(layout):
     assert start["diagnostics", "day"].flatten().tolist() == [0, 2, 3]
     nxt = env.step(wet(env, start, 8.0))["next"]
     # The horizon rollouts' day is the env's day: same dynamics, same numbers.
-    dyn = FieldDynamics(f, SOLVER)
+    dyn = FieldDynamics(f, FAST_SOLVER)
     for b, col in enumerate((0, 3, 5)):
         w = HorizonWeather(
             *(torch.tensor(v, dtype=torch.float64) for v in (RAIN, ET0, KC, ROOT, CANOPY))

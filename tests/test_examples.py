@@ -59,6 +59,8 @@ def test_example_runs(script, tmp_path):
     if missing:
         pytest.skip(f"{script} needs {missing} (the dev extra)")
     env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
+    # Temporary files (Stable-Baselines3's log folder, ...) go to the run's folder too.
+    env |= dict.fromkeys(("TMPDIR", "TEMP", "TMP", "SB3_LOGDIR"), str(tmp_path))
     out = subprocess.run(
         [sys.executable, str(EXAMPLES / script), *args],
         cwd=tmp_path,  # nothing is written into the repository

@@ -49,14 +49,14 @@ MAX_FLAGS = 6
 #: The entry points that compute, replaced by :func:`_reached` (module, attribute).
 COMPUTE = (
     ("scmarl.training.trainer", "train"),
-    ("scmarl.training.sweep", "run_sweep"),
+    ("scmarl.training.sweep.ray", "run_sweep"),
     ("scmarl.evaluation.cli", "run_evaluation"),
     ("scmarl.evaluation.alignment", "evaluate_alignment"),
     ("scmarl.evaluation.compare", "ensure_inputs"),
     ("scmarl.evaluation.compare", "run_comparison"),
     ("scmarl.surrogate.train", "train_surrogate"),
-    ("scmarl.physics.benchmark", "run_solver_benchmark"),
-    ("scmarl.envs.benchmark", "run_env_benchmark"),
+    ("scmarl.bench.solver", "run_solver_benchmark"),
+    ("scmarl.bench.env", "run_env_benchmark"),
 )
 #: Files prepared in the scratch folder: name → content (``None``: a folder).
 PREPARED: dict[str, str | bytes | None] = {

@@ -31,9 +31,10 @@ from hypothesis import strategies as st
 from torchrl.envs.utils import check_env_specs
 
 from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
-from scmarl.envs.irrigation import DEFAULT_ACTION_TOLERANCE, DIAGNOSTICS_KEY
+from scmarl.envs.irrigation import DIAGNOSTICS_KEY
 from scmarl.field import Field
 from scmarl.physics.solver import SolverConfig
+from scmarl.settings.env import DEFAULT_ACTION_TOLERANCE
 
 #: Random valid action sequences (one episode each) per layout.
 VALID_EXAMPLES = 30

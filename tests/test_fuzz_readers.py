@@ -170,8 +170,22 @@ class Table:
         return ("\ufeff" if self.bom else "") + text, starts
 
 
+#: The folder this module writes its files in (one of pytest's, set by :func:`_fuzz_folder`).
+_FOLDER: list[Path] = []
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _fuzz_folder(tmp_path_factory):
+    # A module-scoped folder: hypothesis runs many examples per test function, and a
+    # function-scoped tmp_path would be shared by all of them anyway.
+    _FOLDER.append(tmp_path_factory.mktemp("fuzz readers "))
+    yield
+    _FOLDER.pop()
+
+
 def _write(data: str | bytes) -> Path:
-    path = Path(tempfile.mkdtemp(prefix="fuzz readers ")) / "in, put.csv"
+    """``data`` in a new file ``in, put.csv`` of a new folder whose name has a space."""
+    path = Path(tempfile.mkdtemp(prefix="fuzz readers ", dir=_FOLDER[-1])) / "in, put.csv"
     path.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
     return path
 

@@ -15,8 +15,9 @@ from hypothesis import strategies as st
 
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters, pressure_head, water_content
-from scmarl.physics.solver import DEFAULT_H_CRIT, DailyForcing, RichardsSolver, SolverConfig
+from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
 from scmarl.physics.uptake import StressParameters
+from scmarl.settings.solver import DEFAULT_H_CRIT
 
 F64 = torch.float64
 BALANCE_TOL_MM = 1e-8

@@ -7,7 +7,6 @@ import torch
 
 from scmarl.estimation.sensor import theta_profile
 from scmarl.evaluation.season import SeasonConfig, SeasonRunner
-from scmarl.field import Field
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
 from scmarl.schedulers.base import SchedulerInput
 from scmarl.schedulers.horizon import (
@@ -38,11 +37,6 @@ class BucketSurrogate:
         self.calls.append((past.detach().clone(), theta0.detach().clone()))
         net = (future[..., 0] - future[..., 1] * future[..., 2]) / 400.0
         return theta0.unsqueeze(-1) + net.cumsum(-1)
-
-
-@pytest.fixture(scope="module")
-def field():
-    return Field.lethbridge()
 
 
 @pytest.fixture(scope="module")

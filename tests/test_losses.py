@@ -6,9 +6,8 @@ import pytest
 import torch
 from torchrl.collectors import Collector
 
+from scmarl.algorithms import get_algorithm
 from scmarl.losses import evaluate_losses, make_group_losses, make_optimisers, ppo_update
-from scmarl.losses.ppo import prepare_batch
-from scmarl.modules import make_agents
 from scmarl.training import TrainConfig, make_env
 
 
@@ -16,7 +15,7 @@ def collect(algo: str, b: int = 4, days: int = 5):
     cfg = TrainConfig(algo=algo, num_envs=b, episode_days=days, steps_per_day=4, seed=0)
     torch.manual_seed(0)
     env = make_env(cfg)
-    agents = make_agents(env, algo)
+    agents = get_algorithm(algo).make_agents(env)
     collector = Collector(
         env,
         agents.policy,
@@ -33,7 +32,7 @@ def collect(algo: str, b: int = 4, days: int = 5):
 def test_ppo_update_changes_every_group_and_lowers_loss(algo):
     env, agents, batch = collect(algo)
     losses = make_group_losses(agents)
-    prepare_batch(batch, agents, losses, reward_scale=1e-3)
+    get_algorithm(agents.algo).prepare_batch(batch, agents, losses, reward_scale=1e-3)
     # Every group has its own advantage (nested keys, nothing overwritten at the root).
     assert "advantage" not in batch.keys()
     for gl in losses.values():

@@ -2,33 +2,24 @@
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 
+import helpers
 import pytest
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
-from scmarl.field import Field
+from scmarl.algorithms import get_algorithm
 from scmarl.modules import (
     HybridDistribution,
-    make_agents,
     make_coordinator_actor,
     make_critic,
     make_zone_actor,
     zone_u_max,
 )
-from scmarl.physics.solver import SolverConfig
 
-FAST = SolverConfig(steps_per_day=4)
-
-
-def make_env(m: int = 3, b: int = 4) -> IrrigationEnv:
-    base = Field.lethbridge()
-    zones = [dataclasses.replace(base.zones[i % 3], name=f"Z{i + 1}") for i in range(m)]
-    field = Field(zones=tuple(zones), grid=base.grid)
-    cfg = IrrigationEnvConfig(episode_days=2, solver=FAST)
-    return IrrigationEnv(field, batch_size=b, config=cfg, seed=0)
+#: The shared env of ``m`` zones, here 4 fields of 2-day episodes unless told otherwise.
+make_env = functools.partial(helpers.make_env, b=4, days=2)
 
 
 def test_coordinator_actor_categorical_and_mode():
@@ -87,7 +78,7 @@ def test_critic_shapes():
 @pytest.mark.parametrize("algo", ["scmarl", "dmarl", "centralized"])
 def test_agents_any_field_size_drive_env(m, algo):
     env = make_env(m=m, b=2)
-    agents = make_agents(env, algo)
+    agents = get_algorithm(algo).make_agents(env)
     td = env.rollout(2, agents.policy)
     assert td["next", "diagnostics", "irrigation_mm"].shape == (2, 2, m)
     if algo == "scmarl":
@@ -111,4 +102,4 @@ def test_hybrid_distribution_log_prob_is_sum():
 
 def test_bad_algo():
     with pytest.raises(ValueError, match="unknown algorithm"):
-        make_agents(make_env(), "qmix")
+        get_algorithm("qmix").make_agents(make_env())

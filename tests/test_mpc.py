@@ -27,7 +27,6 @@ from scmarl.control.mpc import (
     free_days,
     hinge_box_qp,
 )
-from scmarl.field import Field
 
 F64 = torch.float64
 #: relative tolerance between the costs the two methods reach
@@ -36,11 +35,6 @@ METHOD_RTOL = 1e-3
 
 def t64(x):
     return torch.as_tensor(x, dtype=F64)
-
-
-@pytest.fixture(scope="module")
-def field():
-    return Field.lethbridge()
 
 
 def bucket(theta0, horizon, et0=5.0, rain=0.0, kc=1.0):

@@ -6,10 +6,9 @@ import pytest
 import torch
 
 from scmarl.control import PhysicsZoneModel, SurrogateZoneModel, ZoneMPC
-from scmarl.field import Field
+from scmarl.settings.surrogate import SurrogateConfig
 from scmarl.surrogate import (
     FieldSurrogate,
-    SurrogateConfig,
     fit_surrogate,
     generate_surrogate_data,
     generated_seasons,
@@ -19,11 +18,6 @@ from scmarl.surrogate import (
 DATA = dict(steps_per_day=4, start=(6, 1), end=(7, 31), progress=False)
 H = 3
 C = torch.tensor([True, False, True])
-
-
-@pytest.fixture(scope="module")
-def field():
-    return Field.lethbridge()
 
 
 @pytest.fixture(scope="module")

@@ -9,13 +9,12 @@ import pytest
 import torch
 from torchrl.collectors import Collector
 
+from scmarl.algorithms import get_algorithm
 from scmarl.losses.ppo import (
     make_group_losses,
     make_optimisers,
     ppo_update_subsampled,
-    prepare_batch,
 )
-from scmarl.modules import make_agents
 from scmarl.training import (
     DEFAULT_PROFILE,
     PROFILE_NAMES,
@@ -38,7 +37,7 @@ def collect(algo: str = "scmarl", reward_scale: float = 1e-3, **loss_kwargs):
     cfg = TrainConfig(algo=algo, num_envs=B, episode_days=DAYS, steps_per_day=4, seed=0)
     torch.manual_seed(0)
     env = make_env(cfg)
-    agents = make_agents(env, algo)
+    agents = get_algorithm(algo).make_agents(env)
     collector = Collector(
         env,
         agents.policy,
@@ -49,7 +48,7 @@ def collect(algo: str = "scmarl", reward_scale: float = 1e-3, **loss_kwargs):
     batch = next(iter(collector))
     collector.shutdown()
     losses = make_group_losses(agents, **loss_kwargs)
-    prepare_batch(batch, agents, losses, reward_scale=reward_scale)
+    get_algorithm(agents.algo).prepare_batch(batch, agents, losses, reward_scale=reward_scale)
     for gl in losses.values():
         shape = batch.get(gl.data_group).batch_size
         batch.set((gl.data_group, ID_KEY), torch.arange(N).reshape(shape))

@@ -205,8 +205,8 @@ def test_exported_agents_load_as_the_trained_ones(repro_dir):
 
 def test_tables_wait_for_enough_seeds(tmp_path):
     rep = Reproduction(_config(tmp_path, min_training_seeds=2))
-    assert rep.part_table1() is None and rep.part_table3() is None
-    assert rep.part_heldout() is None
+    assert rep.run_part("table1") is None and rep.run_part("table3") is None
+    assert rep.run_part("heldout") is None
 
 
 def test_a_folder_without_season_files_resumes_from_its_rows(repro_dir, tmp_path, monkeypatch):
@@ -274,3 +274,15 @@ def test_alignment_keeps_experiments_whose_runs_are_not_here(repro_dir, tmp_path
     cfg = _config(restored, runs_dir=full / "agents", parts=("alignment",), alignment_states=16)
     reproduce(cfg, log_fn=lambda _: None)
     assert (restored / "parts" / "alignment.json").read_text() == stored
+
+
+def test_every_part_is_one_declaration():
+    """The protocol's part names (the CLI's choices) are the declared parts, in order, and each
+    declaration names methods the one runner calls."""
+    from scmarl.reproduction import pipeline, protocol
+
+    assert tuple(pipeline.PARTS) == tuple(protocol.PARTS)
+    for part in pipeline.PARTS.values():
+        assert callable(getattr(pipeline.Reproduction, part.inputs))
+        assert callable(getattr(pipeline.Reproduction, part.compute))
+        assert part.keep in (pipeline.KEEP_BY_INPUTS, pipeline.KEEP_WHEN_CHANGED)

@@ -13,11 +13,12 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from scmarl.cli import main
 from scmarl.envs.observations import WEATHER_FEATURES, group_observations
-from scmarl.evaluation import SeasonConfig, SeasonRunner
+from scmarl.evaluation import SeasonRunner
 from scmarl.evaluation.cli import CHECKPOINT_SCHEDULERS, RL_SCHEDULER_NAMES, _schedulers
 from scmarl.field import Field
 from scmarl.physics.solver import SolverConfig
 from scmarl.schedulers import RLScheduler, Scheduler, SchedulerInput
+from scmarl.settings.season import SeasonConfig
 from scmarl.training import make_env
 
 ALGOS = ("scmarl", "dmarl", "centralized")

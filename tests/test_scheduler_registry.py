@@ -114,7 +114,6 @@ def test_a_registered_scheduler_is_known_everywhere():
 
 
 def test_the_commands_take_the_registry_names():
-    from scmarl import cli_defaults
     from scmarl.cli import build_parser
     from scmarl.evaluation import parsers
     from scmarl.schedulers import context
@@ -123,7 +122,8 @@ def test_the_commands_take_the_registry_names():
     for command in ("evaluate", "compare"):
         option = next(a for a in sub.choices[command]._actions if "--scheduler" in a.option_strings)
         assert option.choices is None or tuple(option.choices) == NAMES, command
-    assert cli_defaults.COMPARE_SCHEDULER_NAMES == NAMES  # the light copy of ``compare --help``
+    compare = sub.choices["compare"].format_help()
+    assert all(name in compare for name in NAMES)  # ``compare --help`` lists the registry
     assert set(parsers.DEFAULT_COMPARE_SCHEDULERS) <= set(NAMES)
     assert parsers.DEFAULT_RUNS_DIR == context.DEFAULT_RUNS_DIR
 

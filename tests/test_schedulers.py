@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from scmarl.evaluation import SeasonConfig, SeasonRunner
+from scmarl.evaluation import SeasonRunner
 from scmarl.field import Field
 from scmarl.schedulers import (
     AlwaysMax,
@@ -20,15 +20,11 @@ from scmarl.schedulers import (
     SchedulerInput,
     TriggeredScheduler,
 )
+from scmarl.settings.season import SeasonConfig
 
 #: Closed-loop window of the triggered-rule test (the season's high-demand months).
 TRIGGER_TEST_START = (7, 1)
 TRIGGER_TEST_DAYS = 31
-
-
-@pytest.fixture(scope="module")
-def field() -> Field:
-    return Field.lethbridge()
 
 
 def _state(field: Field, theta_rz, root_depth: float = 0.5, day: int = 0) -> SchedulerInput:

@@ -9,15 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from scmarl.evaluation import (
-    SeasonConfig,
-    SeasonRunner,
-    load_evaluation_weather,
-    season_metrics,
-    write_outputs,
-)
+from scmarl.evaluation import SeasonRunner, load_evaluation_weather, season_metrics, write_outputs
 from scmarl.field import Field
 from scmarl.schedulers import Decision, FixedSchedule, NeverIrrigate, TriggeredScheduler
+from scmarl.settings.season import SeasonConfig
 from scmarl.weather.sampler import ObservationNoise
 
 

@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from scmarl.evaluation import SeasonConfig, SeasonRunner, load_evaluation_weather
+from scmarl.evaluation import SeasonRunner, load_evaluation_weather
 from scmarl.evaluation.cli import find_run_dirs, run_evaluation
 from scmarl.schedulers import FixedSchedule, NeverIrrigate, TriggeredScheduler
 from scmarl.schedulers.rl import RLScheduler
+from scmarl.settings.season import SeasonConfig
 
 ARRAYS = (
     "decision",

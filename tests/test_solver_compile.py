@@ -5,8 +5,8 @@ import shutil
 import pytest
 import torch
 
+from scmarl.bench.solver import _batch
 from scmarl.field import Field
-from scmarl.physics.benchmark import _batch
 from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig
 
 pytestmark = pytest.mark.skipif(

@@ -8,11 +8,10 @@ import pytest
 import torch
 
 from scmarl.cli import main
-from scmarl.field import Field
+from scmarl.settings.surrogate import SurrogateConfig
 from scmarl.surrogate import (
     SURROGATE_FEATURES,
     FieldSurrogate,
-    SurrogateConfig,
     evaluate_surrogate,
     fit_surrogate,
     generate_surrogate_data,
@@ -24,11 +23,6 @@ from scmarl.surrogate import (
 
 #: Tiny data settings: short seasons, a coarse solver.
 TINY_DATA = dict(steps_per_day=4, end=(6, 5), progress=False)
-
-
-@pytest.fixture(scope="module")
-def field():
-    return Field.lethbridge()
 
 
 @pytest.fixture(scope="module")

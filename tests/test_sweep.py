@@ -21,6 +21,7 @@ import pytest
 from scmarl.cli import main
 from scmarl.training import sweep
 from scmarl.training.cli import config_from_args
+from scmarl.training.config import RESUME_NEUTRAL_FIELDS
 from scmarl.training.sweep import (
     FAILED,
     SKIPPED,
@@ -82,6 +83,7 @@ def test_set_values_take_the_field_types():
     [
         (["--set", "foo=1"], "unknown TrainConfig field 'foo'"),
         (["--set", "lr=abc"], "'abc' is not a number"),
+        (["--set", "lr=nan"], "must be a finite number"),  # as the --lr flag refuses it
         (["--set", "episodes=2.5"], "'2.5' is not an int"),
         (["--set", "episodes=none"], "'none' is not an int"),
         (["--set", "normalize_advantage=maybe"], "not a boolean"),
@@ -144,9 +146,7 @@ def test_plan_follows_train_precedence_and_names_folders(tmp_path):
     args = _train_args(["--config", str(cfg), "--lr", "1e-5", "--algo", "dmarl"])
     train_cfg = config_from_args(args)
     same = {
-        k: v
-        for k, v in vars(train_cfg).items()
-        if k not in sweep.RESULT_NEUTRAL_FIELDS and k != "seed"
+        k: v for k, v in vars(train_cfg).items() if k not in RESUME_NEUTRAL_FIELDS and k != "seed"
     }
     assert same == {k: getattr(c, k) for k in same}
     tags = {r.tag for r in plan_sweep(tmp_path, grid={"hidden": [(64, 64), (32,)]})}
@@ -330,6 +330,23 @@ def test_killed_sweep_restarts_skipping_finished_and_resuming_the_rest(tmp_path)
     assert after[:saved_update] == before[:saved_update]
 
 
+def test_a_run_folder_is_checked_by_the_resume_rule(tmp_path):
+    """The sweep's check of a folder is ``train --resume``'s: episodes may grow, not shrink."""
+    from scmarl.training import train
+
+    (run,) = plan_sweep(tmp_path, base={**TINY, "logger": "none"})
+    train(run.config)
+    assert inspect_run(run) == (True, run.num_updates)
+    (longer,) = plan_sweep(tmp_path, base={**TINY, "logger": "none", "episodes": 8})
+    assert inspect_run(longer) == (False, run.num_updates)  # resumes, as train --resume would
+    (shorter,) = plan_sweep(tmp_path, base={**TINY, "logger": "none", "episodes": 2})
+    with pytest.raises(ValueError, match="it may only grow"):
+        inspect_run(shorter)
+    (other,) = plan_sweep(tmp_path, base={**TINY, "logger": "none", "gamma": 0.9})
+    with pytest.raises(ValueError, match="gamma: 0.99 → 0.9"):
+        inspect_run(other)
+
+
 # ----------------------------------------------------------------------------- Ray session
 @pytest.fixture(scope="module")
 def ray_session():
@@ -405,4 +422,4 @@ def test_run_folder_of_other_settings_is_refused(ray_session, tmp_path, tiny_jso
         main(["sweep", "--config", tiny_json, "--profile", "paper", "--out", str(out)])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "holds a run with other settings" in err and "lr=" in err
+    assert "holds a run with other settings" in err and "lr: 0.0003 → 1e-05" in err

@@ -9,8 +9,8 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from scmarl.losses.ppo import make_group_losses, prepare_batch
-from scmarl.modules import make_agents
+from scmarl.algorithms import get_algorithm
+from scmarl.losses.ppo import make_group_losses
 from scmarl.training import (
     DEFAULT_PROFILE,
     TRAINING_PROFILES,
@@ -89,7 +89,7 @@ def test_augmentation_invariant_on_training_batches():
     cfg = TrainConfig(num_envs=6, episode_days=4, steps_per_day=4, seed=3)
     torch.manual_seed(3)
     env = make_env(cfg)
-    agents = make_agents(env, "scmarl")
+    agents = get_algorithm("scmarl").make_agents(env)
     losses = make_group_losses(agents)
     collector = Collector(
         env,
@@ -101,7 +101,7 @@ def test_augmentation_invariant_on_training_batches():
     )
     batch = next(iter(collector))
     collector.shutdown()
-    prepare_batch(batch, agents, losses, next_decision="mode")
+    get_algorithm(agents.algo).prepare_batch(batch, agents, losses, next_decision="mode")
     aug, cg = agents.augmentation, agents.coordinator_group
     c = batch[cg, "action"][..., 0]
     assert 0 < int(c.sum()) < c.numel()

@@ -3,12 +3,8 @@
 import pytest
 import torch
 
-from scmarl.weather.forecast import (
-    FORECAST_ET0_STD_PER_LEAD_MM,
-    FORECAST_RAIN_STD_PER_LEAD_MM,
-    ForecastNoise,
-    forecast_weather,
-)
+from scmarl.settings.weather import FORECAST_ET0_STD_PER_LEAD_MM, FORECAST_RAIN_STD_PER_LEAD_MM
+from scmarl.weather.forecast import ForecastNoise, forecast_weather
 
 N = 20_000
 H = 14

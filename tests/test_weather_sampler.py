@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from scmarl.crop.kc import series_kc
-from scmarl.crop.schedules import CropSchedule, SeasonalRamp
+from scmarl.settings.crop import CropSchedule, SeasonalRamp
 from scmarl.weather.sampler import (
     GENERATED_SEASON,
     ObservationNoise,

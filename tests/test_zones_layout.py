@@ -2,32 +2,31 @@
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 
+import helpers
 import pytest
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type, step_mdp
 from torchrl.objectives.value import GAE
 
+from scmarl.algorithms import get_algorithm
 from scmarl.envs import (
     AUGMENTED_KEY,
     DecisionAugmentation,
     IrrigationEnv,
     IrrigationEnvConfig,
     augment_next_state,
-    make_observation_scaling,
     observation_bounds,
 )
-from scmarl.field import Field
 from scmarl.losses import make_group_losses, make_optimisers, ppo_update_subsampled
-from scmarl.losses.ppo import clip_grad_norm_per_agent, prepare_batch
+from scmarl.losses.ppo import clip_grad_norm_per_agent
 from scmarl.modules import (
-    make_agents,
     make_centralized_actor,
     make_critic,
     make_scmarl_policy,
@@ -35,27 +34,11 @@ from scmarl.modules import (
 )
 from scmarl.physics.solver import SolverConfig
 
+CG, ZG = "coordinator", "zones"
 # Two solver steps per day keep the tests fast; the physics is tested elsewhere.
 FAST_SOLVER = SolverConfig(steps_per_day=2)
-CG, ZG = "coordinator", "zones"
-
-
-def make_field(m: int, u_max_step: float = 0.0) -> Field:
-    """m zones cycling through the Lethbridge soils; zone i's u_max grows by ``u_max_step``."""
-    base = Field.lethbridge()
-    zones = [
-        dataclasses.replace(
-            base.zones[i % 3], name=f"Z{i + 1}", u_max_mm=base.zones[0].u_max_mm - u_max_step * i
-        )
-        for i in range(m)
-    ]
-    return Field(zones=tuple(zones), grid=base.grid)
-
-
-def make_env(m=3, b=2, days=3, seed=0, layout="stacked", u_max_step=0.0, **cfg) -> IrrigationEnv:
-    config = IrrigationEnvConfig(episode_days=days, solver=FAST_SOLVER, **cfg)
-    field = make_field(m, u_max_step)
-    return IrrigationEnv(field, batch_size=b, config=config, seed=seed, zone_layout=layout)
+make_env = functools.partial(helpers.make_env, layout="stacked", solver=FAST_SOLVER)
+make_field = helpers.make_field
 
 
 def coordinator_actor(env, key="observation"):
@@ -103,31 +86,6 @@ def actions(env: IrrigationEnv, c: torch.Tensor, a: torch.Tensor) -> TensorDict:
 
 
 # --------------------------------------------------------------------------- specs
-@pytest.mark.parametrize("m", [3, 24])
-@pytest.mark.parametrize("b", [1, 16])
-@pytest.mark.parametrize("transformed", [False, True])
-def test_check_env_specs_stacked(m, b, transformed):
-    env = make_env(m=m, b=b, days=2, u_max_step=0.5)
-    if transformed:
-        aug = DecisionAugmentation.from_env(env, coordinator_policy=coordinator_actor(env))
-        env = TransformedEnv(env, Compose(make_observation_scaling(env), aug))
-    check_env_specs(env, seed=0)
-    td = env.reset()
-    assert td[CG, "observation"].shape == (b, 1, 21 * m + 3)
-    assert td[ZG, "observation"].shape == (b, m, 24)
-    assert td[ZG].batch_size == (b, m)
-    spec = env.full_action_spec[ZG, "action"]
-    assert spec.shape == (b, m, 1)
-    high = spec.space.high[0, :, 0].double()
-    expected = torch.tensor([31.84 - 0.5 * i for i in range(m)], dtype=torch.float64) / 1000
-    torch.testing.assert_close(high, expected, rtol=1e-6, atol=0)
-    for key in ("reward",):
-        assert env.full_reward_spec[ZG, key].shape == (b, m, 1)
-    for key in ("done", "terminated", "truncated"):
-        assert env.full_done_spec[ZG, key].shape == (b, m, 1)
-    if transformed:
-        assert td[ZG, AUGMENTED_KEY].shape == (b, m, 25)
-        assert bool((td[ZG, "observation"].abs() <= 2).all())
 
 
 def test_stacked_names_configurable_and_group_map():
@@ -192,32 +150,6 @@ def test_layouts_identical_for_same_seed_and_actions():
             assert torch.equal(diag_g[key], diag_s[key]), key
         tds = {layout: step_mdp(td) for layout, td in out.items()}
     assert bool(tds["stacked"]["done"].all())  # the episode ran to its end
-
-
-def test_stacked_bad_actions_raise():
-    env = make_env(m=3, b=2, u_max_step=2.0)
-    check_env_specs(env, seed=0)
-    td = env.reset()
-    hi = env._u_max_m.float()
-    ok = actions(env, torch.tensor([1, 1]), hi.expand(2, 3).clone())
-    env.step(td.clone().update(ok))  # exactly u_max is allowed for every zone
-    too_much = hi.expand(2, 3).clone()
-    too_much[1, 2] = hi[0]  # zone 3's u_max is below zone 1's
-    with pytest.raises(ValueError, match="zones \\[2\\]"):
-        env.step(td.clone().update(actions(env, torch.tensor([1, 1]), too_much)))
-    bad = hi.expand(2, 3).clone()
-    bad[0, 0] = float("nan")
-    with pytest.raises(ValueError, match="NaN"):
-        env.step(td.clone().update(actions(env, torch.tensor([1, 1]), bad)))
-    wrong = td.clone().update(actions(env, torch.tensor([1, 1]), hi.expand(2, 3).clone()))
-    wrong[ZG] = TensorDict({"action": torch.zeros(2, 2, 1)}, [2, 2])
-    with pytest.raises(ValueError, match="must be"):
-        env.step(wrong)
-    clip = make_env(m=3, b=2, u_max_step=2.0, clip_actions=True)
-    out = clip.step(clip.reset().update(actions(clip, torch.tensor([1, 0]), too_much)))
-    u = out["next", "diagnostics", "irrigation_mm"]
-    torch.testing.assert_close(u[1], torch.zeros(3, dtype=torch.float64))
-    torch.testing.assert_close(u[0], 1000 * clip._u_max_m, rtol=1e-6, atol=1e-6)
 
 
 # --------------------------------------------------------------------------- augmentation
@@ -333,21 +265,10 @@ def test_stacked_critic_and_parameter_counts(share):
     assert sum(p.numel() for p in critic.parameters()) == one * (1 if share else 5)
 
 
-@pytest.mark.parametrize("algo", ["scmarl", "dmarl"])
-def test_make_agents_stacked_drive_env(algo):
-    env = make_env(m=6, b=2, u_max_step=1.0)
-    agents = make_agents(env, algo)
-    assert agents.groups == (CG, ZG) and agents.stacked and agents.group_sizes[ZG] == 6
-    td = env.rollout(2, agents.policy)
-    assert td["next", "diagnostics", "irrigation_mm"].shape == (2, 2, 6)
-    assert td[ZG, "action"].shape == (2, 2, 6, 1)
-    assert (AUGMENTED_KEY in td[ZG].keys()) == (algo == "scmarl")
-
-
 def test_centralized_needs_groups_layout():
     env = make_env(m=3, b=1)
     with pytest.raises(ValueError, match="zone_layout='groups'"):
-        make_agents(env, "centralized")
+        get_algorithm("centralized").make_agents(env)
     with pytest.raises(ValueError, match="zone_layout='groups'"):
         make_centralized_actor(env)
 
@@ -409,8 +330,8 @@ def test_stacked_ppo_update_equals_per_zone_groups():
         for layout in ("groups", "stacked")
     }
     torch.manual_seed(0)
-    ag = make_agents(envs["groups"], "scmarl")
-    sa = make_agents(envs["stacked"], "scmarl")
+    ag = get_algorithm("scmarl").make_agents(envs["groups"])
+    sa = get_algorithm("scmarl").make_agents(envs["stacked"])
     zones = envs["groups"].zone_groups
     _copy_zone_weights(ag, sa, zones)
     collector = Collector(
@@ -426,7 +347,9 @@ def test_stacked_ppo_update_equals_per_zone_groups():
     kw = dict(entropy_coeff=0.0, normalize_advantage=True)  # entropy is a sampled estimate
     lg, ls = make_group_losses(ag, **kw), make_group_losses(sa, **kw)
     for batch, agents, losses in ((batch_g, ag, lg), (batch_s, sa, ls)):
-        prepare_batch(batch, agents, losses, reward_scale=1e-3, next_decision="mode")
+        get_algorithm(agents.algo).prepare_batch(
+            batch, agents, losses, reward_scale=1e-3, next_decision="mode"
+        )
     adv_g = torch.cat([batch_g[z, "advantage"] for z in zones], 2)
     torch.testing.assert_close(batch_s[ZG, "advantage"], adv_g, rtol=1e-5, atol=1e-6)
     stats = {}
@@ -460,8 +383,8 @@ def test_stacked_ppo_update_equals_per_zone_groups():
 def test_gym_view_and_env_benchmark_accept_stacked_layout():
     import numpy as np
 
+    from scmarl.bench.env import run_env_benchmark
     from scmarl.envs import IrrigationGymEnv
-    from scmarl.envs.benchmark import run_env_benchmark
 
     config = IrrigationEnvConfig(episode_days=2, solver=FAST_SOLVER, zone_layout="stacked")
     gym_env = IrrigationGymEnv(field=make_field(4), config=config)

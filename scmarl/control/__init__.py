@@ -8,21 +8,14 @@ method in :mod:`scmarl.control.scp` and its Jacobians in :mod:`scmarl.control.ja
 """
 
 from scmarl.control.models import (
-    DEFAULT_MPC_STEPS_PER_DAY,
     BucketZoneModel,
     PhysicsZoneModel,
     SurrogateZoneModel,
     ZoneModel,
     per_zone_series,
 )
-from scmarl.control.mpc import (
-    DEFAULT_HORIZON,
-    MPCConfig,
-    MPCSolution,
-    ZoneMPC,
-    check_decisions,
-    mpc_cost,
-)
+from scmarl.control.mpc import MPCSolution, ZoneMPC, check_decisions, mpc_cost
+from scmarl.settings.control import DEFAULT_HORIZON, DEFAULT_MPC_STEPS_PER_DAY, MPCConfig
 
 __all__ = [
     "DEFAULT_HORIZON",

@@ -13,21 +13,9 @@ import torch
 from torch import Tensor
 
 from scmarl.control.models import ZoneModel
-
-#: SCP Jacobian: forward differences from one batched forward pass (no backward pass).
-JACOBIAN_FD = "fd"
-#: SCP Jacobian: reverse-mode autograd, one backward pass per horizon day (for models whose
-#: backward pass is cheap).
-JACOBIAN_AUTOGRAD = "autograd"
-#: Accepted SCP Jacobian rules (``MPCConfig.jacobian``).
-JACOBIAN_RULES = (JACOBIAN_FD, JACOBIAN_AUTOGRAD)
-#: Default SCP Jacobian rule.
-DEFAULT_JACOBIAN = JACOBIAN_FD
-#: Forward-difference step δ [mm] of the SCP Jacobian for a float64 model (used unless the config
-#: or the model's ``fd_step_mm`` attribute sets one): it balances truncation error against the
-#: solver's piecewise-smooth θ_RZ (measurements: see benchmarks/README.md, Zone MPC). A float32
-#: model needs a larger step (:data:`scmarl.control.models.SURROGATE_FD_STEP_MM_FLOAT32`).
-DEFAULT_FD_STEP_MM = 0.01
+from scmarl.settings.control import (
+    DEFAULT_FD_STEP_MM,
+)
 
 
 def free_days(cmask: Tensor) -> Tensor:

@@ -27,20 +27,11 @@ from torch import Tensor
 from scmarl.dynamics import FieldDynamics
 from scmarl.field import Field
 from scmarl.physics.root_zone import layer_mean
-from scmarl.physics.solver import DailyForcing, SolverConfig
+from scmarl.physics.solver import DailyForcing
 from scmarl.physics.units import MM_PER_M
+from scmarl.settings.control import DEFAULT_MPC_STEPS_PER_DAY
+from scmarl.settings.solver import SolverConfig
 
-#: Implicit-Euler steps per day of the physics MPC model. Measured against the default 48 on
-#: the Lethbridge field over 14 days: θ_RZ differs by ≈ 3e-4 at 12 steps/day (≈ 7e-4 at 6), while a
-#: forward+backward pass for 3 columns is ≈ 5× cheaper (≈ 1.1 s instead of ≈ 5.3 s on a 2-core CPU).
-#: Much coarser steps make the model piecewise: where the solver halves a step (e.g. 5 → 6
-#: sub-steps at 4 steps/day for ≈ 25 mm on a dry column) θ_RZ jumps, which stalls L-BFGS-B's line
-#: search; at 12 steps/day no such jump was met in the tests and benchmark. For the same reason
-#: the MPC model uses fixed steps, not the solver's adaptive default: adaptive step decisions
-#: (doubling a step or not) are discrete in the amounts, so the model would not be smooth in
-#: them, which the forward-difference Jacobians of the SCP method and the line search of
-#: L-BFGS-B both need (docs/physics.md).
-DEFAULT_MPC_STEPS_PER_DAY = 12
 #: Canopy fraction f_c used when no canopy forecast is given (the solver's own default).
 DEFAULT_CANOPY_FRACTION = 1.0
 #: Depth of the :class:`BucketZoneModel` bucket [m] (the Lethbridge column depth).

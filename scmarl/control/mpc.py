@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -42,21 +41,12 @@ from scipy.optimize import minimize
 from torch import Tensor
 
 from scmarl.control.jacobians import (
-    DEFAULT_FD_STEP_MM,
-    DEFAULT_JACOBIAN,
-    JACOBIAN_AUTOGRAD,  # noqa: F401
-    JACOBIAN_FD,  # noqa: F401
-    JACOBIAN_RULES,
     autograd_jacobian,  # noqa: F401
     fd_jacobian,  # noqa: F401
     free_days,  # noqa: F401
 )
 from scmarl.control.models import ZoneModel
 from scmarl.control.scp import (
-    DEFAULT_SCP_FTOL,
-    DEFAULT_SCP_MAXITER,
-    DEFAULT_SCP_STEP_TOL_MM,
-    DEFAULT_SCP_TRUST_FRACTION,
     SCP_ACCEPT_RATIO,  # noqa: F401
     SCP_GROW_RATIO,  # noqa: F401
     SCP_SHRINK,  # noqa: F401
@@ -66,120 +56,17 @@ from scmarl.control.scp import (
     hinge_box_qp,  # noqa: F401
     solve_scp,
 )
-from scmarl.envs.rewards import DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U
 from scmarl.field import Field
 from scmarl.physics.units import MM_PER_M
-
-#: Prediction horizon N_p [days] (paper §6.3.4: the agents are rolled out over 14 days).
-DEFAULT_HORIZON = 14
-#: L-BFGS-B iterations at most per MPC solve (one iteration ≈ 1–2 model forward+backward passes).
-DEFAULT_MAXITER = 50
-#: Objective (forward+backward) evaluations at most per MPC solve.
-DEFAULT_MAXFUN = 120
-#: L-BFGS-B relative reduction tolerance of the scaled objective (scipy's ``ftol``; why 1e-7:
-#: see benchmarks/README.md, Zone MPC).
-DEFAULT_FTOL = 1e-7
-#: L-BFGS-B projected-gradient tolerance of the scaled objective (scipy's ``gtol``).
-DEFAULT_GTOL = 1e-6
-#: Warm start used where no amounts are given: the middle of [u_min, u_max].
-DEFAULT_WARM_START = "mid"
-#: Accepted warm-start rules.
-WARM_START_RULES = ("mid", "u_min", "u_max")
-
-#: Solve method: L-BFGS-B on the model's autograd gradient (the reference method).
-METHOD_LBFGSB = "lbfgsb"
-#: Solve method: sequential convex programming with batched finite-difference Jacobians.
-METHOD_SCP = "scp"
-#: Accepted solve methods (``MPCConfig.method``).
-METHODS = (METHOD_LBFGSB, METHOD_SCP)
-#: Method used where neither the config nor the model names one. SCP is the faster one at equal
-#: cost for every model here (see benchmarks/README.md, Zone MPC). No model sets
-#: ``preferred_method`` for now.
-DEFAULT_METHOD = METHOD_SCP
-
-
-@dataclass(frozen=True)
-class MPCConfig:
-    """Settings of :class:`ZoneMPC`.
-
-    Attributes:
-        q_hi: weight of the squared excess above ν_hi, Q_hi.
-        q_lo: weight of the squared deficit below ν_lo, Q_lo.
-        r_u: cost per m of irrigation, R_u (the objective uses u [mm] / 1000).
-        maxiter: L-BFGS-B iterations at most.
-        maxfun: objective evaluations at most.
-        ftol: L-BFGS-B ``ftol`` on the objective scaled by its reference (see
-            :meth:`ZoneMPC.solve`).
-        gtol: L-BFGS-B ``gtol`` (projected gradient, scaled objective and variables).
-        warm_start: rule for days without a given warm start, one of :data:`WARM_START_RULES`.
-        method: solve method, one of :data:`METHODS`; ``None`` takes the model's
-            ``preferred_method`` attribute where it has one, else :data:`DEFAULT_METHOD`.
-            ``maxiter``, ``maxfun``, ``ftol`` and ``gtol`` apply to ``"lbfgsb"`` only.
-        jacobian: SCP Jacobian rule, one of :data:`JACOBIAN_RULES`.
-        fd_step_mm: SCP forward-difference step δ [mm]; ``None`` takes the model's
-            ``fd_step_mm`` attribute where it is set, else :data:`DEFAULT_FD_STEP_MM`.
-        scp_maxiter: SCP outer iterations (batched model calls after the first) at most.
-        scp_trust_fraction: initial SCP trust-region radius as a fraction of u_max − u_min.
-        scp_step_tol_mm: SCP step tolerance [mm].
-        scp_ftol: SCP predicted-reduction tolerance, relative to J_ref.
-
-    Examples:
-        >>> MPCConfig().q_hi, MPCConfig().r_u
-        (1200000.0, 9000.0)
-        >>> MPCConfig(method="lbfgsb").method, MPCConfig().scp_maxiter
-        ('lbfgsb', 8)
-    """
-
-    q_hi: float = DEFAULT_Q_HI
-    q_lo: float = DEFAULT_Q_LO
-    r_u: float = DEFAULT_R_U
-    maxiter: int = DEFAULT_MAXITER
-    maxfun: int = DEFAULT_MAXFUN
-    ftol: float = DEFAULT_FTOL
-    gtol: float = DEFAULT_GTOL
-    warm_start: str = DEFAULT_WARM_START
-    method: str | None = None
-    jacobian: str = DEFAULT_JACOBIAN
-    fd_step_mm: float | None = None
-    scp_maxiter: int = DEFAULT_SCP_MAXITER
-    scp_trust_fraction: float = DEFAULT_SCP_TRUST_FRACTION
-    scp_step_tol_mm: float = DEFAULT_SCP_STEP_TOL_MM
-    scp_ftol: float = DEFAULT_SCP_FTOL
-
-    def __post_init__(self) -> None:
-        for k in ("q_hi", "q_lo", "r_u"):
-            v = getattr(self, k)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"MPCConfig.{k} must be a finite number >= 0, got {v!r}")
-        for k in ("maxiter", "maxfun", "scp_maxiter"):
-            v = getattr(self, k)
-            if not (isinstance(v, int) and v >= 1):
-                raise ValueError(f"MPCConfig.{k} must be an integer >= 1, got {v!r}")
-        for k in (
-            "ftol",
-            "gtol",
-            "fd_step_mm",
-            "scp_trust_fraction",
-            "scp_step_tol_mm",
-            "scp_ftol",
-        ):
-            v = getattr(self, k)
-            if k == "fd_step_mm" and v is None:
-                continue
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"MPCConfig.{k} must be > 0, got {v!r}")
-        if self.warm_start not in WARM_START_RULES:
-            raise ValueError(
-                f"MPCConfig.warm_start must be one of {WARM_START_RULES}, got {self.warm_start!r}"
-            )
-        if self.method is not None and self.method not in METHODS:
-            raise ValueError(
-                f"MPCConfig.method must be one of {METHODS} or None, got {self.method!r}"
-            )
-        if self.jacobian not in JACOBIAN_RULES:
-            raise ValueError(
-                f"MPCConfig.jacobian must be one of {JACOBIAN_RULES}, got {self.jacobian!r}"
-            )
+from scmarl.settings.control import (
+    DEFAULT_FD_STEP_MM,
+    DEFAULT_METHOD,
+    METHOD_LBFGSB,
+    METHOD_SCP,
+    METHODS,
+    MPCConfig,
+)
+from scmarl.settings.env import DEFAULT_Q_HI, DEFAULT_Q_LO, DEFAULT_R_U
 
 
 class MPCSolution(NamedTuple):

@@ -19,26 +19,11 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from scmarl.control.jacobians import (
-    JACOBIAN_AUTOGRAD,
-    autograd_jacobian,
-    fd_jacobian,
-    free_days,
-)
+from scmarl.control.jacobians import autograd_jacobian, fd_jacobian, free_days
 from scmarl.control.models import ZoneModel
 from scmarl.physics.units import MM_PER_M
+from scmarl.settings.control import JACOBIAN_AUTOGRAD
 
-#: SCP outer iterations (trial steps, one batched model call each) at most per solve.
-DEFAULT_SCP_MAXITER = 8
-#: Initial SCP trust-region radius Δ as a fraction of (u_max − u_min) of the zone (1: the whole
-#: box, so a zone whose model is linear converges in one step).
-DEFAULT_SCP_TRUST_FRACTION = 1.0
-#: SCP stops a zone when its step is at most this large [mm] (max over its free days, a step not
-#: limited by the trust region), or when its trust-region radius Δ shrinks below it.
-DEFAULT_SCP_STEP_TOL_MM = 0.01
-#: SCP stops a zone when the predicted reduction of its cost is at most ``scp_ftol``·J_ref
-#: (J_ref as in :meth:`ZoneMPC.solve`; ≈ 860 on Lethbridge, so ≈ 9e-4 in J).
-DEFAULT_SCP_FTOL = 1e-6
 #: Ratio ρ = actual / predicted reduction above which a trial step is accepted.
 SCP_ACCEPT_RATIO = 1e-4
 #: ρ below which the trust region shrinks (to ``SCP_SHRINK``·step).

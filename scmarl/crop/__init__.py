@@ -1,6 +1,6 @@
 """Crop: growing-degree days, Kc(g), rooting/canopy schedules, predicted yield and IWUE.
 
-No TorchRL dependency. See :mod:`scmarl.crop.kc`, :mod:`scmarl.crop.schedules` and
+No TorchRL dependency. See :mod:`scmarl.crop.kc`, :mod:`scmarl.settings.crop` and
 :mod:`scmarl.crop.yield_model`.
 """
 
@@ -13,7 +13,6 @@ from scmarl.crop.kc import (
     daily_gdd,
     series_kc,
 )
-from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule, SeasonalRamp
 from scmarl.crop.yield_model import (
     SeasonYield,
     field_mean,
@@ -23,6 +22,7 @@ from scmarl.crop.yield_model import (
     season_yield,
     seasonal_crop_et,
 )
+from scmarl.settings.crop import DEFAULT_CROP_SCHEDULE, CropSchedule, SeasonalRamp
 
 __all__ = [
     "DEFAULT_CROP",

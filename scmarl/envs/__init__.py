@@ -2,6 +2,7 @@
 Gymnasium view (registered as ``scmarl/Irrigation-v0`` on import). The PettingZoo view is
 ``scmarl.envs.pettingzoo_view`` (imported on its own: PettingZoo is an optional dependency)."""
 
+from scmarl.envs.group_reset import RESET_KEY, GroupResetMixin
 from scmarl.envs.gym_view import (
     ACTION_LAYOUTS,
     GYM_ENV_ID,
@@ -12,15 +13,12 @@ from scmarl.envs.gym_view import (
 )
 from scmarl.envs.irrigation import (
     BALANCE_KEYS,
-    DEFAULT_STACKED_ZONE_GROUP,
     DIAGNOSTICS_KEY,
-    RESET_KEY,
     STATE_KEY,
     STATE_KEYS,
-    ZONE_LAYOUTS,
     IrrigationEnv,
-    IrrigationEnvConfig,
 )
+from scmarl.envs.layout import ZoneLayout
 from scmarl.envs.transforms import (
     AUGMENTED_KEY,
     DecisionAugmentation,
@@ -30,6 +28,7 @@ from scmarl.envs.transforms import (
     observation_bounds,
 )
 from scmarl.envs.weather_source import FixedWeatherSource, WeatherSource
+from scmarl.settings.env import DEFAULT_STACKED_ZONE_GROUP, ZONE_LAYOUTS, IrrigationEnvConfig
 
 register_gym_env()
 
@@ -41,6 +40,8 @@ __all__ = [
     "DIAGNOSTICS_KEY",
     "IRRIGATE_THRESHOLD",
     "RESET_KEY",
+    "GroupResetMixin",
+    "ZoneLayout",
     "STATE_KEY",
     "STATE_KEYS",
     "ZONE_LAYOUTS",

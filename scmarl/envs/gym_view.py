@@ -35,11 +35,12 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from scmarl.envs.irrigation import DIAGNOSTICS_KEY, IrrigationEnv, IrrigationEnvConfig
+from scmarl.envs.irrigation import DIAGNOSTICS_KEY, IrrigationEnv
 from scmarl.envs.rewards import single_agent_reward
 from scmarl.envs.weather_source import WeatherSource
 from scmarl.field import Field
 from scmarl.physics.units import MM_PER_M
+from scmarl.settings.env import IrrigationEnvConfig
 
 #: Registered id of the Gymnasium view.
 GYM_ENV_ID = "scmarl/Irrigation-v0"

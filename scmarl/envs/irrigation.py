@@ -70,65 +70,29 @@ solver's mass balance needs); observations, actions and rewards are in ``observa
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import _update_during_reset
 
 from scmarl.dynamics import FieldDynamics
-from scmarl.envs.observations import (  # ZONE_LAYOUTS: re-exported, it used to live here
-    WEATHER_FEATURES,
-    ZONE_LAYOUTS,
-    group_observations,
-)
-from scmarl.envs.rewards import (  # re-exported: irrigation.DEFAULT_Q_HI etc. keep working
-    DEFAULT_ALPHA_CA,
-    DEFAULT_ALPHA_LA,
-    DEFAULT_BETA_CA,
-    DEFAULT_BETA_LA,
-    DEFAULT_Q_HI,
-    DEFAULT_Q_LO,
-    DEFAULT_R_C,
-    DEFAULT_R_U,
-    band_reward,
-    coordinator_reward,
-    zone_reward,
-)
+from scmarl.envs.group_reset import GroupResetMixin
+from scmarl.envs.layout import ZoneLayout
+from scmarl.envs.observations import WEATHER_FEATURES, group_observations
+from scmarl.envs.rewards import band_reward, coordinator_reward, zone_reward
 from scmarl.envs.weather_source import WeatherSource, weather_columns
 from scmarl.field import Field
-from scmarl.physics.solver import DailyForcing, RichardsSolver, SolverConfig, WaterBalance
+from scmarl.physics.solver import DailyForcing, RichardsSolver, WaterBalance
 from scmarl.physics.units import MM_PER_M
 from scmarl.rng import randn
+from scmarl.settings.env import (
+    IrrigationEnvConfig,
+)
 from scmarl.weather.sampler import SamplerConfig, TrainingWeatherSampler, WeatherBatch
 
-#: Episode length [days] (paper §5.2: time horizon 30).
-DEFAULT_EPISODE_DAYS = 30
-#: Process noise std on the heads per node per day [m] (paper §5.1: ω, 0.0002).
-DEFAULT_PROCESS_NOISE_STD = 0.0002
-#: Output noise std on the observed θ per node per day (paper §5.1: v, 0.0005).
-DEFAULT_OUTPUT_NOISE_STD = 0.0005
-#: Relative std of the per-zone initial-head perturbation h0·exp(σε) (0: the Field's heads).
-DEFAULT_INITIAL_HEAD_RELATIVE_STD = 0.0
-#: Tolerance on the zone amounts [m/day]: values up to this far outside [0, u_max] are clamped
-#: silently (float32 round-off of a squashed policy), anything further is an error.
-DEFAULT_ACTION_TOLERANCE = 1e-6
-#: Default group names.
-DEFAULT_COORDINATOR_GROUP = "coordinator"
-DEFAULT_ZONE_GROUP_PREFIX = "zone_"
-#: The default zone layout (one group per zone, the paper's field of 3 zones).
-DEFAULT_ZONE_LAYOUT = "groups"
-#: Default name of the one zone group of the ``"stacked"`` layout.
-DEFAULT_STACKED_ZONE_GROUP = "zones"
-#: Which successor θ_RZ the rewards use: ``"observed"`` (with output noise, paper) or ``"true"``.
-REWARD_THETA_CHOICES = ("observed", "true")
-#: Name of the partial-reset mask, at the root and in every group (TorchRL's ``"_reset"``).
-RESET_KEY = "_reset"
 #: Root key of the diagnostics sub-tensordict.
 DIAGNOSTICS_KEY = "diagnostics"
 #: Water-balance diagnostics [mm], in :class:`~scmarl.physics.solver.WaterBalance` order.
@@ -137,138 +101,6 @@ BALANCE_KEYS = WaterBalance._fields
 STATE_KEY = "state"
 #: Entries of the state sub-tensordict (see :class:`IrrigationEnv`).
 STATE_KEYS = ("heads", "day", "weather_start")
-
-
-@dataclass(frozen=True)
-class IrrigationEnvConfig:
-    """Settings of :class:`IrrigationEnv` (every default from the paper, see docs/model.md).
-
-    Attributes:
-        episode_days: days per episode; the episode is truncated after them.
-        q_hi: weight Q_hi of the band reward above ν_hi.
-        q_lo: weight Q_lo of the band reward below ν_lo.
-        r_c: fixed cost R_c of an irrigation decision c = 1.
-        r_u: cost R_u per m/day of a zone's prescribed amount a_i.
-        alpha_la: weight α_la of a zone's band reward in its reward.
-        beta_la: weight β_la of a zone's amount cost in its reward.
-        alpha_ca: weight α_ca of the summed band rewards in the coordinator's reward.
-        beta_ca: weight β_ca of the decision cost in the coordinator's reward.
-        process_noise_std: std of the head noise ω added each day [m]; 0 switches it off.
-        output_noise_std: std of the θ observation noise v; 0 switches it off.
-        observe_true_weather: if true the agents see the true ET0/Kc/rain instead of the weather
-            source's noisy observations.
-        initial_head_relative_std: per-zone multiplicative perturbation of the Field's initial
-            heads, h0·exp(σε) with ε ~ N(0, 1) per field and zone; 0 keeps the Field's heads.
-        random_start: if the weather source returns more days than an episode needs, start at a
-            random day of the window (else at its first day).
-        reward_theta: ``"observed"`` (θ_RZ of y⁺ with output noise, paper) or ``"true"``.
-        clip_actions: clamp out-of-range zone amounts into [0, u_max] instead of raising.
-        action_tolerance: amounts this far outside [0, u_max] are clamped even when
-            ``clip_actions`` is false [m/day].
-        coordinator_group: name of the coordinator's group.
-        zone_groups: names of the zone groups of the ``"groups"`` layout (default
-            ``zone_1 … zone_M``); must stay ``None`` with the ``"stacked"`` layout.
-        zone_layout: ``"groups"`` (one group per zone) or ``"stacked"`` (one group of M agents);
-            see the module docstring.
-        stacked_group: name of the one zone group of the ``"stacked"`` layout.
-        solver: numerical settings of the Richards solver.
-    """
-
-    episode_days: int = DEFAULT_EPISODE_DAYS
-    q_hi: float = DEFAULT_Q_HI
-    q_lo: float = DEFAULT_Q_LO
-    r_c: float = DEFAULT_R_C
-    r_u: float = DEFAULT_R_U
-    alpha_la: float = DEFAULT_ALPHA_LA
-    beta_la: float = DEFAULT_BETA_LA
-    alpha_ca: float = DEFAULT_ALPHA_CA
-    beta_ca: float = DEFAULT_BETA_CA
-    process_noise_std: float = DEFAULT_PROCESS_NOISE_STD
-    output_noise_std: float = DEFAULT_OUTPUT_NOISE_STD
-    observe_true_weather: bool = False
-    initial_head_relative_std: float = DEFAULT_INITIAL_HEAD_RELATIVE_STD
-    random_start: bool = True
-    reward_theta: str = "observed"
-    clip_actions: bool = False
-    action_tolerance: float = DEFAULT_ACTION_TOLERANCE
-    coordinator_group: str = DEFAULT_COORDINATOR_GROUP
-    zone_groups: tuple[str, ...] | None = None
-    zone_layout: str = DEFAULT_ZONE_LAYOUT
-    stacked_group: str = DEFAULT_STACKED_ZONE_GROUP
-    solver: SolverConfig = field(default_factory=SolverConfig)
-
-    def __post_init__(self) -> None:
-        if int(self.episode_days) != self.episode_days or self.episode_days < 1:
-            raise ValueError(f"episode_days must be a positive integer, got {self.episode_days}")
-        for name in (
-            "q_hi",
-            "q_lo",
-            "r_c",
-            "r_u",
-            "alpha_la",
-            "beta_la",
-            "alpha_ca",
-            "beta_ca",
-            "process_noise_std",
-            "output_noise_std",
-            "initial_head_relative_std",
-            "action_tolerance",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(
-                    f"IrrigationEnvConfig.{name} must be a finite number >= 0, got {v}"
-                )
-        if self.reward_theta not in REWARD_THETA_CHOICES:
-            raise ValueError(
-                f"reward_theta must be one of {REWARD_THETA_CHOICES}, got {self.reward_theta!r}"
-            )
-        if self.zone_layout not in ZONE_LAYOUTS:
-            raise ValueError(f"zone_layout must be one of {ZONE_LAYOUTS}, got {self.zone_layout!r}")
-        if self.zone_groups is not None:
-            if self.zone_layout == "stacked":
-                raise ValueError(
-                    "zone_groups names the per-zone groups of the 'groups' layout; with "
-                    "zone_layout='stacked' name the one zone group with stacked_group"
-                )
-            object.__setattr__(self, "zone_groups", tuple(self.zone_groups))
-            names = (self.coordinator_group, *self.zone_groups)
-            if len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
-                raise ValueError(f"group names must be distinct non-empty strings, got {names}")
-        if self.zone_layout == "stacked":
-            names = (self.coordinator_group, self.stacked_group)
-            if len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
-                raise ValueError(f"group names must be distinct non-empty strings, got {names}")
-
-    def zone_group_names(self, n_zones: int) -> tuple[str, ...]:
-        """The zone group names for a field of ``n_zones`` zones (one name when stacked)."""
-        if self.zone_layout == "stacked":
-            return (self.stacked_group,)
-        return self.zone_agent_names(n_zones)
-
-    def zone_agent_names(self, n_zones: int) -> tuple[str, ...]:
-        """One name per zone: the groups of the ``"groups"`` layout, the agents of ``"stacked"``.
-
-        Examples:
-            >>> IrrigationEnvConfig(zone_layout="stacked").zone_agent_names(2)
-            ('zone_1', 'zone_2')
-            >>> IrrigationEnvConfig(zone_layout="stacked").zone_group_names(2)
-            ('zones',)
-        """
-        if self.zone_groups is None:
-            names = tuple(f"{DEFAULT_ZONE_GROUP_PREFIX}{i + 1}" for i in range(n_zones))
-            if self.coordinator_group in names:
-                raise ValueError(f"coordinator_group {self.coordinator_group!r} clashes")
-            return names
-        if len(self.zone_groups) != n_zones:
-            raise ValueError(
-                f"zone_groups has {len(self.zone_groups)} names but the field has {n_zones} zones"
-            )
-        return self.zone_groups
-
-
-#: Field names of :class:`IrrigationEnvConfig` (what ``TrainConfig.env_kwargs`` may set).
-ENV_CONFIG_FIELDS = tuple(f.name for f in dataclasses.fields(IrrigationEnvConfig))
 
 
 def _check_real_action(key: tuple[str, str], value) -> None:
@@ -280,7 +112,7 @@ def _check_real_action(key: tuple[str, str], value) -> None:
         raise ValueError(f"{key} must hold real numbers, got dtype {value.dtype}")
 
 
-class IrrigationEnv(EnvBase):
+class IrrigationEnv(GroupResetMixin, EnvBase):
     """B fields of M management zones: a coordinator group and M zone groups, or one stacked.
 
     See the module docstring for the keys, shapes, state and noise. The state (heads, day,
@@ -366,11 +198,12 @@ class IrrigationEnv(EnvBase):
         self.config = config
         self.dtype, self.observation_dtype = dtype, observation_dtype
         cfg = self.config
-        self.coordinator_group = cfg.coordinator_group
-        self.zone_layout = cfg.zone_layout
-        self.zone_groups = cfg.zone_group_names(self.field.n_zones)
-        self.zone_agents = cfg.zone_agent_names(self.field.n_zones)
-        self._group_sizes = {g: len(agents) for g, agents in self.group_map.items()}
+        #: How the zones map onto groups: read by the agents, losses and metrics.
+        self.layout = ZoneLayout.from_config(cfg, self.field.n_zones)
+        self.coordinator_group = self.layout.coordinator_group
+        self.zone_layout = self.layout.kind
+        self.zone_groups = self.layout.zone_groups
+        self.zone_agents = self.layout.zone_agents
         if weather is None:
             weather = TrainingWeatherSampler(
                 SamplerConfig(window_days=cfg.episode_days), dtype=dtype
@@ -409,7 +242,7 @@ class IrrigationEnv(EnvBase):
     @property
     def stacked(self) -> bool:
         """Whether the zones form one group with an agent dimension (``"stacked"`` layout)."""
-        return self.zone_layout == "stacked"
+        return self.layout.stacked
 
     # ------------------------------------------------------------------ read-only state
     @property
@@ -475,12 +308,7 @@ class IrrigationEnv(EnvBase):
     @property
     def group_map(self) -> dict[str, list[str]]:
         """Group name → agent names (one agent per group, or the M zones of the stacked group)."""
-        out = {self.coordinator_group: [self.coordinator_group]}
-        if self.stacked:
-            out[self.zone_groups[0]] = list(self.zone_agents)
-        else:
-            out.update({g: [g] for g in self.zone_groups})
-        return out
+        return self.layout.group_map
 
     def group_size(self, group: str) -> int:
         """Agents in ``group`` (its agent dimension): M for the stacked zone group, else 1.
@@ -491,91 +319,9 @@ class IrrigationEnv(EnvBase):
             >>> env.group_size("zones"), env.group_size("coordinator")
             (3, 1)
         """
-        sizes = self._group_sizes
-        if group not in sizes:
-            raise KeyError(f"unknown group {group!r}; the env has {tuple(sizes)}")
-        return sizes[group]
-
-    @property
-    def reset_keys(self) -> list[tuple[str, str]]:
-        """One partial-reset key per group, in the order of :attr:`reward_keys`.
-
-        TorchRL derives reset keys from the done keys, which would give the root ``"_reset"``
-        next to the groups' (M + 2 keys against M + 1 rewards in the groups layout), so
-        ``RewardSum(in_keys=env.reward_keys, reset_keys=env.reset_keys)`` could not pair them.
-        Here every reward key ``(group, "reward")`` has the reset key ``(group, "_reset")``.
-        The root ``"_reset"`` ``[B, 1]`` is still accepted, and the root entries (flags,
-        diagnostics) are still merged by it: a reset fills in the masks of every level from
-        whichever are given (all groups of a field reset together). A ``TransformedEnv`` of
-        this env computes its own reset keys (root first); pass this env's
-        (``tenv.base_env.reset_keys``) to ``RewardSum`` there, or none.
-
-        Examples:
-            >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0,
-            ...                     zone_layout="stacked")
-            >>> env.reset_keys
-            [('coordinator', '_reset'), ('zones', '_reset')]
-            >>> env.reward_keys
-            [('coordinator', 'reward'), ('zones', 'reward')]
-        """
-        return [(*key[:-1], RESET_KEY) for key in self.reward_keys]
-
-    @property
-    def done_keys_groups(self) -> list[list[tuple[str, str]]]:
-        """The done keys of each group, aligned with :attr:`reset_keys` (no root entry)."""
-        groups = {tuple(keys[0][:-1]): keys for keys in super().done_keys_groups}
-        return [groups[tuple(key[:-1])] for key in self.reset_keys]
-
-    def _all_reset_keys(self) -> list:
-        """Root ``"_reset"`` first, then the groups' (TorchRL's own order of reset keys)."""
-        return [RESET_KEY, *self.reset_keys]
-
-    def _complete_reset_masks(self, tensordict: TensorDictBase) -> Tensor | None:
-        """Write the reset mask of every level from the ones given; the root mask ``[B, 1]``.
-
-        A root mask is copied to every group (expanded to ``[B, n_agents, 1]``); group masks
-        without a root one give the root mask as their union over groups and agents. Returns
-        ``None`` (a full reset) when no mask is given.
-        """
-        b = self.batch_size[0]
-        root = tensordict.get(RESET_KEY, None)
-        if root is None:
-            masks = [tensordict.get(k, None) for k in self.reset_keys]
-            masks = [m.reshape(b, -1).any(-1) for m in masks if m is not None]
-            if not masks:
-                return None
-            root = torch.stack(masks, -1).any(-1, keepdim=True)
-            tensordict.set(RESET_KEY, root)
-        root = root.reshape(b, -1).any(-1, keepdim=True)
-        for key in self.reset_keys:
-            if tensordict.get(key, None) is None:
-                shape = (b, self.group_size(key[0]), 1)
-                tensordict.set(key, root.unsqueeze(-1).expand(shape).clone())
-        return root
-
-    def any_done(self, tensordict: TensorDictBase) -> bool:
-        """Whether any field is done; writes the ``"_reset"`` mask of the root and every group.
-
-        EnvBase writes only the root mask when the root has done flags; the reset keys of this
-        env are the groups' (:attr:`reset_keys`), so their masks are written too.
-        """
-        done = super().any_done(tensordict)
-        if done:
-            self._complete_reset_masks(tensordict)
-        return done
-
-    def _reset_proc_data(
-        self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        # As EnvBase's, but the reset data are merged level by level from the root down (the
-        # root holds the diagnostics and root flags), whichever reset masks were passed.
-        self._complete_done(self.full_done_spec, tensordict_reset)
-        if tensordict is not None:
-            self._complete_reset_masks(tensordict)
-        self._reset_check_done(tensordict, tensordict_reset)
-        if tensordict is None:
-            return tensordict_reset
-        return _update_during_reset(tensordict_reset, tensordict, self._all_reset_keys())
+        if group not in self.layout.groups:
+            raise KeyError(f"unknown group {group!r}; the env has {self.layout.groups}")
+        return self.layout.group_size(group)
 
     def zone_values(self, tensordict: TensorDictBase, key: str) -> Tensor:
         """A per-zone entry of every zone group, stacked: ``[*batch, M, *feature]``.
@@ -594,10 +340,7 @@ class IrrigationEnv(EnvBase):
             >>> env.zone_values(env.reset(), "observation").shape
             torch.Size([2, 3, 24])
         """
-        dim = tensordict.batch_dims
-        if self.stacked:
-            return tensordict.get((self.zone_groups[0], key))
-        return torch.cat([tensordict.get((g, key)) for g in self.zone_groups], dim)
+        return self.layout.read(tensordict, key)
 
     def set_zone_actions(self, tensordict: TensorDictBase, amounts: Tensor) -> TensorDictBase:
         """Write the zone amounts ``[*batch, M]`` [m/day] into the layout's action keys.
@@ -615,12 +358,7 @@ class IrrigationEnv(EnvBase):
                 f"amounts must be [*batch, {self.n_zones}] (one per zone), got "
                 f"{tuple(amounts.shape)}"
             )
-        if self.stacked:
-            tensordict.set((self.zone_groups[0], "action"), amounts.unsqueeze(-1).clone())
-        else:
-            for i, g in enumerate(self.zone_groups):
-                tensordict.set((g, "action"), amounts[..., i : i + 1, None].clone())
-        return tensordict
+        return self.layout.write(tensordict, "action", amounts.unsqueeze(-1))
 
     def _make_specs(self) -> None:
         """Declare every spec (unbatched; EnvBase adds the batch dimension)."""
@@ -655,15 +393,13 @@ class IrrigationEnv(EnvBase):
 
         act = {cg: group(cg, action=Categorical(2, shape=(1,), dtype=torch.int64, device=dev))}
         high = self._u_max_m.to(odt)
-        if self.stacked:
-            (g,) = self.zone_groups
-            h = high.reshape(m, 1)
-            act[g] = group(
-                g, action=Bounded(torch.zeros_like(h), h, shape=(m, 1), dtype=odt, device=dev)
-            )
-        else:
-            for i, g in enumerate(self.zone_groups):
-                act[g] = group(g, action=Bounded(0.0, high[i], shape=(1, 1), dtype=odt, device=dev))
+        for g, h in self.layout.split(high).items():
+            k = self.group_size(g)
+            if self.layout.is_stacked_group(g):  # a per-agent bound [M, 1]
+                low, h = torch.zeros(k, 1, dtype=odt, device=dev), h.reshape(k, 1)
+            else:
+                low, h = 0.0, h[0]
+            act[g] = group(g, action=Bounded(low, h, shape=(k, 1), dtype=odt, device=dev))
         self.full_action_spec_unbatched = Composite(act, device=dev)
 
         rew = {
@@ -943,7 +679,7 @@ class IrrigationEnv(EnvBase):
         }
 
     def _read_actions(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
-        """Validated (c [B], a [B, M] in m/day, physics dtype)."""
+        """Validated (c [B], a [B, M] in m/day, physics dtype): every action is checked here."""
         cg = self.coordinator_group
         c = tensordict.get((cg, "action"), None)
         if c is None:
@@ -958,54 +694,33 @@ class IrrigationEnv(EnvBase):
             raise ValueError(
                 f"the coordinator decision c must be 0 or 1, got {c.flatten().tolist()[:8]}"
             )
-        if self.stacked:
-            return c.squeeze(-1).to(self.dtype), self._read_stacked_amounts(tensordict)
-        amounts = []
-        tol, cfg = self.config.action_tolerance, self.config
-        for i, g in enumerate(self.zone_groups):
-            a = tensordict.get((g, "action"), None)
-            if a is None:
-                raise KeyError(f"missing the zone action {(g, 'action')!r}")
-            _check_real_action((g, "action"), a)
-            if not a.is_floating_point():
-                a = a.to(self.dtype)
-            a = a.reshape(self.batch_size[0], -1)
-            if a.shape[-1] != 1:
-                raise ValueError(f"{(g, 'action')} must be [B, 1, 1], got {tuple(a.shape)}")
-            if not bool(torch.isfinite(a).all()):
-                raise ValueError(f"{(g, 'action')} holds NaN/inf: {a.flatten().tolist()[:8]}")
-            a = a.to(self.dtype).squeeze(-1)
-            hi = self._u_max_m[i]
-            out = (a < -tol) | (a > hi + tol)
-            if bool(out.any()) and not cfg.clip_actions:
-                raise ValueError(
-                    f"{(g, 'action')} must lie in [0, {float(hi)}] m/day (the zone's u_max); got "
-                    f"{a[out].tolist()[:8]}. Pass IrrigationEnvConfig(clip_actions=True) to clamp."
-                )
-            amounts.append(torch.clamp(a, min=0.0).minimum(hi))
-        return c.squeeze(-1).to(self.dtype), torch.stack(amounts, -1)
+        return c.squeeze(-1).to(self.dtype), self._read_amounts(tensordict)
 
-    def _read_stacked_amounts(self, tensordict: TensorDictBase) -> Tensor:
-        """Validated zone amounts ``[B, M]`` [m/day] of the stacked group (physics dtype)."""
-        (g,) = self.zone_groups
-        b, m = self.batch_size[0], self.n_zones
-        tol, cfg = self.config.action_tolerance, self.config
-        a = tensordict.get((g, "action"), None)
-        if a is None:
-            raise KeyError(f"missing the zone action {(g, 'action')!r}")
-        _check_real_action((g, "action"), a)
-        if a.numel() != b * m:
-            raise ValueError(f"{(g, 'action')} must be [B, {m}, 1], got {tuple(a.shape)}")
-        a = a.reshape(b, m)
-        if a.is_floating_point() and not bool(torch.isfinite(a).all()):
-            raise ValueError(f"{(g, 'action')} holds NaN/inf: {a.flatten().tolist()[:8]}")
-        a = a.to(self.dtype)
-        hi = self._u_max_m  # [M]
+    def _read_amounts(self, tensordict: TensorDictBase) -> Tensor:
+        """Validated zone amounts ``[B, M]`` [m/day] of every zone group (physics dtype)."""
+        b, parts = self.batch_size[0], {}
+        for g in self.zone_groups:
+            key, k = (g, "action"), self.group_size(g)
+            a = tensordict.get(key, None)
+            if a is None:
+                raise KeyError(f"missing the zone action {key!r}")
+            _check_real_action(key, a)
+            if a.numel() != b * k:
+                raise ValueError(f"{key} must be [B, {k}, 1], got {tuple(a.shape)}")
+            a = a.reshape(b, k)
+            if a.is_floating_point() and not bool(torch.isfinite(a).all()):
+                raise ValueError(f"{key} holds NaN/inf: {a.flatten().tolist()[:8]}")
+            parts[g] = a.to(self.dtype)
+        a = self.layout.gather(parts)
+        tol, hi = self.config.action_tolerance, self._u_max_m  # hi: [M]
         out = (a < -tol) | (a > hi + tol)
-        if bool(out.any()) and not cfg.clip_actions:
+        if bool(out.any()) and not self.config.clip_actions:
             zones = sorted(set(out.nonzero()[:, 1].tolist()))
+            keys = sorted(
+                {(g, "action") for g in self.zone_groups if out[:, self.layout.zone_slice(g)].any()}
+            )
             raise ValueError(
-                f"{(g, 'action')} must lie in [0, u_max] m/day per zone (u_max = "
+                f"{', '.join(map(str, keys))} must lie in [0, u_max] m/day per zone (u_max = "
                 f"{hi[zones].tolist()[:8]} for zones {zones[:8]}); got {a[out].tolist()[:8]}. "
                 "Pass IrrigationEnvConfig(clip_actions=True) to clamp."
             )
@@ -1062,11 +777,8 @@ class IrrigationEnv(EnvBase):
 
         out = self._observations()
         out[self.coordinator_group]["reward"] = r_coord.reshape(-1, 1, 1).to(odt)
-        if self.stacked:
-            out[self.zone_groups[0]]["reward"] = r_zone.unsqueeze(-1).to(odt)
-        else:
-            for i, g in enumerate(self.zone_groups):
-                out[g]["reward"] = r_zone[:, i].reshape(-1, 1, 1).to(odt)
+        for g, r in self.layout.split(r_zone.unsqueeze(-1).to(odt), dim=1).items():
+            out[g]["reward"] = r
         m = self.n_zones
         diag = {key: val for key, val in zip(BALANCE_KEYS, result.balance, strict=True)}
         diag.update(

@@ -19,11 +19,10 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from scmarl.settings.env import ZONE_LAYOUTS
+
 #: Weather features appended to every observation, in this order.
 WEATHER_FEATURES = ("et0_mm", "kc", "rain_mm")
-#: The zone layouts: one group per zone (``"groups"``) or one group with an agent dimension
-#: (``"stacked"``); the env's ``ZONE_LAYOUTS``.
-ZONE_LAYOUTS = ("groups", "stacked")
 
 
 def group_observations(

@@ -49,9 +49,10 @@ except ImportError as err:  # pragma: no cover - depends on the installed extras
     ) from err
 
 from scmarl.envs.gym_view import observation_box
-from scmarl.envs.irrigation import DIAGNOSTICS_KEY, IrrigationEnv, IrrigationEnvConfig
+from scmarl.envs.irrigation import DIAGNOSTICS_KEY, IrrigationEnv
 from scmarl.envs.weather_source import WeatherSource
 from scmarl.field import Field
+from scmarl.settings.env import IrrigationEnvConfig
 
 #: ``metadata["name"]`` of the PettingZoo view.
 PARALLEL_ENV_NAME = "scmarl_irrigation_v0"

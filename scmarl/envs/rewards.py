@@ -24,18 +24,17 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-#: Weight of the band reward above the band, Q_hi (paper §5.2).
-DEFAULT_Q_HI = 1.2e6
-#: Weight of the band reward below the band, Q_lo (paper §5.2).
-DEFAULT_Q_LO = 1.0e6
-#: Fixed cost of an irrigation event, R_c (paper §5.2).
-DEFAULT_R_C = 1000.0
-#: Cost per m/day of prescribed irrigation, R_u (paper §5.2).
-DEFAULT_R_U = 9000.0
-#: Local agents' reward weights α_la, β_la (paper §5.2).
-DEFAULT_ALPHA_LA, DEFAULT_BETA_LA = 1.0, 1.0
-#: Coordinator's reward weights α_ca, β_ca (paper §5.2).
-DEFAULT_ALPHA_CA, DEFAULT_BETA_CA = 0.1, 1.0
+from scmarl.settings.env import (
+    DEFAULT_ALPHA_CA,
+    DEFAULT_ALPHA_LA,
+    DEFAULT_BETA_CA,
+    DEFAULT_BETA_LA,
+    DEFAULT_Q_HI,
+    DEFAULT_Q_LO,
+    DEFAULT_R_C,
+    DEFAULT_R_U,
+)
+
 #: What :func:`single_agent_reward` charges R_u for: the prescribed a_i or the applied c·a_i.
 AMOUNT_CHARGES = ("prescribed", "applied")
 

@@ -53,7 +53,8 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import Compose, EnvBase, ObservationNorm, Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from scmarl.envs.irrigation import DEFAULT_COORDINATOR_GROUP, IrrigationEnv
+from scmarl.envs.irrigation import IrrigationEnv
+from scmarl.settings.env import DEFAULT_COORDINATOR_GROUP
 
 #: Key of the zones' raw observation.
 OBSERVATION_KEY = "observation"
@@ -316,12 +317,12 @@ def observation_bounds(
         lo, hi = bounds.theta or (float(soil.theta_r[i]), float(soil.theta_s[i]))
         return torch.tensor([lo, hi], dtype=torch.float64).expand(n, 2)
 
-    zone = [torch.cat([theta(i), weather]) for i in range(env.n_zones)]
-    if getattr(env, "stacked", False):
-        rows = torch.stack(zone)  # [M, F, 2]
-        out = {env.zone_groups[0]: (rows[..., 0], rows[..., 1])}
-    else:
-        out = {g: (z[:, 0], z[:, 1]) for g, z in zip(env.zone_groups, zone, strict=True)}
+    rows = torch.stack([torch.cat([theta(i), weather]) for i in range(env.n_zones)])  # [M, F, 2]
+    out = {}
+    for g, part in env.layout.split(rows, dim=0).items():
+        # [F] for a group of one zone, [M, F] for the stacked zone group.
+        part = part if env.layout.is_stacked_group(g) else part[0]
+        out[g] = (part[..., 0], part[..., 1])
     coord = torch.cat([*(theta(i) for i in range(env.n_zones)), weather])
     out[env.coordinator_group] = (coord[:, 0], coord[:, 1])
     return out

@@ -18,8 +18,9 @@ import torch
 from torch import Tensor
 
 from scmarl.crop.kc import DEFAULT_CROP, KcPolynomial, crop_coefficient
-from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
-from scmarl.weather.sampler import ObservationNoise, WeatherBatch, observe
+from scmarl.settings.crop import DEFAULT_CROP_SCHEDULE, CropSchedule
+from scmarl.settings.weather import ObservationNoise
+from scmarl.weather.sampler import WeatherBatch, observe
 from scmarl.weather.series import WeatherSeries
 
 #: Season index reported by a :class:`FixedWeatherSource` (no sampler season behind it).

@@ -1,9 +1,13 @@
 """State estimation for the season-long evaluation: sensor model and per-zone EKF (paper
 Appendix B; docs/model.md)."""
 
-from scmarl.estimation.ekf import (
+from scmarl.estimation.ekf import OpenLoopEstimator, ZoneEKF, step_with_jacobian
+from scmarl.estimation.sensor import SoilMoistureSensor
+from scmarl.physics.root_zone import root_zone_moisture, theta_profile
+from scmarl.settings.estimation import (
     DEFAULT_HEAD_CEILING,
     DEFAULT_HEAD_FLOOR,
+    DEFAULT_SENSOR_NOISE_STD,
     PAPER_P0,
     PAPER_Q,
     PAPER_R,
@@ -12,12 +16,8 @@ from scmarl.estimation.ekf import (
     SCALED_R,
     SCALED_STATE_FACTOR,
     EKFConfig,
-    OpenLoopEstimator,
-    ZoneEKF,
-    step_with_jacobian,
+    SensorConfig,
 )
-from scmarl.estimation.sensor import DEFAULT_SENSOR_NOISE_STD, SensorConfig, SoilMoistureSensor
-from scmarl.physics.root_zone import root_zone_moisture, theta_profile
 
 __all__ = [
     "DEFAULT_HEAD_CEILING",

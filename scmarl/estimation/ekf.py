@@ -39,18 +39,14 @@ days, and its 5-day θ_RZ RMSE stays below the open loop's for all 113 days (sea
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, replace
-
 import torch
 from torch import Tensor
 
 from scmarl.dynamics import FieldDynamics
-from scmarl.estimation.sensor import DEFAULT_SENSOR_NOISE_STD, SoilMoistureSensor
+from scmarl.estimation.sensor import SoilMoistureSensor
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters
 from scmarl.physics.solver import (
-    DEFAULT_H_CRIT,
     ColumnGroup,
     DailyForcing,
     DayResult,
@@ -58,70 +54,9 @@ from scmarl.physics.solver import (
     step_column_groups,
 )
 from scmarl.physics.uptake import StressParameters
-
-#: Paper Appendix B: initial state covariance P(0|0) = 15.9·I (units not printed).
-PAPER_P0 = 15.9
-#: Paper Appendix B: process-disturbance covariance Q = 0.05·I.
-PAPER_Q = 0.05
-#: Paper Appendix B: measurement-noise covariance R = 19.25.
-PAPER_R = 19.25
-#: Factor on the paper's P0 and Q in the scaled design (heads in m).
-SCALED_STATE_FACTOR = 1.0e-2
-#: Scaled P0 = 15.9e-2 m² (std 0.40 m: the head error of a 0.04 θ_RZ error near h = −1 m).
-SCALED_P0 = PAPER_P0 * SCALED_STATE_FACTOR
-#: Scaled Q = 5e-4 m²/day (std 0.022 m/day per node: the head error that a day of 10 % ET0 and
-#: rain observation noise produces in the scheduler's model).
-SCALED_Q = PAPER_Q * SCALED_STATE_FACTOR
-#: Scaled R = the sensor's noise variance 0.0008² = 6.4e-7 [θ²] (paper §6.1.2).
-SCALED_R = DEFAULT_SENSOR_NOISE_STD**2
-#: Upper clipping bound of estimated heads [m] (no ponding in the model).
-DEFAULT_HEAD_CEILING = 0.0
-#: Lower clipping bound of estimated heads [m] (the solver's h_crit).
-DEFAULT_HEAD_FLOOR = DEFAULT_H_CRIT
-
-
-@dataclass(frozen=True)
-class EKFConfig:
-    """EKF covariances (isotropic: X·I) and the clipping rule.
-
-    Attributes:
-        p0: initial state covariance per node [m²].
-        q: process-disturbance covariance per node and day [m²].
-        r: measurement-noise variance of the sensor observation [θ²].
-        head_floor: lower clipping bound of the estimate [m].
-        head_ceiling: upper clipping bound of the estimate [m].
-
-    Examples:
-        >>> EKFConfig.paper().r, EKFConfig().r == EKFConfig.scaled().r
-        (19.25, True)
-    """
-
-    p0: float = SCALED_P0
-    q: float = SCALED_Q
-    r: float = SCALED_R
-    head_floor: float = DEFAULT_HEAD_FLOOR
-    head_ceiling: float = DEFAULT_HEAD_CEILING
-
-    def __post_init__(self) -> None:
-        for name in ("p0", "q", "r"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"EKFConfig.{name} must be a finite number > 0, got {v!r}")
-        if not self.head_floor < self.head_ceiling <= 0:
-            raise ValueError(
-                f"EKFConfig needs head_floor < head_ceiling <= 0; got "
-                f"{self.head_floor}, {self.head_ceiling}"
-            )
-
-    @classmethod
-    def paper(cls, **kw) -> EKFConfig:
-        """The paper's printed values P0 = 15.9, Q = 0.05, R = 19.25."""
-        return cls(p0=PAPER_P0, q=PAPER_Q, r=PAPER_R, **kw)
-
-    @classmethod
-    def scaled(cls, **kw) -> EKFConfig:
-        """:data:`SCALED_P0`, :data:`SCALED_Q`, :data:`SCALED_R` (the default)."""
-        return replace(cls(), **kw)
+from scmarl.settings.estimation import (
+    EKFConfig,
+)
 
 
 def step_with_jacobian(

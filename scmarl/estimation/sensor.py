@@ -8,14 +8,10 @@ root-zone moisture θ_RZ (:func:`root_zone_moisture`) live in :mod:`scmarl.physi
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import torch
 from torch import Tensor
 
 from scmarl.field import Field
-from scmarl.physics.grid import DEFAULT_SENSOR_DEPTH
 from scmarl.physics.root_zone import (
     ROOT_ZONE_WEIGHT_CACHE_SIZE,
     layer_mean,
@@ -23,6 +19,7 @@ from scmarl.physics.root_zone import (
     theta_profile,
 )
 from scmarl.rng import randn
+from scmarl.settings.estimation import DEFAULT_SENSOR_NOISE_STD, SensorConfig
 
 # θ(h) and θ_RZ live in scmarl.physics.root_zone; the names are kept here for older imports.
 __all__ = [
@@ -33,30 +30,6 @@ __all__ = [
     "root_zone_moisture",
     "theta_profile",
 ]
-
-#: Sensor noise std on the observed top-25-cm mean θ [-] (paper §6.1.2).
-DEFAULT_SENSOR_NOISE_STD = 0.0008
-
-
-@dataclass(frozen=True)
-class SensorConfig:
-    """Sensor settings.
-
-    Attributes:
-        depth: averaging depth [m] (nodes with depth ≤ this are averaged).
-        noise_std: std of the additive Gaussian noise on the observation [-]; 0 switches it off.
-    """
-
-    depth: float = DEFAULT_SENSOR_DEPTH
-    noise_std: float = DEFAULT_SENSOR_NOISE_STD
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
-            raise ValueError(
-                f"SensorConfig.noise_std must be finite and >= 0, got {self.noise_std}"
-            )
-        if not (math.isfinite(self.depth) and self.depth > 0):
-            raise ValueError(f"SensorConfig.depth must be > 0 m, got {self.depth}")
 
 
 class SoilMoistureSensor:

@@ -8,33 +8,13 @@ scheduler's model, the sensor and the weather observation noise.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import torch
 from torch import Tensor
 
 from scmarl.dynamics import FieldDynamics
 from scmarl.field import Field
 from scmarl.physics.solver import DailyForcing, DayResult, add_process_noise
-
-#: Model-noise std on the heads of the actual field, per node per day [m] (paper §6.1.2).
-DEFAULT_MODEL_NOISE_STD = 0.0007
-
-
-@dataclass(frozen=True)
-class ActualFieldConfig:
-    """Settings of :class:`ActualField`.
-
-    Attributes:
-        noise_std: head noise std per node per day [m]; 0 switches the noise off.
-    """
-
-    noise_std: float = DEFAULT_MODEL_NOISE_STD
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
-            raise ValueError(f"ActualFieldConfig.noise_std must be >= 0, got {self.noise_std}")
+from scmarl.settings.season import ActualFieldConfig
 
 
 class ActualField:

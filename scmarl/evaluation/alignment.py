@@ -50,15 +50,10 @@ from torch import Tensor
 from scmarl import rng
 from scmarl.field import Field
 from scmarl.physics.root_zone import theta_profile
-from scmarl.weather.generator import WeatherGeneratorParams
+from scmarl.settings.alignment import DEFAULT_N_STATES, DEFAULT_SEED, DEFAULT_TOLERANCES
+from scmarl.weather.generator_params import WeatherGeneratorParams
 from scmarl.weather.lethbridge_generator_params import LETHBRIDGE_GENERATOR_PARAMS
 
-#: Random states evaluated (paper Table 3: 2,000).
-DEFAULT_N_STATES = 2000
-#: Seed of the random states.
-DEFAULT_SEED = 0
-#: Zero tolerances [mm/day]: ``"u_min"`` = each zone's u_min (headline), then 1 mm/day.
-DEFAULT_TOLERANCES: tuple[float | str, ...] = ("u_min", 1.0)
 #: Range of |h| [m] of the random profiles' surface and bottom heads (log-uniform).
 DEFAULT_HEAD_MAGNITUDE_RANGE_M = (0.1, 15.0)
 #: ET0 range [mm/day] of the random states (training range, paper §5.1).

@@ -43,7 +43,6 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from scmarl.envs.transforms import ACTION_KEY, AUGMENTED_KEY, OBSERVATION_KEY, SCALED_RANGE
 from scmarl.evaluation.alignment import (
-    DEFAULT_TOLERANCES,
     AlignmentConfig,
     AlignmentCount,
     AlignmentStates,
@@ -54,6 +53,7 @@ from scmarl.evaluation.alignment import (
 from scmarl.field import Field
 from scmarl.physics.units import MM_PER_M
 from scmarl.schedulers.rl import RLScheduler, build_observations
+from scmarl.settings.alignment import DEFAULT_TOLERANCES
 
 if TYPE_CHECKING:
     from scmarl.training.trainer import TrainedAgents
@@ -170,9 +170,10 @@ def _unsupported(trained: TrainedAgents) -> dict[str, Any]:
 def zone_labels(trained: TrainedAgents) -> list[str]:
     """One label per zone agent: the zone group names, ``group[i]`` inside a stacked group."""
     out = []
-    for z in trained.agents.zone_groups:
-        k = int(trained.agents.group_sizes.get(z, 1))
-        out.extend([z] if k == 1 else [f"{z}[{i}]" for i in range(k)])
+    layout = trained.agents.layout
+    for z in layout.zone_groups:
+        k = layout.group_size(z)
+        out.extend([z] if not layout.is_stacked_group(z) else [f"{z}[{i}]" for i in range(k)])
     return out
 
 
@@ -772,21 +773,14 @@ def initial_agents(trained: TrainedAgents) -> TrainedAgents:
         A :class:`~scmarl.training.trainer.TrainedAgents` with the initial weights, the run's
         config and observation scaling, and ``metadata = {"update": 0, "episodes": 0}``.
     """
-    from scmarl.modules import make_agents
+    from scmarl.algorithms import build_agents
     from scmarl.training.trainer import TrainedAgents, make_env
 
     cfg = trained.config
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         env = make_env(cfg)
-        agents = make_agents(
-            env,
-            cfg.algo,
-            hidden=cfg.hidden,
-            init_scale=cfg.init_scale,
-            share_zone_params=cfg.share_zone_params,
-            device=cfg.device,
-        )
+        agents = build_agents(cfg, env)  # as the trainer builds them (decision_values included)
     env.close(raise_if_closed=False)
     agents.eval()
     meta = {"update": 0, "episodes": 0, "last_metrics": {}}

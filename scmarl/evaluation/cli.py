@@ -36,13 +36,7 @@ from scmarl.evaluation.parsers import (  # re-exported: they used to live here
     mpc_config_from_args,
     season_config_from_args,
 )
-from scmarl.evaluation.season import (
-    DEFAULT_STATION,
-    DEFAULT_YEAR,
-    SeasonConfig,
-    SeasonRunner,
-    load_evaluation_weather,
-)
+from scmarl.evaluation.season import SeasonRunner, load_evaluation_weather
 from scmarl.schedulers.base import Scheduler
 from scmarl.schedulers.context import SchedulerContext
 from scmarl.schedulers.registry import (
@@ -54,6 +48,7 @@ from scmarl.schedulers.registry import (
     scheduler_entry,
     scheduler_names,
 )
+from scmarl.settings.season import DEFAULT_STATION, DEFAULT_YEAR, SeasonConfig
 from scmarl.tracking import check_available
 
 #: Trained schedulers built from one ``--checkpoint`` run (the registry's agents).

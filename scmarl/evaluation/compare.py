@@ -54,20 +54,17 @@ from scmarl.evaluation.compare_tables import (  # re-exported: they used to live
     write_comparison,
 )
 from scmarl.evaluation.metrics import season_metrics
-from scmarl.evaluation.parsers import (  # re-exported: they used to live here
+from scmarl.evaluation.season import SeasonResult, SeasonRunner, load_evaluation_weather
+from scmarl.io import PlainLoadError, atomic_write, first_line, load_plain
+from scmarl.schedulers.context import SURROGATE_DIR, SchedulerContext
+from scmarl.schedulers.registry import SCHEDULERS, SchedulerEntry, build_scheduler, scheduler_entry
+from scmarl.settings.compare import (
     DEFAULT_COMPARE_OUT,
     DEFAULT_COMPARE_SCHEDULERS,
     DEFAULT_COMPARE_SEEDS,
+    DEFAULT_RUNS_DIR,
 )
-from scmarl.evaluation.season import (
-    SeasonConfig,
-    SeasonResult,
-    SeasonRunner,
-    load_evaluation_weather,
-)
-from scmarl.io import PlainLoadError, atomic_write, first_line, load_plain
-from scmarl.schedulers.context import DEFAULT_RUNS_DIR, SURROGATE_DIR, SchedulerContext
-from scmarl.schedulers.registry import SCHEDULERS, SchedulerEntry, build_scheduler, scheduler_entry
+from scmarl.settings.season import SeasonConfig
 
 #: Re-exports of the names the registry replaced (:mod:`scmarl.schedulers.registry`).
 CompareContext = SchedulerContext

@@ -68,7 +68,8 @@ def ensure_inputs(
         )
     for need in missing:
         if need == SURROGATE:
-            from scmarl.surrogate import SurrogateConfig, train_surrogate
+            from scmarl.settings.surrogate import SurrogateConfig
+            from scmarl.surrogate import train_surrogate
 
             cfg = SurrogateConfig(**(surrogate_overrides or {}))
             log(
@@ -77,7 +78,8 @@ def ensure_inputs(
             )
             train_surrogate(cfg, out_dir=ctx.surrogate_file.parent)
         else:
-            from scmarl.training import TrainConfig, train
+            from scmarl.training import train
+            from scmarl.training.config import TrainConfig
 
             data = dict(train_overrides or {})
             data.update(algo=need, out_dir=str(ctx.runs_dir), run_name=need, seeds=None)

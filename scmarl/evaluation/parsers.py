@@ -13,7 +13,8 @@ nothing heavy. Settings flags are generated (:mod:`scmarl.flags`):
 * the :class:`~scmarl.control.mpc.MPCConfig` fields as ``--mpc.FIELD`` (``compare``, whose MPC
   schedulers use them; ``evaluate`` runs no MPC scheduler).
 
-The flag specs come from the light copies of :mod:`scmarl.cli_defaults`.
+The flags are built from the settings classes themselves (:mod:`scmarl.settings`, which
+imports no torch).
 """
 
 from __future__ import annotations
@@ -23,24 +24,6 @@ import dataclasses
 from datetime import date
 from typing import Any
 
-from scmarl.cli_defaults import (
-    ALIGNMENT_N_STATES,
-    ALIGNMENT_SEED,
-    ALIGNMENT_TOLERANCES,
-    COMPARE_SCHEDULER_NAMES,
-    DEFAULT_HORIZON,
-    DEFAULT_UNIFICATION,
-    DEFAULT_YEAR,
-    ESTIMATORS,
-    INITIAL_ESTIMATES,
-    MODEL_WEATHER,
-    MPC_CONFIG_FLAGS,
-    MPC_JACOBIAN_RULES,
-    MPC_METHODS,
-    MPC_WARM_START_RULES,
-    SEASON_CONFIG_FLAGS,
-    UNIFICATION_RULES,
-)
 from scmarl.cli_support import (
     device_name,
     lazy_handler,
@@ -48,29 +31,45 @@ from scmarl.cli_support import (
     positive_int_or_none,
     seed_int,
 )
-from scmarl.flags import FlagSpec, add_flags, build_nested, given_values
+from scmarl.flags import FlagSpec, add_flags, build_nested, dataclass_flag_specs, given_values
+from scmarl.schedulers.registry import scheduler_names
+from scmarl.settings.alignment import DEFAULT_N_STATES as ALIGNMENT_N_STATES
+from scmarl.settings.alignment import DEFAULT_SEED as ALIGNMENT_SEED
+from scmarl.settings.alignment import DEFAULT_TOLERANCES as ALIGNMENT_TOLERANCES
+from scmarl.settings.compare import (
+    DEFAULT_COMPARE_OUT,
+    DEFAULT_COMPARE_SCHEDULERS,
+    DEFAULT_COMPARE_SEEDS,
+    DEFAULT_RUNS_DIR,
+)
+from scmarl.settings.control import (
+    DEFAULT_HORIZON,
+    DEFAULT_UNIFICATION,
+    UNIFICATION_RULES,
+    MPCConfig,
+)
+from scmarl.settings.control import JACOBIAN_RULES as MPC_JACOBIAN_RULES
+from scmarl.settings.control import METHODS as MPC_METHODS
+from scmarl.settings.control import WARM_START_RULES as MPC_WARM_START_RULES
+from scmarl.settings.season import (
+    DEFAULT_YEAR,
+    ESTIMATORS,
+    INITIAL_ESTIMATES,
+    MODEL_WEATHER,
+    SeasonConfig,
+)
 from scmarl.tracking import LOGGERS
+
+#: Flags of :class:`~scmarl.settings.season.SeasonConfig` (``crop_schedule``, seasonal ramps,
+#: has none).
+SEASON_CONFIG_FLAGS = tuple(dataclass_flag_specs(SeasonConfig))
+#: Flags of :class:`~scmarl.settings.control.MPCConfig` (before the ``mpc.`` prefix).
+MPC_CONFIG_FLAGS = tuple(dataclass_flag_specs(MPCConfig))
 
 #: Default output folder of ``scmarl evaluate``.
 DEFAULT_EVALUATE_OUT = "runs/evaluate"
 #: Default output folder of ``scmarl demo``.
 DEFAULT_DEMO_OUT = "runs/demo"
-#: Schedulers of a default comparison (issue: the paper's Tables 1 and 4 plus the baselines).
-DEFAULT_COMPARE_SCHEDULERS = (
-    "triggered",
-    "dmarl",
-    "scmarl",
-    "lb-ma-mpc",
-    "scmarl+mpc",
-    "scmarl+physics-mpc",
-    "centralized",
-)
-#: Noise seeds of a default comparison.
-DEFAULT_COMPARE_SEEDS = 5
-#: Default folder of the trained inputs.
-DEFAULT_RUNS_DIR = "runs"
-#: Default output folder of ``scmarl compare``.
-DEFAULT_COMPARE_OUT = "runs/compare"
 #: Prefix of the MPC flags (``--mpc.q-hi``).
 MPC_PREFIX = "mpc."
 #: Short spellings of season flags, kept from earlier versions.
@@ -161,7 +160,7 @@ def season_config_from_args(args: argparse.Namespace, base: Any = None) -> Any:
     Raises:
         ValueError: a value the season settings refuse.
     """
-    from scmarl.evaluation.season import SeasonConfig
+    from scmarl.settings.season import SeasonConfig
 
     return build_nested(SeasonConfig, season_values(args), base)
 
@@ -175,7 +174,7 @@ def mpc_config_from_args(args: argparse.Namespace) -> Any:
     values = {k[len(MPC_PREFIX) :]: v for k, v in given_values(args, mpc_flag_specs()).items()}
     if not values:
         return None
-    from scmarl.control.mpc import MPCConfig
+    from scmarl.settings.control import MPCConfig
 
     return MPCConfig(**values)
 
@@ -275,7 +274,7 @@ def add_compare_parser(sub: argparse._SubParsersAction) -> None:
         nargs="+",
         default=None,
         help=f"schedulers (default: {' '.join(DEFAULT_COMPARE_SCHEDULERS)}; "
-        f"known: {' '.join(COMPARE_SCHEDULER_NAMES)})",
+        f"known: {' '.join(scheduler_names())})",
     )
     p.add_argument(
         "--seeds", type=positive_int, default=DEFAULT_COMPARE_SEEDS, help="noise seeds 0..N-1"

@@ -27,7 +27,6 @@ Recorded values are end-of-day values (the state on the next morning) unless nam
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -38,11 +37,10 @@ import torch
 from torch import Tensor
 
 from scmarl.crop.kc import series_kc
-from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
 from scmarl.dynamics import FieldDynamics
-from scmarl.estimation.ekf import EKFConfig, OpenLoopEstimator, ZoneEKF
-from scmarl.estimation.sensor import SensorConfig, SoilMoistureSensor
-from scmarl.evaluation.actual_field import ActualField, ActualFieldConfig
+from scmarl.estimation.ekf import OpenLoopEstimator, ZoneEKF
+from scmarl.estimation.sensor import SoilMoistureSensor
+from scmarl.evaluation.actual_field import ActualField
 from scmarl.field import Field, Zone
 from scmarl.physics.grid import Grid
 from scmarl.physics.hydraulics import SoilParameters, VanGenuchten, pressure_head
@@ -50,37 +48,24 @@ from scmarl.physics.root_zone import theta_profile
 from scmarl.physics.solver import (
     ColumnGroup,
     DailyForcing,
-    SolverConfig,
     WaterBalance,
     step_column_groups,
 )
 from scmarl.schedulers.base import Scheduler, SchedulerInput, scheduler_name
-from scmarl.weather.forecast import ForecastNoise, forecast_weather
+from scmarl.settings.season import (
+    DEFAULT_ESTIMATOR,
+    DEFAULT_INITIAL_HEAD_FACTOR,
+    DEFAULT_INITIAL_THETA_OFFSET,
+    DEFAULT_STATION,
+    DEFAULT_YEAR,
+    SeasonConfig,
+)
+from scmarl.weather.forecast import forecast_weather
 from scmarl.weather.generator import WeatherGenerator
-from scmarl.weather.sampler import ObservationNoise, observe
+from scmarl.weather.sampler import observe
 from scmarl.weather.seasons import SEASON_START, find_weather_dir, load_season
 from scmarl.weather.series import WeatherSeries
 
-#: Default station and season of the evaluation (paper §6.1.2: Lethbridge CDA, 2022).
-DEFAULT_STATION = "lethbridge_cda"
-DEFAULT_YEAR = 2022
-#: First and last evaluation day (month, day), inclusive (paper §6.1.2).
-DEFAULT_SEASON_START = (5, 15)
-DEFAULT_SEASON_END = (9, 4)
-#: Estimators of :class:`SeasonConfig`.
-ESTIMATORS = ("ekf", "open_loop", "perfect")
-DEFAULT_ESTIMATOR = "ekf"
-#: Initial-estimate rules: ``"scaled"`` (factor × true heads, as the group's code starts),
-#: ``"theta_offset"`` (θ + offset at every node), ``"truth"``.
-INITIAL_ESTIMATES = ("scaled", "theta_offset", "truth")
-DEFAULT_INITIAL_ESTIMATE = "scaled"
-#: Factor on the true heads of the ``"scaled"`` initial estimate (group's code: 1.05).
-DEFAULT_INITIAL_HEAD_FACTOR = 1.05
-#: θ offset of the ``"theta_offset"`` initial estimate.
-DEFAULT_INITIAL_THETA_OFFSET = 0.04
-#: Which weather drives the estimator's model: ``"observed"`` (noisy, default) or ``"true"``.
-MODEL_WEATHER = ("observed", "true")
-DEFAULT_MODEL_WEATHER = "observed"
 #: Seed of the generated season used when no weather data folder is found.
 DEFAULT_GENERATED_WEATHER_SEED = 2022
 #: Margin kept above θ_r when an offset initial estimate is inverted to heads.
@@ -139,69 +124,6 @@ def theta_offset_heads(
     th = theta_profile(heads, soil) + offset
     th = torch.minimum(torch.maximum(th, s.theta_r + THETA_R_MARGIN), s.theta_s.expand_as(th))
     return pressure_head(th, s.theta_r, s.theta_s, s.alpha, s.n)
-
-
-@dataclass(frozen=True)
-class SeasonConfig:
-    """Settings of a season-long evaluation.
-
-    Attributes:
-        start: first day (month, day) in the weather series' year.
-        end: last day (month, day), inclusive.
-        n_days: if set, the season is ``n_days`` long from ``start`` (overrides ``end``).
-        estimator: one of :data:`ESTIMATORS`.
-        ekf: EKF covariances and clipping.
-        sensor: sensor depth and noise.
-        actual: actual-field model noise.
-        weather_noise: noise of the scheduler's weather observation.
-        model_weather: weather driving the estimator's model, one of :data:`MODEL_WEATHER`.
-        initial_estimate: rule of :data:`INITIAL_ESTIMATES` (overridden by ``run(...,
-            initial_estimate=...)``).
-        initial_head_factor: factor of the ``"scaled"`` rule.
-        initial_theta_offset: offset of the ``"theta_offset"`` rule.
-        forecast_horizon: days of forecast given to the scheduler (``None``: no forecast);
-            shortened near the end of the weather series.
-        forecast_noise: forecast noise sizes (default :class:`ForecastNoise`).
-        crop_schedule: rooting depth and canopy fraction over the season.
-        solver: numerical settings of the Richards solver (actual field and model).
-        progress: show a tqdm progress bar.
-    """
-
-    start: tuple[int, int] = DEFAULT_SEASON_START
-    end: tuple[int, int] = DEFAULT_SEASON_END
-    n_days: int | None = None
-    estimator: str = DEFAULT_ESTIMATOR
-    ekf: EKFConfig = field(default_factory=EKFConfig)
-    sensor: SensorConfig = field(default_factory=SensorConfig)
-    actual: ActualFieldConfig = field(default_factory=ActualFieldConfig)
-    weather_noise: ObservationNoise = field(default_factory=ObservationNoise)
-    model_weather: str = DEFAULT_MODEL_WEATHER
-    initial_estimate: str = DEFAULT_INITIAL_ESTIMATE
-    initial_head_factor: float = DEFAULT_INITIAL_HEAD_FACTOR
-    initial_theta_offset: float = DEFAULT_INITIAL_THETA_OFFSET
-    forecast_horizon: int | None = None
-    forecast_noise: ForecastNoise | None = None
-    crop_schedule: CropSchedule = DEFAULT_CROP_SCHEDULE
-    solver: SolverConfig = field(default_factory=SolverConfig)
-    progress: bool = True
-
-    def __post_init__(self) -> None:
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
-        if self.model_weather not in MODEL_WEATHER:
-            raise ValueError(f"model_weather must be one of {MODEL_WEATHER}")
-        if self.initial_estimate not in INITIAL_ESTIMATES:
-            raise ValueError(f"initial_estimate must be one of {INITIAL_ESTIMATES}")
-        if not (math.isfinite(self.initial_head_factor) and self.initial_head_factor > 0):
-            raise ValueError("initial_head_factor must be > 0")
-        if not math.isfinite(self.initial_theta_offset):
-            raise ValueError(
-                f"initial_theta_offset must be a finite number, got {self.initial_theta_offset}"
-            )
-        if self.n_days is not None and int(self.n_days) < 1:
-            raise ValueError(f"n_days must be None or >= 1, got {self.n_days}")
-        if self.forecast_horizon is not None and int(self.forecast_horizon) < 1:
-            raise ValueError("forecast_horizon must be None or >= 1")
 
 
 @dataclass

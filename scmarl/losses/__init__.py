@@ -29,7 +29,6 @@ _PPO_EXPORTS = (
     "make_optimisers",
     "ppo_update",
     "ppo_update_subsampled",
-    "prepare_batch",
 )
 
 

@@ -6,15 +6,16 @@ fixed scaling), ``(group, "action")``, ``(group, "action_log_prob")``, ``(group,
 ``(group, "advantage")``, ``(group, "value_target")`` and the group's ``done`` / ``terminated``.
 Which action and reward keys a group uses comes from the agents (``Agents.action_keys``,
 ``Agents.reward_keys``): the centralized baseline's data live in the coordinator group
-(``joint_action``, ``central_reward``). Nothing here branches on the algorithm: what differs
-between algorithms lives in their classes, :mod:`scmarl.algorithms`.
+(``joint_action``, ``central_reward``). Nothing here knows the algorithms: what differs
+between them lives in their classes, :mod:`scmarl.algorithms`, which call this module.
 
 The pipeline for one collected batch ``[B, T]``:
 
-1. :func:`prepare_batch`: the algorithm's ``process_batch`` hook (centralized: the central
-   reward r = Σ_i r_la,i − β_ca·R_c·c; SCMARL: the successor zone states with
-   c⁺ = coordinator policy on the next coordinator observation, ``augment_next_state``), then
-   :func:`compute_advantages`: the scaled training reward and each group's GAE (no grad).
+1. the algorithm's ``prepare_batch`` (:meth:`scmarl.algorithms.Algorithm.prepare_batch`): its
+   ``process_batch`` hook (centralized: the central reward r = Σ_i r_la,i − β_ca·R_c·c; SCMARL:
+   the successor zone states with c⁺ = coordinator policy on the next coordinator observation,
+   ``augment_next_state``), then :func:`compute_advantages`: the scaled training reward and
+   each group's GAE (no grad).
 2. the PPO optimisation, in one of two :data:`SCHEDULES`:
 
    * ``"tensorforce"`` (:func:`ppo_update_subsampled`), the paper's own: Tensorforce 0.6 PPO
@@ -53,7 +54,6 @@ from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from torchrl.objectives.value import GAE
 
-from scmarl.envs.rewards import DEFAULT_BETA_CA, DEFAULT_R_C, centralized_reward
 from scmarl.losses.defaults import (  # re-exported: ppo.DEFAULT_LR etc. keep working
     CRITIC_LOSSES,  # noqa: F401
     DEFAULT_CLIP_EPSILON,
@@ -77,8 +77,6 @@ from scmarl.modules.agents import VALUE_KEY, Agents
 
 #: Key of the reward the learners see (reward × reward_scale).
 TRAIN_REWARD_KEY = "reward_train"
-#: Key of the centralized agent's reward.
-CENTRAL_REWARD_KEY = "central_reward"
 #: Agent dimension of a stacked group's advantage ``[*N, M, 1]`` (kept out of its normalisation).
 AGENT_DIM = -2
 #: Added to a gradient norm before dividing by it when clipping (as ``clip_grad_norm_`` does).
@@ -100,10 +98,10 @@ class StackedClipPPOLoss(ClipPPOLoss):
 
     Examples:
         >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
-        >>> from scmarl.modules import make_agents
+        >>> from scmarl.algorithms import get_algorithm
         >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0,
         ...                     zone_layout="stacked")
-        >>> losses = make_group_losses(make_agents(env, "dmarl"))
+        >>> losses = make_group_losses(get_algorithm("dmarl").make_agents(env))
         >>> loss = losses["zones"].loss
         >>> type(loss).__name__, loss.normalize_advantage_exclude_dims
         ('StackedClipPPOLoss', (-2,))
@@ -182,22 +180,22 @@ def make_group_losses(
 
     Examples:
         >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
-        >>> from scmarl.modules import make_agents
+        >>> from scmarl.algorithms import get_algorithm
         >>> env = IrrigationEnv(batch_size=2, config=IrrigationEnvConfig(episode_days=2), seed=0)
-        >>> losses = make_group_losses(make_agents(env, "dmarl"))
+        >>> losses = make_group_losses(get_algorithm("dmarl").make_agents(env))
         >>> sorted(losses), losses["zone_1"].loss.tensor_keys.advantage
         (['coordinator', 'zone_1', 'zone_2', 'zone_3'], ('zone_1', 'advantage'))
         >>> stacked = IrrigationEnv(batch_size=2, config=IrrigationEnvConfig(episode_days=2),
         ...                         seed=0, zone_layout="stacked")
-        >>> losses = make_group_losses(make_agents(stacked, "scmarl"))
+        >>> losses = make_group_losses(get_algorithm("scmarl").make_agents(stacked))
         >>> sorted(losses), losses["zones"].n_agents, losses["zones"].per_agent_clip
         (['coordinator', 'zones'], 3, True)
     """
     out = {}
     for group in agents.groups:
         dg = agents.data_groups[group]
-        n_agents = int(agents.group_sizes.get(group, 1))
-        stacked = agents.stacked and dg in agents.zone_groups
+        n_agents = agents.layout.group_size(dg)
+        stacked = agents.layout.is_stacked_group(dg)
         action = tuple(agents.action_keys[group])
         log_prob = (*action[:-1], action[-1] + "_log_prob")
         keys = {
@@ -291,58 +289,6 @@ def make_optimisers(
     return {
         g: torch.optim.Adam(gl.loss.parameters(), lr=lr, foreach=True) for g, gl in losses.items()
     }
-
-
-def central_reward(
-    batch: TensorDictBase,
-    agents: Agents,
-    r_c: float = DEFAULT_R_C,
-    beta_ca: float = DEFAULT_BETA_CA,
-) -> None:
-    """Write ``("next", coordinator, "central_reward")`` = Σ_i r_la,i − β_ca·R_c·c in place.
-
-    The sum is :func:`scmarl.envs.rewards.centralized_reward` of the zone rewards the env wrote.
-    """
-    cg = agents.coordinator_group
-    c = batch.get((cg, "action")).to(batch.get(("next", cg, "reward")).dtype)
-    zone_rewards = [batch.get(("next", z, "reward")) for z in agents.zone_groups]
-    reward = centralized_reward(zone_rewards, c.unsqueeze(-1), r_c=r_c, beta_ca=beta_ca)
-    batch.set(("next", cg, CENTRAL_REWARD_KEY), reward)
-
-
-def prepare_batch(
-    batch: TensorDictBase,
-    agents: Agents,
-    losses: Mapping[str, GroupLoss],
-    *,
-    reward_scale: float = DEFAULT_REWARD_SCALE,
-    next_decision: str = "mode",
-    r_c: float = DEFAULT_R_C,
-    beta_ca: float = DEFAULT_BETA_CA,
-) -> TensorDictBase:
-    """The algorithm's batch processing, then training rewards and per-group GAE, in place.
-
-    The processing is the ``process_batch`` hook of the algorithm that built the agents
-    (``agents.algorithm``, :mod:`scmarl.algorithms`): SCMARL's successor augmentation c⁺, the
-    centralized agent's reward; then :func:`compute_advantages`.
-
-    Args:
-        batch: collected data ``[B, T]``.
-        agents: the agents that collected it.
-        losses: from :func:`make_group_losses`.
-        reward_scale: fixed multiplier of the rewards the learners see.
-        next_decision: ``"mode"`` (most likely c⁺) or ``"sample"`` for the SCMARL successor
-            zone states.
-        r_c: the env's R_c (centralized reward).
-        beta_ca: the env's β_ca (centralized reward).
-    """
-    if next_decision not in NEXT_DECISION_CHOICES:
-        raise ValueError(f"next_decision must be one of {tuple(NEXT_DECISION_CHOICES)}")
-    if agents.algorithm is not None:
-        agents.algorithm.process_batch(
-            batch, agents, next_decision=next_decision, r_c=r_c, beta_ca=beta_ca
-        )
-    return compute_advantages(batch, losses, reward_scale=reward_scale)
 
 
 def compute_advantages(

@@ -1,20 +1,19 @@
 """Actor and critic factories for the agent groups (see :mod:`scmarl.modules.agents`) and the
-joint SCMARL / DMARL policy (:mod:`scmarl.modules.policy`)."""
+joint SCMARL / DMARL policy (:mod:`scmarl.modules.policy`).
+
+An algorithm's whole set of agents is built by its class in :mod:`scmarl.algorithms`
+(``get_algorithm("scmarl").make_agents(env)``, or :func:`scmarl.algorithms.build_agents` from a
+run's settings).
+"""
 
 from scmarl.modules.agents import (
-    ALGORITHMS,
-    CENTRALIZED_GROUP,
-    DEFAULT_HIDDEN,
-    DEFAULT_SHARE_ZONE_PARAMS,
     JOINT_ACTION_KEY,
     REWARD_KEY,
-    STACKED_ALGORITHMS,
     VALUE_KEY,
     Agents,
     HybridDistribution,
     SplitHybridAction,
     is_stacked_group,
-    make_agents,
     make_centralized_actor,
     make_centralized_agents,
     make_centralized_policy,
@@ -27,15 +26,12 @@ from scmarl.modules.agents import (
     zone_u_max,
 )
 from scmarl.modules.policy import make_scmarl_policy
+from scmarl.settings.agents import DEFAULT_HIDDEN, DEFAULT_SHARE_ZONE_PARAMS
 
 __all__ = [
-    "ALGORITHMS",
-    "CENTRALIZED_GROUP",
     "DEFAULT_HIDDEN",
     "DEFAULT_SHARE_ZONE_PARAMS",
-    "STACKED_ALGORITHMS",
     "Agents",
-    "make_agents",
     "JOINT_ACTION_KEY",
     "REWARD_KEY",
     "VALUE_KEY",

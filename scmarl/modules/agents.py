@@ -36,8 +36,8 @@ With ``IrrigationEnv(zone_layout="stacked")`` the M zones are ONE group with an 
 call; ``share_params=True``: one network for every zone). The actor is the same squashed Gaussian
 as a per-zone actor, bounded to each zone's own u_max (a ``TanhNormal`` with a per-agent ``high``
 ``[M, 1]``); the critic writes ``(zones, "state_value")`` ``[*B, M, 1]``, one value per zone.
-:func:`make_agents` builds them for ``"scmarl"`` and ``"dmarl"``; the centralized agent needs the
-groups layout.
+:func:`make_coordinated_agents` builds them for ``"scmarl"`` and ``"dmarl"``; the centralized
+agent needs the groups layout.
 """
 
 from __future__ import annotations
@@ -53,6 +53,7 @@ from torch import distributions as D
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, MultiAgentMLP, ProbabilisticActor, TanhNormal, ValueOperator
 
+from scmarl.envs.layout import ZoneLayout
 from scmarl.envs.transforms import (
     AUGMENTED_KEY,
     DEFAULT_DECISION_VALUES,
@@ -60,9 +61,8 @@ from scmarl.envs.transforms import (
     unwrap_irrigation_env,
 )
 from scmarl.modules.policy import make_scmarl_policy
+from scmarl.settings.agents import DEFAULT_HIDDEN, DEFAULT_INIT_SCALE, DEFAULT_SHARE_ZONE_PARAMS
 
-#: Hidden layer sizes of every actor and critic (paper §5.2: 2 × 64).
-DEFAULT_HIDDEN = (64, 64)
 #: Hidden activation (paper §5.2: tanh).
 DEFAULT_ACTIVATION = nn.Tanh
 #: Key of the coordinator's logits.
@@ -73,10 +73,6 @@ VALUE_KEY = "state_value"
 JOINT_ACTION_KEY = "joint_action"
 #: Lower bound of the softplus-parameterised Gaussian scale.
 DEFAULT_SCALE_LB = 1e-4
-#: Initial Gaussian scale (pre-squash) of the zone policies.
-DEFAULT_INIT_SCALE = 1.0
-#: Stacked zone layout: one network per zone (``False``) or one shared by all zones (``True``).
-DEFAULT_SHARE_ZONE_PARAMS = False
 
 
 def _mlp(n_in: int, n_out: int, hidden: Sequence[int], activation, device) -> nn.Module:
@@ -109,8 +105,7 @@ def is_stacked_group(env: EnvBase, group: str) -> bool:
         >>> is_stacked_group(env, "zones"), is_stacked_group(env, "coordinator")
         (True, False)
     """
-    base = unwrap_irrigation_env(env)
-    return bool(getattr(base, "stacked", False)) and group in base.zone_groups
+    return unwrap_irrigation_env(env).layout.is_stacked_group(group)
 
 
 def stacked_u_max(env: EnvBase, group: str) -> Tensor:
@@ -421,7 +416,10 @@ def make_centralized_actor(
     """
     base = unwrap_irrigation_env(env)
     if getattr(base, "stacked", False):
-        raise ValueError(_STACKED_UNSUPPORTED.format(algo="centralized"))
+        raise ValueError(
+            "the centralized agent needs one group per zone (zone_layout='groups'), not the "
+            "stacked zone layout"
+        )
     cg, zones = base.coordinator_group, base.zone_groups
     device = device if device is not None else env.device
     net = _HybridParams(
@@ -450,17 +448,6 @@ def make_centralized_policy(env: EnvBase, actor: ProbabilisticActor) -> TensorDi
     return TensorDictSequential(actor, SplitHybridAction(base.coordinator_group, base.zone_groups))
 
 
-#: Algorithms :func:`make_agents` builds (a torch-free copy is ``scmarl.cli_defaults``); each is
-#: a class of :mod:`scmarl.algorithms`, whose registry ``ALGORITHMS`` is the one home of them.
-ALGORITHMS = ("scmarl", "dmarl", "centralized")
-#: Name of the centralized baseline's (only) learning group in metrics and losses.
-CENTRALIZED_GROUP = "centralized"
-#: Algorithms that support the ``"stacked"`` zone layout.
-STACKED_ALGORITHMS = ("scmarl", "dmarl")
-_STACKED_UNSUPPORTED = (
-    "algorithm {algo!r} needs one group per zone (zone_layout='groups'); the stacked zone layout "
-    f"supports {STACKED_ALGORITHMS}"
-)
 #: Key of the reward under ``"next"`` that a group learns from, unless the algorithm says
 #: otherwise (:attr:`Agents.reward_keys`).
 REWARD_KEY = "reward"
@@ -477,9 +464,12 @@ class Agents(nn.Module):
         data_groups: learning group → env group holding its data (the centralized agent
             stores its data in the coordinator's group).
         augmentation: the policy's ``DecisionAugmentation`` (SCMARL), else ``None``.
-        coordinator_group: the env's coordinator group.
-        zone_groups: the env's zone groups (one name, e.g. ``("zones",)``, when stacked).
-        zone_layout: the env's zone layout, ``"groups"`` or ``"stacked"``.
+        layout: the env's :class:`~scmarl.envs.layout.ZoneLayout` (its groups, and which zones
+            each zone group holds).
+        coordinator_group: the env's coordinator group (``layout.coordinator_group``).
+        zone_groups: the env's zone groups (``layout.zone_groups``; one name, e.g.
+            ``("zones",)``, when stacked).
+        zone_layout: the env's zone layout, ``"groups"`` or ``"stacked"`` (``layout.kind``).
         group_sizes: learning group → agents in its data group (M for the stacked zone group,
             else 1).
         share_zone_params: stacked layout: whether all zones share one actor and one critic.
@@ -487,8 +477,6 @@ class Agents(nn.Module):
             ``(data_group, "action")``; the centralized agent's ``joint_action``).
         reward_keys: learning group → key under ``("next", data_group)`` of the reward it
             learns from (default :data:`REWARD_KEY`).
-        algorithm: the :mod:`scmarl.algorithms` object that built the agents (its
-            ``process_batch`` and ``metrics`` hooks), or ``None``.
     """
 
     def __init__(
@@ -498,15 +486,11 @@ class Agents(nn.Module):
         actors: dict,
         critics: dict,
         data_groups: dict,
-        coordinator_group: str,
-        zone_groups: Sequence[str],
+        layout: ZoneLayout,
         *,
-        zone_layout: str = "groups",
-        group_sizes: dict | None = None,
         share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS,
         action_keys: dict | None = None,
         reward_keys: dict | None = None,
-        algorithm: object | None = None,
     ):
         super().__init__()
         self.algo = algo
@@ -515,21 +499,21 @@ class Agents(nn.Module):
         self.critics = nn.ModuleDict(critics)
         self.data_groups = dict(data_groups)
         self.augmentation = getattr(policy, "augmentation", None)
-        self.coordinator_group = coordinator_group
-        self.zone_groups = tuple(zone_groups)
-        self.zone_layout = zone_layout
-        self.group_sizes = {g: 1 for g in actors} | dict(group_sizes or {})
+        self.layout = layout
+        self.coordinator_group = layout.coordinator_group
+        self.zone_groups = layout.zone_groups
+        self.zone_layout = layout.kind
+        self.group_sizes = {g: layout.group_size(dg) for g, dg in self.data_groups.items()}
         self.share_zone_params = bool(share_zone_params)
         self.action_keys = {g: (self.data_groups[g], "action") for g in actors} | dict(
             action_keys or {}
         )
         self.reward_keys = {g: REWARD_KEY for g in actors} | dict(reward_keys or {})
-        self.algorithm = algorithm
 
     @property
     def stacked(self) -> bool:
         """Whether the zones are one stacked group (``zone_layout="stacked"``)."""
-        return self.zone_layout == "stacked"
+        return self.layout.stacked
 
     @property
     def groups(self) -> tuple[str, ...]:
@@ -567,7 +551,6 @@ def make_coordinated_agents(
         decision_values: the values the zones see for c = 0 and c = 1 (``augment`` only).
     """
     base = unwrap_irrigation_env(env)
-    stacked = bool(getattr(base, "stacked", False))
     cg, zones = base.coordinator_group, base.zone_groups
     kw = {"hidden": hidden, "activation": activation, "device": device}
     actors = {cg: make_coordinator_actor(env, **kw)}
@@ -590,10 +573,7 @@ def make_coordinated_agents(
         actors,
         critics,
         {g: g for g in actors},
-        cg,
-        zones,
-        zone_layout=getattr(base, "zone_layout", "groups"),
-        group_sizes={z: base.group_size(z) for z in zones} if stacked else None,
+        base.layout,
         share_zone_params=share_zone_params,
     )
 
@@ -602,6 +582,7 @@ def make_centralized_agents(
     env: EnvBase,
     algo: str = "centralized",
     *,
+    group: str = "centralized",
     reward_key: str = REWARD_KEY,
     hidden: Sequence[int] = DEFAULT_HIDDEN,
     activation: type[nn.Module] = DEFAULT_ACTIVATION,
@@ -610,12 +591,12 @@ def make_centralized_agents(
 ) -> Agents:
     """One hybrid agent (c and M amounts) on the coordinator observation, and its critic.
 
-    Its learning group is :data:`CENTRALIZED_GROUP`, its data live in the coordinator group,
-    its action is ``(coordinator, "joint_action")`` and it learns from
+    Its learning group is ``group`` (:data:`scmarl.algorithms.CENTRALIZED_GROUP`), its data live
+    in the coordinator group, its action is ``(coordinator, "joint_action")`` and it learns from
     ``("next", coordinator, reward_key)``; :class:`scmarl.algorithms.Centralized` calls it.
     """
     base = unwrap_irrigation_env(env)
-    cg, zones = base.coordinator_group, base.zone_groups
+    cg = base.coordinator_group
     kw = {"hidden": hidden, "activation": activation, "device": device}
     actor = make_centralized_actor(env, init_scale=init_scale, **kw)
     critic = make_critic(env, cg, **kw)
@@ -623,81 +604,10 @@ def make_centralized_agents(
     return Agents(
         algo,
         policy,
-        {CENTRALIZED_GROUP: actor},
-        {CENTRALIZED_GROUP: critic},
-        {CENTRALIZED_GROUP: cg},
-        cg,
-        zones,
-        action_keys={CENTRALIZED_GROUP: (cg, JOINT_ACTION_KEY)},
-        reward_keys={CENTRALIZED_GROUP: reward_key},
-    )
-
-
-def make_agents(
-    env: EnvBase,
-    algo: str = "scmarl",
-    *,
-    hidden: Sequence[int] = DEFAULT_HIDDEN,
-    activation: type[nn.Module] = DEFAULT_ACTIVATION,
-    init_scale: float = DEFAULT_INIT_SCALE,
-    share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS,
-    device: torch.device | str | None = None,
-    decision_values: tuple[float, float] = DEFAULT_DECISION_VALUES,
-) -> Agents:
-    """Build the actors, critics and joint policy of ``algo`` for ``env``.
-
-    The algorithm's class in the registry :data:`scmarl.algorithms.ALGORITHMS` builds them
-    (its ``make_agents``):
-
-    * ``"scmarl"``: coordinator + one agent per zone; zone actors and critics read
-      ``(zone, "observation_aug")`` = [observation, c] (paper §4.1).
-    * ``"dmarl"``: the same without c in the zones' inputs (paper's ablation).
-    * ``"centralized"``: one hybrid agent (c and M amounts) on the coordinator observation.
-
-    With a ``zone_layout="stacked"`` env, ``"scmarl"`` and ``"dmarl"`` get one stacked zone
-    actor and one per-agent zone critic (``MultiAgentMLP``, see the module docstring);
-    ``"centralized"`` raises ``ValueError``.
-
-    Args:
-        env: the irrigation env (or a TransformedEnv of it).
-        algo: a name of :data:`scmarl.algorithms.ALGORITHMS` that builds agents (e.g. one of
-            :data:`ALGORITHMS`).
-        hidden: hidden layer sizes of every network.
-        activation: hidden activation class.
-        init_scale: initial std of the zones' pre-squash Gaussians.
-        share_zone_params: stacked layout only: one actor and one critic network for all zones
-            (``False``: per-zone parameters).
-        device: device of the parameters (default: the env's).
-        decision_values: the values SCMARL's zones see for c = 0 and c = 1.
-
-    Examples:
-        >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
-        >>> env = IrrigationEnv(batch_size=2, config=IrrigationEnvConfig(episode_days=2), seed=0)
-        >>> agents = make_agents(env, "scmarl")
-        >>> agents.groups
-        ('coordinator', 'zone_1', 'zone_2', 'zone_3')
-        >>> td = agents.policy(env.reset())
-        >>> td["zone_1", "observation_aug"].shape
-        torch.Size([2, 1, 25])
-        >>> make_agents(env, "centralized").groups
-        ('centralized',)
-        >>> stacked = IrrigationEnv(batch_size=2, config=IrrigationEnvConfig(episode_days=2),
-        ...                         seed=0, zone_layout="stacked")
-        >>> agents = make_agents(stacked, "scmarl")
-        >>> agents.groups, agents.group_sizes["zones"]
-        (('coordinator', 'zones'), 3)
-        >>> agents.policy(stacked.reset())["zones", "observation_aug"].shape
-        torch.Size([2, 3, 25])
-    """
-    # Deferred: the registry sits above this room (it builds on these factories and the losses).
-    from scmarl.algorithms import get_algorithm
-
-    return get_algorithm(algo).make_agents(
-        env,
-        hidden=hidden,
-        activation=activation,
-        init_scale=init_scale,
-        share_zone_params=share_zone_params,
-        device=device,
-        decision_values=decision_values,
+        {group: actor},
+        {group: critic},
+        {group: cg},
+        base.layout,
+        action_keys={group: (cg, JOINT_ACTION_KEY)},
+        reward_keys={group: reward_key},
     )

@@ -11,8 +11,8 @@ from collections.abc import Mapping
 
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 
-from scmarl.envs.irrigation import DEFAULT_COORDINATOR_GROUP
 from scmarl.envs.transforms import DEFAULT_DECISION_VALUES, DecisionAugmentation
+from scmarl.settings.env import DEFAULT_COORDINATOR_GROUP
 
 
 def make_scmarl_policy(

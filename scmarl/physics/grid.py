@@ -12,12 +12,12 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from scmarl.settings.estimation import DEFAULT_SENSOR_DEPTH
+
 #: Column depth [m] (paper §5.1: 0.50 m).
 DEFAULT_COLUMN_DEPTH = 0.50
 #: Number of nodes (paper §5.1: 21, Δd = 0.025 m).
 DEFAULT_N_NODES = 21
-#: Sensor averaging depth [m] (paper §6.1.2: mean θ over the top 25 cm).
-DEFAULT_SENSOR_DEPTH = 0.25
 #: θ_RZ quarter weights, top to bottom (paper §4.2.3).
 ROOT_ZONE_QUARTER_WEIGHTS = (0.4, 0.3, 0.2, 0.1)
 # A node this close to a boundary (relative to Δd) counts as lying on it.

@@ -16,6 +16,7 @@ import json
 import logging
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,7 @@ from scmarl.reproduction.stats import (
     verdict,
     win_share,
 )
+from scmarl.settings.alignment import DEFAULT_TOLERANCES as ALIGNMENT_TOLERANCES
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +50,6 @@ ALIGNMENT_RUNS_DIR, AGENTS_DIR = "alignment_runs", "agents"
 #: Alignment at or above this counts as the paper's claim ("the local agents align with the
 #: coordinator"); the paper's own figure is 98.4 %.
 ALIGNMENT_CLAIM_THRESHOLD = 0.95
-#: Zero tolerances of Table 3 (as :mod:`scmarl.evaluation.alignment` labels them).
-ALIGNMENT_TOLERANCES = ("u_min", 1.0)
 #: Schedulers evaluated on the paper's season besides the pair of Table 1 (context rows).
 TABLE1_CONTEXT = ("triggered", "centralized", "decentralized")
 #: Metrics whose claimed direction the verdicts test: metric → direction of "better".
@@ -64,7 +64,7 @@ CLAIM_DIRECTIONS = {
 # ----------------------------------------------------------------------------- training runs
 def finished_runs(cfg: ReproduceConfig, algo: str, runs_root: Path | None = None, **kw):
     """``{seed: run folder}`` of the finished protocol runs of ``algo``."""
-    from scmarl.training.sweep import inspect_run
+    from scmarl.training.sweep.runs import inspect_run
 
     out = {}
     for run in plan(cfg, [algo], out=runs_root or cfg.runs_path, **kw):
@@ -75,7 +75,7 @@ def finished_runs(cfg: ReproduceConfig, algo: str, runs_root: Path | None = None
 
 
 def _wall_s(run_dir: Path) -> float | None:
-    from scmarl.training.sweep import RUN_RECORD_FILE
+    from scmarl.training.sweep.runs import RUN_RECORD_FILE
 
     try:
         rec = json.loads((run_dir / RUN_RECORD_FILE).read_text())
@@ -130,6 +130,29 @@ class Reproduction:
         self._kept.pop(name, None)
         return doc["result"]
 
+    def run_part(self, name: str) -> Any:
+        """Run the part ``name`` (:data:`PARTS`) through its declaration, the one runner.
+
+        Its inputs first (``None``: not ready, the part is skipped and ``None`` returned).
+        A part kept by its inputs (:data:`KEEP_BY_INPUTS`) returns its stored result when
+        ``parts/{name}.json`` holds the same inputs, else it is computed and stored. A part
+        recomputed every time (:data:`KEEP_WHEN_CHANGED`: training, surrogate, agents, their
+        timings; each skips what is already done) is stored when its result changed.
+        """
+        part = PARTS[name]
+        inputs = getattr(self, part.inputs)()
+        if inputs is None:
+            return None
+        if part.keep == KEEP_BY_INPUTS:
+            done = self._done(name, inputs)
+            if done is not None:
+                return done
+        t0 = time.perf_counter()
+        result = getattr(self, part.compute)(inputs)
+        if part.keep == KEEP_BY_INPUTS or self._done(name, inputs) != json_safe(result, str):
+            self._save(name, inputs, result, t0)
+        return result if part.keep == KEEP_WHEN_CHANGED else json_safe(result, str)
+
     def finished(self, algo: str) -> dict[int, Path]:
         """``{seed: run folder}`` of the finished protocol runs of ``algo`` (cached until the
         training part runs)."""
@@ -148,9 +171,13 @@ class Reproduction:
         return SchedulerContext(runs_dir=self.cfg.runs_path)
 
     # ------------------------------------------------------------------ training
-    def part_train(self) -> dict:
+    def training_inputs(self) -> dict:
+        """What the training parts rest on: the protocol's training seeds."""
+        return {"seeds": self.cfg.training_seeds}
+
+    def compute_train(self, inputs: dict) -> dict:
         """Train every protocol run that is not finished (one sweep, seed-major)."""
-        from scmarl.training.sweep import run_sweep
+        from scmarl.training.sweep.ray import run_sweep
 
         runs = plan(self.cfg)
         t0 = time.perf_counter()
@@ -165,18 +192,19 @@ class Reproduction:
             "finished": {a: sorted(self.finished(a)) for a in self.cfg.algos},
         }
 
-    def part_surrogate(self) -> dict:
+    def compute_surrogate(self, inputs: dict) -> dict:
         """The per-zone LSTM surrogates (trained once, default settings)."""
         ctx = self.context()
         path = ctx.surrogate_file
         if not path.exists():
-            from scmarl.surrogate import SurrogateConfig, train_surrogate
+            from scmarl.settings.surrogate import SurrogateConfig
+            from scmarl.surrogate import train_surrogate
 
             train_surrogate(SurrogateConfig(), out_dir=path.parent)
         metrics = path.parent / "metrics.json"
         return {"path": str(path), "metrics": json.loads(metrics.read_text())}
 
-    def part_agents(self) -> dict:
+    def compute_agents(self, inputs: dict) -> dict:
         """The finished runs' trained agents alone (no optimiser state or metric history), in
         run folders that :func:`~scmarl.training.load_trained_agents` reads, under
         ``agents/{algo}/seed_{s}``: small enough to keep with the results."""
@@ -209,16 +237,15 @@ class Reproduction:
         return out
 
     # ------------------------------------------------------------------ curves and Table 2
-    def part_curves(self) -> dict:
+    def curves_inputs(self) -> dict:
+        """The finished training seeds of the agents with learning curves."""
+        return {a: sorted(self.finished(a)) for a in ("scmarl", "dmarl", "centralized")}
+
+    def compute_curves(self, inputs: dict) -> dict:
         """Learning curves per group: mean ± 95 % t-interval over training seeds."""
         from scmarl.reproduction.report import plot_learning_curves
-        from scmarl.training.sweep import t_interval
+        from scmarl.training.sweep.summary import t_interval
 
-        inputs = {a: sorted(self.finished(a)) for a in ("scmarl", "dmarl", "centralized")}
-        done = self._done("curves", inputs)
-        if done is not None:
-            return done
-        t0 = time.perf_counter()
         curves: dict[str, dict] = {}
         for algo, seeds in inputs.items():
             runs = self.finished(algo)
@@ -239,11 +266,11 @@ class Reproduction:
                     "seeds": len(hist),
                 }
         figures = plot_learning_curves(curves, self.out / FIGURES_DIR)
-        return self._save("curves", inputs, {"curves": curves, "figures": figures}, t0)
+        return {"curves": curves, "figures": figures}
 
-    def part_table2(self) -> dict:
+    def compute_table2(self, inputs: dict) -> dict:
         """Wall time per training run (runs trained in one task from update 0)."""
-        from scmarl.training.sweep import t_interval
+        from scmarl.training.sweep.summary import t_interval
 
         out = {}
         kept = (self.load_part("table2") or {}).get("result") or {}
@@ -294,32 +321,30 @@ class Reproduction:
                         jobs.append(SeasonJob(label, name, runs[s], s, n, weather_key, rule))
         return jobs
 
-    def part_table1(self) -> dict | None:
-        """Table 1: SCMARL vs DMARL on the paper's season (+ context rows)."""
+    def table1_inputs(self) -> dict | None:
+        """The seeds of SCMARL and DMARL (both finished) and of the context rows."""
         seeds = self.seeds_of("scmarl", "dmarl")
         if len(seeds) < self.cfg.min_training_seeds:
             return None
-        names = ("scmarl", "dmarl", *TABLE1_CONTEXT)
-        ctx_seeds = {n: self._seeds_for(n) for n in TABLE1_CONTEXT}
-        inputs = {
+        return {
             "seeds": seeds,
-            "context": ctx_seeds,
+            "context": {n: self._seeds_for(n) for n in TABLE1_CONTEXT},
             "noise": self.cfg.noise_seeds,
             "days": self.cfg.season_days,
         }
-        done = self._done("table1", inputs)
-        if done is not None:
-            return done
-        t0 = time.perf_counter()
+
+    def compute_table1(self, inputs: dict) -> dict:
+        """Table 1: SCMARL vs DMARL on the paper's season (+ context rows)."""
+        names = ("scmarl", "dmarl", *TABLE1_CONTEXT)
         weathers = self._paper_weather()
         wk = next(iter(weathers))
-        jobs = self._agent_jobs(names[:2], seeds, self.cfg.noise_seeds, wk)
+        jobs = self._agent_jobs(names[:2], inputs["seeds"], self.cfg.noise_seeds, wk)
         for n in TABLE1_CONTEXT:
-            jobs += self._agent_jobs([n], ctx_seeds[n], self.cfg.noise_seeds, wk)
+            jobs += self._agent_jobs([n], inputs["context"][n], self.cfg.noise_seeds, wk)
         rows = self._run(jobs, weathers, "table1", inputs)
         result = pair_table(rows, "scmarl", "dmarl", names)
         result["rows"] = rows
-        return self._save("table1", inputs, result, t0)
+        return result
 
     def _seeds_for(self, scheduler: str) -> list[int]:
         from scmarl.schedulers.registry import scheduler_entry
@@ -329,7 +354,7 @@ class Reproduction:
 
     def season_config(self):
         """The closed-loop settings of every season (EKF, 14-day forecasts)."""
-        from scmarl.evaluation.season import SeasonConfig
+        from scmarl.settings.season import SeasonConfig
 
         return SeasonConfig(forecast_horizon=self.context().horizon, n_days=self.cfg.season_days)
 
@@ -379,16 +404,16 @@ class Reproduction:
             return {}
         return {row_key(r): r for r in old["result"].get("rows", [])}
 
-    def part_table4(self) -> dict | None:
-        """Table 4: SCMARL + MPC vs LB-MA-MPC (majority, any, all)."""
+    def table4_inputs(self) -> dict | None:
+        """The seeds of SCMARL and the decentralized agents (both finished), with a surrogate."""
         seeds = self.seeds_of("scmarl", "decentralized")
         if len(seeds) < self.cfg.min_training_seeds or not self.context().surrogate_file.exists():
             return None
-        inputs = {"seeds": seeds, "noise": self.cfg.mpc_noise_seeds, "days": self.cfg.season_days}
-        done = self._done("table4", inputs)
-        if done is not None:
-            return done
-        t0 = time.perf_counter()
+        return {"seeds": seeds, "noise": self.cfg.mpc_noise_seeds, "days": self.cfg.season_days}
+
+    def compute_table4(self, inputs: dict) -> dict:
+        """Table 4: SCMARL + MPC vs LB-MA-MPC (majority, any, all)."""
+        seeds = inputs["seeds"]
         weathers = self._paper_weather()
         wk = next(iter(weathers))
         noise = self.cfg.mpc_noise_seeds
@@ -404,21 +429,21 @@ class Reproduction:
             for r in UNIFICATION_RULES
         }
         result["rows"] = rows
-        return self._save("table4", inputs, result, t0)
+        return result
 
     # ------------------------------------------------------------------ alignment
-    def part_table3(self) -> dict | None:
-        """Table 3: alignment over random states, per training seed."""
-        from scmarl.evaluation.alignment import AlignmentConfig, evaluate_alignment
-
+    def table3_inputs(self) -> dict | None:
+        """The finished seeds of the agents whose alignment is measured."""
         seeds = {a: sorted(self.finished(a)) for a in ("scmarl", "dmarl", "centralized")}
         if len(seeds["scmarl"]) < self.cfg.min_training_seeds:
             return None
-        inputs = {"seeds": seeds, "states": self.cfg.alignment_states}
-        done = self._done("table3", inputs)
-        if done is not None:
-            return done
-        t0 = time.perf_counter()
+        return {"seeds": seeds, "states": self.cfg.alignment_states}
+
+    def compute_table3(self, inputs: dict) -> dict:
+        """Table 3: alignment over random states, per training seed."""
+        from scmarl.evaluation.alignment import AlignmentConfig, evaluate_alignment
+
+        seeds = inputs["seeds"]
         acfg = AlignmentConfig(n_states=self.cfg.alignment_states, tolerances=ALIGNMENT_TOLERANCES)
         out: dict[str, Any] = {"alignment": {}, "per_seed": {}}
         for algo, ss in seeds.items():
@@ -432,44 +457,60 @@ class Reproduction:
             out["verdict"] = verdict(
                 _estimate(est), "positive", threshold=ALIGNMENT_CLAIM_THRESHOLD
             )
-        return self._save("table3", inputs, out, t0)
+        return out
 
-    def part_alignment(self) -> dict | None:
-        """Why alignment is low: evaluation-only diagnostics of the protocol's runs, and
-        retrainings that each change one candidate cause (:data:`ALIGNMENT_EXPERIMENTS`)."""
-        from scmarl.evaluation.alignment import AlignmentConfig, evaluate_alignment
-        from scmarl.training.sweep import run_sweep
-
+    def _alignment_plans(self) -> dict:
+        """The retraining runs of each alignment experiment."""
         root = self.out / ALIGNMENT_RUNS_DIR
         seeds = list(ALIGNMENT_EXPERIMENT_SEEDS)
-        plans = {}
-        for name, fields in ALIGNMENT_EXPERIMENTS.items():
-            plans[name] = plan(self.cfg, ["scmarl"], seeds, out=root / name, base=dict(fields))
-        todo = [r for runs in plans.values() for r in runs]
-        if "train" in self.cfg.parts:
-            run_sweep(todo, root, workers=self.cfg.workers, progress=self.cfg.progress)
-        from scmarl.training.sweep import inspect_run
+        return {
+            name: plan(self.cfg, ["scmarl"], seeds, out=root / name, base=dict(fields))
+            for name, fields in ALIGNMENT_EXPERIMENTS.items()
+        }
 
-        acfg = AlignmentConfig(n_states=self.cfg.alignment_states, tolerances=ALIGNMENT_TOLERANCES)
-        base_runs, dmarl = self.finished("scmarl"), self.finished("dmarl")
-        trained = {n: [r for r in rs if inspect_run(r)[0]] for n, rs in plans.items()}
-        # an experiment none of whose runs is here (a folder restored from the kept results,
-        # which hold no retraining runs) keeps its stored evaluation rather than losing it
+    def _alignment_runs(self) -> tuple[dict, dict, dict]:
+        """(experiment → its finished runs, experiment → its stored evaluation kept, the
+        stored part's experiment seeds). An experiment none of whose runs is here (a folder
+        restored from the kept results, which hold no retraining runs) keeps its stored
+        evaluation rather than losing it."""
+        from scmarl.training.sweep.runs import inspect_run
+
+        trained = {
+            n: [r for r in rs if inspect_run(r)[0]] for n, rs in self._alignment_plans().items()
+        }
         stored = self.load_part("alignment")
         old = stored["result"]["experiments"] if stored else {}
         old_seeds = stored["inputs"]["experiments"] if stored else {}
         kept = {n: old[n] for n, rs in trained.items() if not rs and old.get(n, {}).get("per_seed")}
-        inputs = {
+        return trained, kept, old_seeds
+
+    def alignment_inputs(self) -> dict:
+        """The alignment experiments' finished runs (retrained first when the ``train`` part
+        is asked for) and the protocol runs diagnosed."""
+        if "train" in self.cfg.parts:
+            from scmarl.training.sweep.ray import run_sweep
+
+            todo = [r for runs in self._alignment_plans().values() for r in runs]
+            root = self.out / ALIGNMENT_RUNS_DIR
+            run_sweep(todo, root, workers=self.cfg.workers, progress=self.cfg.progress)
+        trained, kept, old_seeds = self._alignment_runs()
+        return {
             "experiments": {
                 n: old_seeds[n] if n in kept else [r.seed for r in rs] for n, rs in trained.items()
             },
-            "baseline": sorted(base_runs),
-            "diagnosed_dmarl": sorted(dmarl),
+            "baseline": sorted(self.finished("scmarl")),
+            "diagnosed_dmarl": sorted(self.finished("dmarl")),
         }
-        done = self._done("alignment", inputs)
-        if done is not None:
-            return done
-        t0 = time.perf_counter()
+
+    def compute_alignment(self, inputs: dict) -> dict:
+        """Why alignment is low: evaluation-only diagnostics of the protocol's runs, and
+        retrainings that each change one candidate cause (:data:`ALIGNMENT_EXPERIMENTS`)."""
+        from scmarl.evaluation.alignment import AlignmentConfig, evaluate_alignment
+
+        seeds = list(ALIGNMENT_EXPERIMENT_SEEDS)
+        acfg = AlignmentConfig(n_states=self.cfg.alignment_states, tolerances=ALIGNMENT_TOLERANCES)
+        base_runs, dmarl = self.finished("scmarl"), self.finished("dmarl")
+        trained, kept, _ = self._alignment_runs()
         result: dict[str, Any] = {"experiments": {}, "seeds": seeds}
         result["experiments"]["paper profile (baseline)"] = {
             "changed": {},
@@ -493,26 +534,26 @@ class Reproduction:
         # the diagnostics need no retraining: every finished protocol seed of both algorithms
         dirs = [base_runs[s] for s in sorted(base_runs)] + [dmarl[s] for s in sorted(dmarl)]
         result["diagnostics"] = study_runs(dirs)
-        return self._save("alignment", inputs, result, t0)
+        return result
 
     # ------------------------------------------------------------------ beyond the paper
-    def part_heldout(self) -> dict | None:
-        """Every non-MPC scheduler on every held-out season."""
-        from scmarl.evaluation.season import load_evaluation_weather
-
+    def heldout_inputs(self) -> dict | None:
+        """The seeds of every held-out scheduler, the noise seeds and the seasons."""
         seeds = {n: self._seeds_for(n) for n in HELDOUT_SCHEDULERS}
         if len(seeds["scmarl"]) < self.cfg.min_training_seeds:
             return None
-        inputs = {
+        return {
             "seeds": seeds,
             "noise": self.cfg.heldout_noise_seeds,
             "seasons": self.cfg.heldout_seasons,
             "days": self.cfg.season_days,
         }
-        done = self._done("heldout", inputs)
-        if done is not None:
-            return done
-        t0 = time.perf_counter()
+
+    def compute_heldout(self, inputs: dict) -> dict:
+        """Every non-MPC scheduler on every held-out season."""
+        from scmarl.evaluation.season import load_evaluation_weather
+
+        seeds = inputs["seeds"]
         rows = []
         for station, year in self.cfg.heldout_seasons:
             key = season_key((station, year))
@@ -531,24 +572,24 @@ class Reproduction:
         # SCMARL − DMARL over all held-out seasons: per training seed, one value per season
         pair = pair_table(rows, "scmarl", "dmarl", ())
         result["comparison"], result["pair"] = pair["comparison"], pair["pair"]
-        return self._save("heldout", inputs, result, t0)
+        return result
 
-    def part_generated(self) -> dict | None:
-        """Generated seasons: season k with every scheduler's training seed k mod n."""
+    def generated_inputs(self) -> dict | None:
+        """The seeds of every held-out scheduler and the number of generated seasons."""
         n = self.cfg.generated_seasons
         seeds = {s: self._seeds_for(s) for s in HELDOUT_SCHEDULERS}
         if n == 0 or len(seeds["scmarl"]) < self.cfg.min_training_seeds:
             return None
-        inputs = {
+        return {
             "seeds": seeds,
             "seasons": n,
             "seed": GENERATED_SEASONS_SEED,
             "days": self.cfg.season_days,
         }
-        done = self._done("generated", inputs)
-        if done is not None:
-            return done
-        t0 = time.perf_counter()
+
+    def compute_generated(self, inputs: dict) -> dict:
+        """Generated seasons: season k with every scheduler's training seed k mod n."""
+        n, seeds = inputs["seasons"], inputs["seeds"]
         weathers = generated_weathers(n)
         rows = []
         for k, (key, w) in enumerate(weathers.items()):
@@ -562,24 +603,24 @@ class Reproduction:
             "schedulers": {s: pooled_estimates(rows, s) for s in HELDOUT_SCHEDULERS},
             "rows": rows,
         }
-        return self._save("generated", inputs, result, t0)
+        return result
 
-    def part_oracle(self) -> dict | None:
-        """The perfect-information oracle on ``config.oracle_seasons``, and every scheduler's
-        gap to it (the schedulers' seasons from Table 1 and the held-out part)."""
+    def oracle_inputs(self) -> dict | None:
+        """The stored Table 1 and held-out parts (their inputs), the seasons, the noise seeds."""
         table1, heldout = self.load_part("table1"), self.load_part("heldout")
         if table1 is None or heldout is None:
             return None
-        inputs = {
+        return {
             "table1": table1["inputs"],
             "heldout": heldout["inputs"],
             "seasons": self.cfg.oracle_seasons,
             "noise": self.cfg.noise_seeds,
         }
-        done = self._done("oracle", inputs)
-        if done is not None:
-            return done
-        t0 = time.perf_counter()
+
+    def compute_oracle(self, inputs: dict) -> dict:
+        """The perfect-information oracle on ``config.oracle_seasons``, and every scheduler's
+        gap to it (the schedulers' seasons from Table 1 and the held-out part)."""
+        table1, heldout = self.load_part("table1"), self.load_part("heldout")
         rows = table1["result"]["rows"] + heldout["result"]["rows"]
         result = {}
         for season in self.cfg.oracle_seasons:
@@ -605,15 +646,16 @@ class Reproduction:
         from scmarl.reproduction.report import oracle_by_season, plot_oracle_gaps
 
         plot_oracle_gaps(oracle_by_season(result), self.out / FIGURES_DIR)
-        return self._save("oracle", inputs, result, t0)
+        return result
 
     def schedule_costs(self, season, rows: Sequence[dict]) -> dict[str, tuple[float, int]]:
         """Each scheduler's mean cost on the oracle's objective and model (the applied
         schedules of its stored seasons of this season, noise-free) and the number of stored
         seasons it rests on, by label. A row whose season file is gone (a kept row, see
         :meth:`kept_rows`) has no schedule to score."""
+        from scmarl.control.season_model import SeasonZoneModel
+        from scmarl.control.season_search import schedule_cost
         from scmarl.evaluation.compare import load_stored_season
-        from scmarl.evaluation.oracle import SeasonZoneModel, schedule_cost
         from scmarl.evaluation.season import SeasonRunner, load_evaluation_weather
 
         key = season_key(season)
@@ -732,7 +774,7 @@ def generated_weathers(n: int) -> dict[str, Any]:
     import torch
 
     from scmarl.weather.generator import GENERATOR_SEASON_START, WeatherGenerator
-    from scmarl.weather.readers import WeatherSeries
+    from scmarl.weather.series import WeatherSeries
 
     g = WeatherGenerator().sample(n, torch.Generator().manual_seed(GENERATED_SEASONS_SEED))
     start = date(PAPER_SEASON[1], *GENERATOR_SEASON_START)
@@ -879,20 +921,45 @@ def alignment_summary(per_seed: dict) -> dict:
     return out
 
 
-#: The part functions by name.
-PART_METHODS = {
-    "train": "part_train",
-    "surrogate": "part_surrogate",
-    "agents": "part_agents",
-    "curves": "part_curves",
-    "table2": "part_table2",
-    "table1": "part_table1",
-    "table3": "part_table3",
-    "alignment": "part_alignment",
-    "table4": "part_table4",
-    "heldout": "part_heldout",
-    "generated": "part_generated",
-    "oracle": "part_oracle",
+#: How a part's stored result is reused: when its inputs are the same (the season parts, the
+#: curves, the tables), or never (it runs every time and is stored when its result changed).
+KEEP_BY_INPUTS, KEEP_WHEN_CHANGED = "inputs", "changed"
+
+
+@dataclass(frozen=True)
+class Part:
+    """One part of the reproduction, as :meth:`Reproduction.run_part` runs it.
+
+    Attributes:
+        name: its name (``--parts``, ``parts/{name}.json``).
+        inputs: the :class:`Reproduction` method giving what it rests on (``None``: not ready).
+        compute: the method computing its result from those inputs.
+        keep: :data:`KEEP_BY_INPUTS` or :data:`KEEP_WHEN_CHANGED`.
+    """
+
+    name: str
+    inputs: str
+    compute: str
+    keep: str = KEEP_BY_INPUTS
+
+
+#: Every part, in the protocol's order (:data:`~scmarl.reproduction.protocol.PARTS`).
+PARTS = {
+    p.name: p
+    for p in (
+        Part("train", "training_inputs", "compute_train", KEEP_WHEN_CHANGED),
+        Part("surrogate", "training_inputs", "compute_surrogate", KEEP_WHEN_CHANGED),
+        Part("agents", "training_inputs", "compute_agents", KEEP_WHEN_CHANGED),
+        Part("curves", "curves_inputs", "compute_curves"),
+        Part("table2", "training_inputs", "compute_table2", KEEP_WHEN_CHANGED),
+        Part("table1", "table1_inputs", "compute_table1"),
+        Part("table3", "table3_inputs", "compute_table3"),
+        Part("alignment", "alignment_inputs", "compute_alignment"),
+        Part("table4", "table4_inputs", "compute_table4"),
+        Part("heldout", "heldout_inputs", "compute_heldout"),
+        Part("generated", "generated_inputs", "compute_generated"),
+        Part("oracle", "oracle_inputs", "compute_oracle"),
+    )
 }
 
 
@@ -910,13 +977,8 @@ def reproduce(config: ReproduceConfig, log_fn: Callable[[str], None] = print) ->
     for name in config.parts:
         t0 = time.perf_counter()
         log_fn(f"[reproduce] {name} ...")
-        value = getattr(rep, PART_METHODS[name])()
-        if value is None:
+        if rep.run_part(name) is None:
             log_fn(f"[reproduce] {name}: skipped (its inputs are not ready)")
-        elif name in ("train", "surrogate", "table2", "agents"):
-            inputs = {"seeds": config.training_seeds}
-            if rep._done(name, inputs) != json_safe(value, str):
-                rep._save(name, inputs, value, t0)
         dt = time.perf_counter() - t0
         log_fn(f"[reproduce] {name}: {_minutes(dt)}")
         results = write_results(rep)
@@ -929,7 +991,8 @@ def _minutes(seconds: float) -> str:
 
 __all__ = [
     "ALIGNMENT_CLAIM_THRESHOLD",
-    "PART_METHODS",
+    "PARTS",
+    "Part",
     "Reproduction",
     "finished_runs",
     "pair_table",

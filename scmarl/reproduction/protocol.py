@@ -177,7 +177,7 @@ def plan(cfg: ReproduceConfig, algos=None, seeds=None, **kw):
     folder, default ``cfg.runs_path``; ``base``: more ``TrainConfig`` fields over
     ``cfg.train_overrides``).
     """
-    from scmarl.training.sweep import plan_sweep
+    from scmarl.training.sweep.plan import plan_sweep
 
     algos = list(algos or cfg.algos)
     base = dict(cfg.train_overrides) | kw.pop("base", {})

@@ -21,9 +21,10 @@ import numpy as np
 
 from scmarl.evaluation.compare import load_stored_season, store_season
 from scmarl.evaluation.metrics import season_metrics
-from scmarl.evaluation.season import SeasonConfig, SeasonResult, SeasonRunner
+from scmarl.evaluation.season import SeasonResult, SeasonRunner
 from scmarl.schedulers.context import SchedulerContext
 from scmarl.schedulers.registry import build_scheduler, scheduler_entry
+from scmarl.settings.season import SeasonConfig
 
 #: Seasons run in one batch at most (memory: every season holds its EKF covariances).
 MAX_BATCH_SEASONS = 128

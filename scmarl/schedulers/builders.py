@@ -62,7 +62,7 @@ def load_surrogate(ctx: SchedulerContext) -> Any:
 def horizon_config(ctx: SchedulerContext, model: str) -> Any:
     """The :class:`~scmarl.schedulers.mpc.HorizonMPCConfig` of ``ctx`` with the model
     ``model`` (``"surrogate"`` or ``"physics"``)."""
-    from scmarl.schedulers.mpc import HorizonMPCConfig
+    from scmarl.settings.control import HorizonMPCConfig
 
     return HorizonMPCConfig(
         horizon=ctx.horizon, model=model, physics_steps_per_day=ctx.physics_steps_per_day

@@ -12,10 +12,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from scmarl.cli_defaults import DEFAULT_HORIZON, DEFAULT_UNIFICATION
+from scmarl.settings.compare import DEFAULT_RUNS_DIR
+from scmarl.settings.control import DEFAULT_HORIZON, DEFAULT_UNIFICATION
 
-#: Default folder of the trained inputs (``scmarl compare --runs``).
-DEFAULT_RUNS_DIR = "runs"
 #: Sub-folder of the runs folder holding the surrogate (the model file is
 #: :data:`scmarl.surrogate.train.MODEL_FILE`, as ``scmarl surrogate train`` writes it).
 SURROGATE_DIR = "surrogate"
@@ -27,7 +26,9 @@ def run_is_trained(path: str | Path, algo: str) -> bool:
     A run holds ``config.json`` and its last checkpoint; a ``"decentralized"`` run holds one
     checkpoint per zone of the training field instead.
     """
-    from scmarl.training.trainer import CHECKPOINT_FILE, CONFIG_FILE, ZONE_RUN_DIR, training_field
+    from scmarl.algorithms import ZONE_RUN_DIR
+    from scmarl.training.config import training_field
+    from scmarl.training.trainer import CHECKPOINT_FILE, CONFIG_FILE
 
     path = Path(path)
     if not (path / CONFIG_FILE).exists():

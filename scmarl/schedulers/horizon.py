@@ -35,16 +35,12 @@ from scmarl.field import Field
 from scmarl.physics.solver import DailyForcing
 from scmarl.schedulers.base import Decision, SchedulerInput
 from scmarl.schedulers.rl import RLScheduler
-
-#: Prediction horizon [days] (paper §6.3.4: 14).
-DEFAULT_HORIZON = 14
-#: Fixed solver steps per day of the rollout model; ``None``: the solver's default, adaptive
-#: stepping on the 48-step grid (docs/physics.md), as the agents are trained.
-DEFAULT_ROLLOUT_STEPS_PER_DAY: int | None = None
-#: Rules that unify the decentralized agents' decisions into one field-wide decision.
-UNIFICATION_RULES = ("majority", "any", "all")
-#: Default unification rule (docs/evaluation.md: the paper does not print its heuristic).
-DEFAULT_UNIFICATION = "majority"
+from scmarl.settings.control import (
+    DEFAULT_HORIZON,
+    DEFAULT_ROLLOUT_STEPS_PER_DAY,
+    DEFAULT_UNIFICATION,
+    UNIFICATION_RULES,
+)
 
 
 def check_unification_rule(rule: str) -> str:

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -42,51 +41,16 @@ from torch import Tensor
 
 from scmarl.schedulers.base import Decision, SchedulerInput
 from scmarl.schedulers.horizon import (
-    DEFAULT_HORIZON,
-    DEFAULT_ROLLOUT_STEPS_PER_DAY,
-    DEFAULT_UNIFICATION,
     AgentRollout,
     DecentralizedRollout,
     HorizonPlan,
     HorizonWeather,
 )
 from scmarl.schedulers.rl import RLScheduler
-
-#: Zone models of :class:`HorizonMPCScheduler`.
-MPC_MODELS = ("surrogate", "physics")
-#: Default zone model (the paper's LSTM surrogate).
-DEFAULT_MPC_MODEL = "surrogate"
-
-
-@dataclass(frozen=True)
-class HorizonMPCConfig:
-    """Settings of :class:`HorizonMPCScheduler`.
-
-    Attributes:
-        horizon: prediction (and control) horizon [days].
-        model: zone model of the MPC, one of :data:`MPC_MODELS`.
-        rollout_steps_per_day: fixed solver steps per day of the agents' rollout model
-            (``None``: adaptive stepping, the solver's default).
-        physics_steps_per_day: solver steps per day of the physics MPC's model (``None``: the
-            physics model's default).
-        solve_idle_days: also solve the MPC on days with c_0 = 0 (changes nothing applied).
-    """
-
-    horizon: int = DEFAULT_HORIZON
-    model: str = DEFAULT_MPC_MODEL
-    rollout_steps_per_day: int | None = DEFAULT_ROLLOUT_STEPS_PER_DAY
-    physics_steps_per_day: int | None = None
-    solve_idle_days: bool = False
-
-    def __post_init__(self) -> None:
-        if self.model not in MPC_MODELS:
-            raise ValueError(f"model must be one of {MPC_MODELS}, got {self.model!r}")
-        if int(self.horizon) < 1:
-            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
-        if self.rollout_steps_per_day is not None and int(self.rollout_steps_per_day) < 1:
-            raise ValueError("rollout_steps_per_day must be None or >= 1")
-        if self.physics_steps_per_day is not None and int(self.physics_steps_per_day) < 1:
-            raise ValueError("physics_steps_per_day must be None or >= 1")
+from scmarl.settings.control import (
+    DEFAULT_UNIFICATION,
+    HorizonMPCConfig,
+)
 
 
 class HorizonMPCScheduler:

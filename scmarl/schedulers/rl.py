@@ -40,11 +40,11 @@ from tensordict import TensorDict
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from scmarl.envs.irrigation import DEFAULT_COORDINATOR_GROUP, IrrigationEnvConfig
 from scmarl.envs.observations import WEATHER_FEATURES, group_observations
 from scmarl.envs.transforms import ACTION_KEY, OBSERVATION_KEY
 from scmarl.physics.units import MM_PER_M
 from scmarl.schedulers.base import Decision, SchedulerInput
+from scmarl.settings.env import DEFAULT_COORDINATOR_GROUP, IrrigationEnvConfig
 
 #: Dtype the features are assembled in before the cast (the env's physics dtype).
 ASSEMBLY_DTYPE = torch.float64

@@ -34,14 +34,14 @@ import torch
 from torch import Tensor
 
 from scmarl.crop.kc import series_kc
-from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
 from scmarl.dynamics import FieldDynamics
 from scmarl.field import Field
 from scmarl.physics.hydraulics import pressure_head
 from scmarl.physics.root_zone import layer_mean
 from scmarl.physics.solver import DailyForcing
 from scmarl.physics.units import MM_PER_M
-from scmarl.surrogate.model import (
+from scmarl.settings.crop import DEFAULT_CROP_SCHEDULE, CropSchedule
+from scmarl.settings.surrogate import (
     DEFAULT_DATA_END,
     DEFAULT_DATA_START,
     DEFAULT_DATA_STEPS_PER_DAY,

@@ -28,6 +28,7 @@ import torch
 from torch import Tensor
 
 from scmarl.field import Field
+from scmarl.settings.surrogate import DEFAULT_OUT_DIR, HELD_OUT_SEED_OFFSET, SurrogateConfig
 from scmarl.surrogate.data import (
     SurrogateData,
     generate_surrogate_data,
@@ -35,15 +36,9 @@ from scmarl.surrogate.data import (
     season_split,
     station_seasons,
 )
-from scmarl.surrogate.model import (
-    HELD_OUT_SEED_OFFSET,
-    FieldSurrogate,
-    SurrogateConfig,
-)
+from scmarl.surrogate.model import FieldSurrogate
 from scmarl.weather.seasons import find_weather_dir, training_seasons
 
-#: Default output folder of ``scmarl surrogate train``.
-DEFAULT_OUT_DIR = "runs/surrogate"
 #: Held-out seasons of the surrogate metrics (the Lethbridge held-out seasons).
 SURROGATE_HELD_OUT_SEASONS = (
     ("lethbridge_cda", 2023),

@@ -5,7 +5,8 @@ trainer and the sweeps are served lazily on first access (PEP 562), so ``import
 scmarl.training.config`` (e.g. by ``scmarl train --help``) does not import torch.
 """
 
-from scmarl.training.config import SCHEDULES, TRAIN_ALGORITHMS, TrainConfig, training_field
+from scmarl.losses.defaults import SCHEDULES
+from scmarl.training.config import TRAIN_ALGORITHMS, TrainConfig, training_field
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 
 #: Names served lazily, by module (both import torch).

@@ -1,10 +1,10 @@
 """The settings of a training run (:class:`TrainConfig`), importable without torch.
 
 ``scmarl train --help`` generates a flag per :class:`TrainConfig` field from this module, so it
-imports nothing heavy: the field defaults come from :mod:`scmarl.training.profiles` and
-:mod:`scmarl.losses.defaults`, the env and agent names from :mod:`scmarl.cli_defaults` (copies that
-``tests/test_cli_light.py`` keeps equal to their originals), and :func:`training_field` imports
-:mod:`scmarl.field` (torch) only when a field is built. :mod:`scmarl.training.trainer` and
+imports nothing heavy: the field defaults come from :mod:`scmarl.training.profiles`,
+:mod:`scmarl.losses.defaults` and :mod:`scmarl.settings`, the algorithm names from the registry
+:mod:`scmarl.algorithms` (which imports torch only inside its hooks), and :func:`training_field`
+imports :mod:`scmarl.field` (torch) only when a field is built. :mod:`scmarl.training.trainer` and
 :mod:`scmarl.training` re-export every name, so ``from scmarl.training.trainer import TrainConfig``
 keeps working.
 
@@ -26,22 +26,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from scmarl.cli_defaults import (
-    ALGORITHMS,
-    DEFAULT_SHARE_ZONE_PARAMS,
-    DEFAULT_ZONE_LAYOUT,
-    ENV_CONFIG_FIELDS,
-    STACKED_ALGORITHMS,
-    ZONE_LAYOUTS,
-)
+from scmarl.algorithms import algorithm_names, stacked_algorithm_names
 from scmarl.cli_support import SEED_RANGE
 from scmarl.devices import DEVICE_CHOICES, DEVICE_PATTERN
 from scmarl.losses.defaults import CRITIC_LOSSES, NEXT_DECISIONS, SCHEDULES
+from scmarl.settings.agents import DEFAULT_SHARE_ZONE_PARAMS
+from scmarl.settings.env import DEFAULT_ZONE_LAYOUT, ENV_CONFIG_FIELDS, ZONE_LAYOUTS
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 
 if TYPE_CHECKING:  # scmarl.field imports torch
@@ -51,24 +45,17 @@ if TYPE_CHECKING:  # scmarl.field imports torch
 _DEFAULTS = TRAINING_PROFILES[DEFAULT_PROFILE]
 #: Logger kinds.
 LOGGERS = ("csv", "wandb", "tensorboard", "none")
-#: What :func:`~scmarl.training.train` trains: the joint algorithms of
-#: :data:`scmarl.modules.ALGORITHMS` and ``"decentralized"`` (one hybrid agent per zone, each
-#: trained alone on its own zone: the LB-MA-MPC baseline's agents, paper §6.3.2).
-TRAIN_ALGORITHMS = (*ALGORITHMS, "decentralized")
+#: What :func:`~scmarl.training.train` trains: the built-in algorithms of the registry
+#: :data:`scmarl.algorithms.ALGORITHMS` (the CLI's ``--algo`` choices), among them
+#: ``"decentralized"`` (one hybrid agent per zone, each trained alone on its own zone: the
+#: LB-MA-MPC baseline's agents, paper §6.3.2).
+TRAIN_ALGORITHMS = algorithm_names()
 
 
 def registered_algorithms() -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """(all, stacked-capable) algorithm names :class:`TrainConfig` accepts.
-
-    The registry :data:`scmarl.algorithms.ALGORITHMS` once it is imported (an algorithm
-    registered at run time included), else the built-in names (:data:`TRAIN_ALGORITHMS`,
-    ``STACKED_ALGORITHMS``) without importing torch: nothing can have been registered before
-    the registry was imported.
-    """
-    registry = sys.modules.get("scmarl.algorithms")
-    if registry is None:
-        return TRAIN_ALGORITHMS, STACKED_ALGORITHMS
-    return registry.algorithm_names(), registry.stacked_algorithm_names()
+    """(all, stacked-capable) algorithm names :class:`TrainConfig` accepts: the registry's,
+    an algorithm registered at run time included."""
+    return algorithm_names(), stacked_algorithm_names()
 
 
 #: Seed of :meth:`~scmarl.field.Field.synthetic` fields by default.

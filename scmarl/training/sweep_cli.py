@@ -54,7 +54,7 @@ def sweep_flag_specs() -> tuple[FlagSpec, ...]:
 
 
 def _override(text: str) -> tuple[str, list]:
-    from scmarl.training.sweep import parse_override
+    from scmarl.training.sweep.plan import parse_override
 
     try:
         return parse_override(text)
@@ -64,6 +64,7 @@ def _override(text: str) -> tuple[str, list]:
 
 def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from scmarl.training import sweep
+    from scmarl.training.sweep import ray as sweep_ray  # run_sweep's home (tests replace it)
 
     if args.address is not None and args.workers is not None:
         parser.error("--workers sizes a local Ray instance; a cluster (--address) has its own")
@@ -123,7 +124,7 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         "workers": args.workers,
     }
     try:
-        result = sweep.run_sweep(
+        result = sweep_ray.run_sweep(
             runs,
             args.out,
             workers=args.workers,

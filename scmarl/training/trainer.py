@@ -4,7 +4,7 @@ The whole algorithm reads top to bottom in :func:`train_run`:
 
 1. build the env (``B`` parallel fields, observations min–max scaled to [−2, 2]), then, through
    the algorithm's object (:mod:`scmarl.algorithms`, ``ALGORITHMS[config.algo]``), its agents
-   (``make_agents``) and one ``ClipPPOLoss`` with its ``GAE`` per group (``make_losses``), and
+   (``build_agents``) and one ``ClipPPOLoss`` with its ``GAE`` per group (``make_losses``), and
    one Adam per group;
 2. a ``torchrl.collectors.Collector`` yields batches of ``B × episode_days`` frames, i.e. exactly
    one whole episode per field (``reset_at_each_iter=True``), so Tensorforce's ``batch_size``
@@ -67,17 +67,21 @@ from tqdm.auto import tqdm
 from scmarl.algorithms import (  # re-exported: they used to live here
     ZONE_RUN_DIR,  # noqa: F401
     ZONE_SEED_STRIDE,  # noqa: F401
+    Algorithm,
     Decentralized,
     algorithm_names,
+    build_agents,
     get_algorithm,
 )
 from scmarl.devices import device_problem
-from scmarl.envs import IrrigationEnv, IrrigationEnvConfig, make_observation_scaling
+from scmarl.envs.irrigation import IrrigationEnv
+from scmarl.envs.transforms import make_observation_scaling
 from scmarl.io import atomic_write_text, json_safe
 from scmarl.losses import ppo as ppo_lib
-from scmarl.modules import Agents, make_agents
-from scmarl.physics.solver import SolverConfig
+from scmarl.modules.agents import Agents
 from scmarl.physics.units import MM_PER_M
+from scmarl.settings.env import IrrigationEnvConfig
+from scmarl.settings.solver import SolverConfig
 from scmarl.training.checkpoint import (  # re-exported: they used to live here
     CHECKPOINT_KEYS,  # noqa: F401
     checkpoint_rng_state,
@@ -85,17 +89,11 @@ from scmarl.training.checkpoint import (  # re-exported: they used to live here
     restore_rng_state,
     save_checkpoint,
 )
-from scmarl.training.config import (  # re-exported: they used to live here
-    DEFAULT_FIELD_SEED,  # noqa: F401
-    LOGGERS,  # noqa: F401
-    RESUME_FIELD_DEFAULTS,  # noqa: F401
-    RESUME_GROWABLE_FIELDS,  # noqa: F401
-    RESUME_NEUTRAL_FIELDS,  # noqa: F401
-    SCHEDULES,  # noqa: F401
-    TRAIN_ALGORITHMS,  # noqa: F401
+from scmarl.training.config import (
+    RESUME_GROWABLE_FIELDS,
+    RESUME_NEUTRAL_FIELDS,
     TrainConfig,
     resume_differences,
-    training_field,  # noqa: F401
 )
 from scmarl.training.plots import plot_reward_curves
 
@@ -164,14 +162,16 @@ def make_env(config: TrainConfig, batch_size: int | None = None) -> TransformedE
     return env
 
 
-def episode_metrics(batch, agents: Agents, base: IrrigationEnv) -> dict[str, float]:
+def episode_metrics(
+    batch, agents: Agents, base: IrrigationEnv, algorithm: Algorithm | None = None
+) -> dict[str, float]:
     """Per-group episode statistics of a batch ``[B, T]`` of whole episodes (raw rewards).
 
     ``train/{group}/episode_reward`` is the mean over fields of the summed episode reward; for
     the stacked zone group the mean over fields and zones, and its ``band_violation_frac``,
     ``irrigation_mm`` and ``prescribed_mm`` are means over the zones as well (per zone per
     episode). ``train/field/...`` are field totals (irrigation) and means (violations). The
-    algorithm's own metrics (``agents.algorithm.metrics``) come last.
+    algorithm's own metrics (``algorithm.metrics``, when one is given) come last.
     """
     out: dict[str, float] = {}
     cg = agents.coordinator_group
@@ -186,22 +186,20 @@ def episode_metrics(batch, agents: Agents, base: IrrigationEnv) -> dict[str, flo
         r = batch.get(("next", g, "reward")).sum(1)
         out[f"train/{g}/episode_reward"] = float(r.mean())
     out[f"train/{cg}/irrigation_decisions"] = float(c.sum(1).mean())
-    if agents.stacked:
-        (z,) = agents.zone_groups
-        out[f"train/{z}/band_violation_frac"] = float(outside.mean())
-        out[f"train/{z}/irrigation_mm"] = float(irr.mean())
-        amount = batch.get((z, "action")).to(torch.float64).sum(1) * MM_PER_M  # [B, M, 1]
+    layout = agents.layout
+    for z in layout.zone_groups:  # a zone group's metrics are means over its zones
+        zones = layout.zone_slice(z)
+        one = layout.group_size(z) == 1  # [B, T] / [B] views, as a single zone's
+        band = outside[..., zones].squeeze(-1) if one else outside[..., zones]
+        out[f"train/{z}/band_violation_frac"] = float(band.mean())
+        applied = irr[:, zones].squeeze(-1) if one else irr[:, zones]
+        out[f"train/{z}/irrigation_mm"] = float(applied.mean())
+        amount = batch.get((z, "action")).to(torch.float64).sum(1) * MM_PER_M  # [B, k, 1]
         out[f"train/{z}/prescribed_mm"] = float(amount.mean())
-    else:
-        for i, z in enumerate(agents.zone_groups):
-            out[f"train/{z}/band_violation_frac"] = float(outside[..., i].mean())
-            out[f"train/{z}/irrigation_mm"] = float(irr[:, i].mean())
-            amount = batch.get((z, "action")).to(torch.float64).sum(1) * MM_PER_M
-            out[f"train/{z}/prescribed_mm"] = float(amount.mean())
     out["train/field/band_violation_frac"] = float(outside.mean())
     out["train/field/irrigation_mm"] = float(irr.sum(-1).mean())
-    if agents.algorithm is not None:
-        out.update(agents.algorithm.metrics(batch, agents))
+    if algorithm is not None:
+        out.update(algorithm.metrics(batch, agents))
     return out
 
 
@@ -308,15 +306,7 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     env = make_env(config)
     base: IrrigationEnv = env.base_env
     algorithm = get_algorithm(config.algo)
-    agents = make_agents(  # the registry's: algorithm.make_agents
-        env,
-        config.algo,
-        hidden=config.hidden,
-        init_scale=config.init_scale,
-        share_zone_params=config.share_zone_params,
-        device=config.device,
-        decision_values=config.decision_values,
-    )
+    agents = build_agents(config, env)
     losses = algorithm.make_losses(
         agents,
         gamma=config.gamma,
@@ -363,21 +353,21 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
         for update, batch in enumerate(collector, start=start + 1):
             collect_s = time.perf_counter() - t_collect
             t0 = time.perf_counter()
-            # = ppo_lib.prepare_batch: the algorithm's processing, then rewards and GAE.
-            algorithm.process_batch(
+            algorithm.prepare_batch(  # its processing (c⁺, central reward), rewards and GAE
                 batch,
                 agents,
+                losses,
+                reward_scale=config.reward_scale,
                 next_decision=config.next_decision,
                 r_c=base.config.r_c,
                 beta_ca=base.config.beta_ca,
             )
-            ppo_lib.compute_advantages(batch, losses, reward_scale=config.reward_scale)
             row: dict[str, float] = {
                 "update": update,
                 "episodes": update * b,
                 "frames": update * b * t,
             }
-            row.update(episode_metrics(batch, agents, base))
+            row.update(episode_metrics(batch, agents, base, algorithm))
             t1 = time.perf_counter()
             if config.schedule == "tensorforce":
                 stats = ppo_lib.ppo_update_subsampled(
@@ -614,15 +604,7 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
     if device is not None:
         config = dataclasses.replace(config, device=device)
     env = make_env(config, batch_size=1)
-    agents = make_agents(
-        env,
-        config.algo,
-        hidden=config.hidden,
-        init_scale=config.init_scale,
-        share_zone_params=config.share_zone_params,
-        device=config.device,
-        decision_values=config.decision_values,
-    )
+    agents = build_agents(config, env)
     agents.load_state_dict(ckpt["agents"])
     agents.eval()
     transform = make_observation_scaling(env.base_env) if config.observation_scaling else None

@@ -11,21 +11,13 @@ No TorchRL dependency. Main entry points:
 * :func:`forecast_weather`.
 """
 
-from scmarl.weather.forecast import Forecast, ForecastNoise, forecast_weather
-from scmarl.weather.generator import (
-    GeneratedSeasons,
-    WeatherGenerator,
-    WeatherGeneratorParams,
-    fit_weather_generator,
-)
+from scmarl.settings.weather import ForecastNoise, ObservationNoise
+from scmarl.weather.forecast import Forecast, forecast_weather
+from scmarl.weather.generator import GeneratedSeasons, WeatherGenerator, fit_weather_generator
+from scmarl.weather.generator_params import WeatherGeneratorParams
 from scmarl.weather.lethbridge_generator_params import LETHBRIDGE_GENERATOR_PARAMS
 from scmarl.weather.readers import read_acis_csv, read_tidy_csv, read_weather_csv
-from scmarl.weather.sampler import (
-    ObservationNoise,
-    SamplerConfig,
-    TrainingWeatherSampler,
-    WeatherBatch,
-)
+from scmarl.weather.sampler import SamplerConfig, TrainingWeatherSampler, WeatherBatch
 from scmarl.weather.seasons import (
     EVALUATION_SEASONS,
     HELD_OUT_SEASONS,

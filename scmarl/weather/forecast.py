@@ -19,55 +19,16 @@ truth plus zero-mean Gaussian noise whose standard deviation grows linearly with
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
 from torch import Tensor
 
 from scmarl import rng
-from scmarl.physics.units import MM_PER_M
-
-#: ET0 forecast noise std per lead step [m/s] (group's code).
-FORECAST_ET0_STD_PER_LEAD_M_S = 0.02e-9
-#: The same in mm/day.
-FORECAST_ET0_STD_PER_LEAD_MM = FORECAST_ET0_STD_PER_LEAD_M_S * MM_PER_M * 86400.0
-#: Rain forecast noise std per lead step on rainy days [mm] (group's code).
-FORECAST_RAIN_STD_PER_LEAD_MM = 1.0 / 14.0
-#: Forecast rain below this is set to 0 [mm] (group's code).
-FORECAST_RAIN_ZERO_BELOW_MM = 0.5
-#: Kc forecast noise std per lead step (default: none).
-FORECAST_KC_STD_PER_LEAD = 0.0
-#: Temperature forecast noise std per lead step [°C] (default: none).
-FORECAST_TAVG_STD_PER_LEAD_C = 0.0
-#: Default horizon [days] (paper §6.3.4: 14-day prediction horizon).
-DEFAULT_FORECAST_HORIZON = 14
-
-
-@dataclass(frozen=True)
-class ForecastNoise:
-    """Per-lead noise sizes of :func:`forecast_weather`; std at lead i is (i + 1) × the value.
-
-    Attributes:
-        et0_std_per_lead_mm: ET0 [mm/day].
-        rain_std_per_lead_mm: rain on rainy days [mm].
-        rain_zero_below_mm: forecast rain below this becomes 0 [mm].
-        kc_std_per_lead: Kc.
-        tavg_std_per_lead_c: temperature [°C].
-    """
-
-    et0_std_per_lead_mm: float = FORECAST_ET0_STD_PER_LEAD_MM
-    rain_std_per_lead_mm: float = FORECAST_RAIN_STD_PER_LEAD_MM
-    rain_zero_below_mm: float = FORECAST_RAIN_ZERO_BELOW_MM
-    kc_std_per_lead: float = FORECAST_KC_STD_PER_LEAD
-    tavg_std_per_lead_c: float = FORECAST_TAVG_STD_PER_LEAD_C
-
-    def __post_init__(self) -> None:
-        for f in self.__dataclass_fields__:
-            v = getattr(self, f)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"ForecastNoise.{f} must be a finite number >= 0, got {v!r}")
+from scmarl.settings.weather import (
+    DEFAULT_FORECAST_HORIZON,
+    ForecastNoise,
+)
 
 
 class Forecast(NamedTuple):

@@ -9,7 +9,7 @@ Each episode of a batch gets
    next day's weather on the last step): every tensor is ``[B, window_days + 1]``;
 3. rain and temperature from that season; Kc from the season's temperatures through cumulative
    GDD from the season start (1 May); rooting depth and canopy fraction from a
-   :class:`~scmarl.crop.schedules.CropSchedule` on the calendar day;
+   :class:`~scmarl.settings.crop.CropSchedule` on the calendar day;
 4. ET0 drawn i.i.d. uniformly in [:data:`ET0_UNIFORM_LOW_MM`, :data:`ET0_UNIFORM_HIGH_MM`] =
    [1.04, 9.0] mm/day as in the paper (``et0_mode="uniform"``, default) or the season's own ET0
    (``et0_mode="season"``);
@@ -40,8 +40,12 @@ from torch import Tensor
 
 from scmarl import rng
 from scmarl.crop.kc import DEFAULT_CROP, DEFAULT_GDD_START, KcPolynomial, crop_coefficient
-from scmarl.crop.schedules import DEFAULT_CROP_SCHEDULE, CropSchedule
-from scmarl.weather.generator import WeatherGenerator, WeatherGeneratorParams
+from scmarl.settings.crop import DEFAULT_CROP_SCHEDULE, CropSchedule
+from scmarl.settings.weather import (
+    ObservationNoise,
+)
+from scmarl.weather.generator import WeatherGenerator
+from scmarl.weather.generator_params import WeatherGeneratorParams
 from scmarl.weather.series import WeatherSeries
 
 #: Episode length [days] (paper §5.2: 30-day horizon).
@@ -50,12 +54,6 @@ DEFAULT_WINDOW_DAYS = 30
 ET0_UNIFORM_LOW_MM = 1.04
 #: Upper bound of the uniform training ET0 [mm/day] (paper §5.1).
 ET0_UNIFORM_HIGH_MM = 9.0
-#: Relative std of the observed ET0 (project default; the paper does not print it).
-DEFAULT_OBS_ET0_RELATIVE_STD = 0.10
-#: Absolute std of the observed Kc (project default).
-DEFAULT_OBS_KC_STD = 0.02
-#: Relative std of the observed rain (project default).
-DEFAULT_OBS_RAIN_RELATIVE_STD = 0.10
 #: Season sources: ``"auto"`` (historical if the data folder is found, else generated),
 #: ``"historical"``, ``"generated"``, ``"mixed"`` (generated with probability
 #: ``generated_fraction``).
@@ -70,38 +68,6 @@ ET0_MODES = ("uniform", "season")
 DEFAULT_ET0_MODE = "uniform"
 #: Season index reported for a generated season in :attr:`WeatherBatch.season`.
 GENERATED_SEASON = -1
-
-
-@dataclass(frozen=True)
-class ObservationNoise:
-    """Size of the agents' observation noise (see the module docstring).
-
-    Attributes:
-        et0_relative_std: relative std of observed ET0.
-        kc_std: absolute std of observed Kc.
-        rain_relative_std: relative std of observed rain.
-        enabled: if false the observations equal the truth.
-
-    Examples:
-        >>> ObservationNoise.off().enabled
-        False
-    """
-
-    et0_relative_std: float = DEFAULT_OBS_ET0_RELATIVE_STD
-    kc_std: float = DEFAULT_OBS_KC_STD
-    rain_relative_std: float = DEFAULT_OBS_RAIN_RELATIVE_STD
-    enabled: bool = True
-
-    def __post_init__(self) -> None:
-        for name in ("et0_relative_std", "kc_std", "rain_relative_std"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"ObservationNoise.{name} must be a finite number >= 0, got {v!r}")
-
-    @classmethod
-    def off(cls) -> ObservationNoise:
-        """No observation noise."""
-        return cls(enabled=False)
 
 
 @dataclass(frozen=True)

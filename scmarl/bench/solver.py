@@ -23,17 +23,13 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from scmarl.bench.defaults import BENCHMARK_BATCH_SIZES
 from scmarl.field import Field
 from scmarl.physics.hydraulics import SoilParameters
 from scmarl.physics.reference import simulate_column_lsoda
-from scmarl.physics.solver import (
-    DEFAULT_BACKEND,
-    DEFAULT_TIME_STEPPING,
-    DailyForcing,
-    RichardsSolver,
-    SolverConfig,
-)
+from scmarl.physics.solver import DailyForcing, RichardsSolver, uses_numba
 from scmarl.physics.uptake import StressParameters
+from scmarl.settings.solver import DEFAULT_BACKEND, DEFAULT_TIME_STEPPING, SolverConfig
 
 #: (rain mm, irrigation mm, ET0 mm, Kc) of the benchmark days, repeated as needed.
 BENCHMARK_DAYS = (
@@ -44,8 +40,6 @@ BENCHMARK_DAYS = (
     (40.0, 0.0, 2.0, 0.9),
     (0.0, 0.0, 9.0, 1.2),
 )
-#: Batch sizes of the torch solver (issue "Foundation").
-BENCHMARK_BATCH_SIZES = (1, 64, 1024, 4096)
 #: LSODA tolerances of the baseline (typical for such simulations).
 BASELINE_RTOL = 1e-6
 BASELINE_ATOL = 1e-9
@@ -162,7 +156,7 @@ def run_solver_benchmark(
                 dtype=dt,
                 device=dev,
                 time_stepping=ts,
-                backend="numba" if config.uses_numba(dev) else "torch",
+                backend="numba" if uses_numba(config, dev) else "torch",
                 seconds=seconds,
                 zone_days_per_s=rate,
                 baseline_zone_days_per_s=baseline_rate,

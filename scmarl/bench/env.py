@@ -19,16 +19,14 @@ from collections.abc import Sequence
 import torch
 from torchrl.envs.utils import step_mdp
 
-from scmarl.envs.irrigation import IrrigationEnv, IrrigationEnvConfig
+from scmarl.bench.defaults import ENV_BENCH_BATCH_SIZES as DEFAULT_BATCH_SIZES
+from scmarl.bench.defaults import ENV_BENCH_STEPS as DEFAULT_STEPS
+from scmarl.bench.defaults import ENV_BENCH_WARMUP as DEFAULT_WARMUP
+from scmarl.envs.irrigation import IrrigationEnv
 from scmarl.physics.solver import DailyForcing
 from scmarl.physics.units import MM_PER_M
+from scmarl.settings.env import IrrigationEnvConfig
 
-#: Batch sizes measured by default.
-DEFAULT_BATCH_SIZES = (1, 64, 1024)
-#: Timed steps per batch size (after the warm-up steps).
-DEFAULT_STEPS = 3
-#: Untimed warm-up steps per batch size.
-DEFAULT_WARMUP = 1
 #: Irrigation prescribed in the benchmark on every day, for every zone [m/day] (c = 1).
 BENCH_AMOUNT_M = 0.010
 

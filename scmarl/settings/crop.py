@@ -1,5 +1,7 @@
 """Rooting-depth and canopy-fraction schedules over the season (paper §5.1; docs/model.md).
 
+Settings, so importable without torch: torch is imported when a schedule is evaluated.
+
 A :class:`SeasonalRamp` is constant before its start day, linear between its start and end
 days and constant after; ``SeasonalRamp.constant(v)`` is flat. Days are calendar days of year
 (1 = 1 January); :func:`day_of_year` converts a (month, day) using a non-leap year, so in a leap
@@ -14,9 +16,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import date
+from typing import TYPE_CHECKING
 
-import torch
-from torch import Tensor
+if TYPE_CHECKING:
+    import torch
+    from torch import Tensor
 
 #: Rooting depth z_r [m] (paper §5.1).
 DEFAULT_ROOTING_DEPTH_M = 0.50
@@ -47,6 +51,7 @@ class SeasonalRamp:
         end_day: day of year where the ramp ends (≥ ``start_day``; equal means a step).
 
     Examples:
+        >>> import torch
         >>> r = SeasonalRamp(0.1, 0.5, day_of_year(5, 15), day_of_year(7, 1))
         >>> r(torch.tensor([100, 135, 159, 182, 250]))
         tensor([0.1000, 0.1000, 0.3043, 0.5000, 0.5000], dtype=torch.float64)
@@ -82,8 +87,11 @@ class SeasonalRamp:
         """A ramp from (month, day) ``start`` to ``end``."""
         return cls(float(start_value), float(end_value), day_of_year(*start), day_of_year(*end))
 
-    def __call__(self, doy: Tensor, dtype: torch.dtype = torch.float64, device=None) -> Tensor:
-        """Value on each day of year in ``doy`` (any shape)."""
+    def __call__(self, doy: Tensor, dtype: torch.dtype | None = None, device=None) -> Tensor:
+        """Value on each day of year in ``doy`` (any shape), float64 unless ``dtype`` says."""
+        import torch
+
+        dtype = torch.float64 if dtype is None else dtype
         doy = torch.as_tensor(doy, device=device).to(dtype)
         if self.end_day == self.start_day:
             before = torch.full_like(doy, self.start_value)
@@ -101,6 +109,7 @@ class CropSchedule:
         canopy_fraction: f_c schedule [-]; every value must lie in [0, 1].
 
     Examples:
+        >>> import torch
         >>> s = CropSchedule()
         >>> s.rooting_depth(torch.tensor([121])), s.canopy(torch.tensor([121]))
         (tensor([0.5000], dtype=torch.float64), tensor([1.], dtype=torch.float64))
@@ -117,11 +126,11 @@ class CropSchedule:
         if not (0 <= f.start_value <= 1 and 0 <= f.end_value <= 1):
             raise ValueError(f"canopy fraction must lie in [0, 1], got {f}")
 
-    def rooting_depth(self, doy: Tensor, dtype: torch.dtype = torch.float64, device=None) -> Tensor:
+    def rooting_depth(self, doy: Tensor, dtype: torch.dtype | None = None, device=None) -> Tensor:
         """z_r [m] on each day of year."""
         return self.rooting_depth_m(doy, dtype, device)
 
-    def canopy(self, doy: Tensor, dtype: torch.dtype = torch.float64, device=None) -> Tensor:
+    def canopy(self, doy: Tensor, dtype: torch.dtype | None = None, device=None) -> Tensor:
         """f_c on each day of year."""
         return self.canopy_fraction(doy, dtype, device)
 
