@@ -1,9 +1,14 @@
 """File helpers shared across the package: atomic writes, JSON-safe values and loading torch
 files that may only hold plain data.
 
-Atomic writes: the content is written to ``<name>.tmp`` beside the target and then moved over it
-with :func:`os.replace` (atomic on POSIX and Windows within one file system), so a reader sees the
-old file or the new one, never a half-written one.
+Atomic writes: the content is written to a temporary file created fresh beside the target
+(:func:`tempfile.mkstemp`: a new name, ``O_EXCL``, so a file or link planted in the folder is
+never written through) and then moved over it with :func:`os.replace` (atomic on POSIX and
+Windows within one file system; it replaces a link at the target, it does not follow it), so a
+reader sees the old file or the new one, never a half-written one, and a failed write leaves the
+old one. Appends (:func:`append_text`) refuse a link (``O_NOFOLLOW``), and
+:func:`refuse_links` refuses a folder that holds links where files belong (a run folder
+received from someone else).
 
 :func:`load_plain` is ``torch.load(weights_only=True)``: torch's restricted unpickler builds
 tensors, plain containers, numbers and strings only and refuses every other object before any of
@@ -29,17 +34,22 @@ import itertools
 import json
 import os
 import re
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 __all__ = [
     "PlainLoadError",
+    "append_text",
+    "atomic_save_figure",
     "atomic_write",
     "atomic_write_text",
     "first_line",
     "json_safe",
     "load_plain",
+    "numbered_csv_rows",
+    "refuse_links",
 ]
 
 #: Phrases of torch's restricted unpickler that mean "this file holds an object" (anything else
@@ -49,16 +59,97 @@ OBJECT_REFUSAL_MARKERS = ("unsupported global", "unsupported class", "trying to 
 TORCH_BOILERPLATE = ("Weights only load failed", "Please file an issue", "Check the documentation")
 
 
-def atomic_write(path: str | Path, write: Callable[[Path], object]) -> None:
-    """Call ``write(tmp)`` to write the content to a temporary file, then move it to ``path``.
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
-    The parent folder is created when missing.
+
+def atomic_write(path: str | Path, write: Callable[[Path], object]) -> None:
+    """Call ``write(tmp)`` to write the content to a fresh temporary file, then move it to
+    ``path``; on any failure the temporary file is removed and ``path`` is left as it was.
+
+    The temporary file keeps ``path``'s extension (``.png``: figure writers read it) and gets
+    the permissions a new file would (the umask's). The parent folder is created when missing.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
+    fd, name = tempfile.mkstemp(
+        dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}"
+    )
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        os.chmod(tmp, 0o666 & ~_umask())
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def append_text(path: str | Path, text: str) -> None:
+    """Append ``text`` to ``path`` (created when missing), never through a link.
+
+    Raises:
+        ValueError: ``path`` is a link.
+    """
+    flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
+    try:
+        fd = os.open(path, flags, 0o666)
+    except OSError as err:
+        if Path(path).is_symlink():
+            raise ValueError(f"{path} is a link; it is not written through") from None
+        raise err
+    with os.fdopen(fd, "a", encoding="utf-8") as f:
+        f.write(text)
+
+
+def refuse_links(folder: str | Path, what: str = "folder") -> None:
+    """Refuse a ``folder`` that holds a symbolic link pointing outside it (anywhere inside it;
+    the folder itself may be a link): its files would be written through the link, outside the
+    folder. Links that stay inside (wandb's ``latest-run``) are its own business.
+
+    Raises:
+        ValueError: one line naming the first such link and where it points.
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> refuse_links(d / "absent"), refuse_links(d)
+        (None, None)
+        >>> (d / "run-1").mkdir(); (d / "latest-run").symlink_to("run-1")
+        >>> refuse_links(d)
+        >>> (d / "metrics.jsonl").symlink_to(d.parent / "elsewhere")
+        >>> refuse_links(d, "run folder")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: ... holds a link, metrics.jsonl → ...; a run folder holds no links ...
+    """
+    root = Path(folder)
+    if not root.is_dir():
+        return
+    inside = Path(os.path.realpath(root))
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in sorted(dirnames + filenames):
+            p = Path(dirpath) / name
+            if p.is_symlink() and not Path(os.path.realpath(p)).is_relative_to(inside):
+                raise ValueError(
+                    f"{root} holds a link, {p.relative_to(root)} → {os.readlink(p)}; a {what} "
+                    "holds no links out of it: remove it, or use another folder"
+                )
+
+
+def atomic_save_figure(fig: Any, path: str | Path, dpi: int = 110) -> Path:
+    """Write a matplotlib figure to ``path`` atomically (:func:`atomic_write`) and close it."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    try:
+        atomic_write(path, lambda p: fig.savefig(p, dpi=dpi))
+    finally:
+        plt.close(fig)
+    return path
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

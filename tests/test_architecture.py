@@ -23,6 +23,7 @@ ROOMS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "scmarl.devices",
             "scmarl.flags",
             "scmarl.cli_support",
+            "scmarl.locks",
             "scmarl.physics.units",
             "scmarl.settings",
             "scmarl.losses.defaults",

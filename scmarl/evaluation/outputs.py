@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from scmarl.evaluation.metrics import SUMMARY_KEYS, season_metrics, summarize
+from scmarl.io import atomic_save_figure
 
 #: File names written by :func:`write_outputs`.
 METRICS_FILE = "metrics.json"
@@ -198,7 +199,4 @@ def plot_seasons(results: Mapping[str, Any] | Sequence[Any], path: str | Path) -
     top = 1.0 - LEGEND_HEIGHT_IN / fig.get_figheight()
     fig.legend(handles, labels, loc="upper center", ncol=5, fontsize=8, frameon=False)
     fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
-    path = Path(path)
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
-    return path
+    return atomic_save_figure(fig, path, dpi=FIGURE_DPI)

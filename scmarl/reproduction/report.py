@@ -9,12 +9,11 @@ the folder (the reading of the numbers) is appended to the report when present.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from scmarl.io import atomic_write_text, json_safe
+from scmarl.io import atomic_save_figure, atomic_write_text, json_safe
 
 #: Files of the reproduction folder.
 RESULTS_JSON, REPORT_MD, DISCUSSION_MD = "results.json", "REPORT.md", "discussion.md"
@@ -150,13 +149,7 @@ def plot_oracle_gaps(orc: Mapping[str, Any], fig_dir: Path) -> str | None:
 
 def _save_figure(fig, path: Path) -> str:
     """Write ``fig`` to ``path`` atomically (a reader never sees half a PNG) and close it."""
-    import matplotlib.pyplot as plt
-
-    tmp = path.with_name("tmp_" + path.name)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return str(path)
+    return str(atomic_save_figure(fig, path, dpi=110))
 
 
 def oracle_by_season(part: Mapping[str, Any]) -> dict[str, Any]:

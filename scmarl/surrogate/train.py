@@ -28,6 +28,7 @@ import torch
 from torch import Tensor
 
 from scmarl.field import Field
+from scmarl.io import atomic_save_figure
 from scmarl.settings.surrogate import DEFAULT_OUT_DIR, HELD_OUT_SEED_OFFSET, SurrogateConfig
 from scmarl.surrogate.data import (
     SurrogateData,
@@ -352,9 +353,7 @@ def plot_heldout(model: FieldSurrogate, data: SurrogateData, path: Path, horizon
     axes[0].legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel(f"day since {data.dates[0].isoformat()}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return atomic_save_figure(fig, path, dpi=110)
 
 
 def train_surrogate(

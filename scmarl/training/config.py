@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -56,6 +57,27 @@ def registered_algorithms() -> tuple[tuple[str, ...], tuple[str, ...]]:
     """(all, stacked-capable) algorithm names :class:`TrainConfig` accepts: the registry's,
     an algorithm registered at run time included."""
     return algorithm_names(), stacked_algorithm_names()
+
+
+def check_folder_name(name: Any, what: str) -> None:
+    """``name`` must be one folder name (not a path): no separator, not ``.``/``..``/empty.
+
+    A run name becomes ``out_dir/run_name``; a path there would write outside ``out_dir``.
+
+    Raises:
+        ValueError: naming ``what`` and the value.
+
+    Examples:
+        >>> check_folder_name("scmarl_seed0", "run_name")
+        >>> check_folder_name("../escaped", "run_name")
+        Traceback (most recent call last):
+        ...
+        ValueError: run_name must be one folder name inside the output folder, got '../escaped'
+    """
+    seps = {os.sep, "/", *((os.altsep,) if os.altsep else ())}
+    ok = isinstance(name, str) and name not in ("", ".", "..") and not any(c in name for c in seps)
+    if not ok or "\x00" in name:
+        raise ValueError(f"{what} must be one folder name inside the output folder, got {name!r}")
 
 
 #: Seed of :meth:`~scmarl.field.Field.synthetic` fields by default.
@@ -239,6 +261,8 @@ class TrainConfig:
     from the field defaults, i.e. :data:`DEFAULT_PROFILE`'s values, plus any overrides)."""
 
     def __post_init__(self) -> None:
+        if self.run_name is not None:
+            check_folder_name(self.run_name, "TrainConfig.run_name")
         algorithms, stacked_algorithms = registered_algorithms()
         if self.algo not in algorithms:
             raise ValueError(f"algo must be one of {algorithms}, got {self.algo!r}")

@@ -3,8 +3,9 @@ mean ± std figure over seeds, paper Fig. 6)."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
+
+from scmarl.io import atomic_save_figure
 
 
 def plot_reward_curves(histories: list[list[dict]], path: Path, title: str) -> Path:
@@ -31,9 +32,4 @@ def plot_reward_curves(histories: list[list[dict]], path: Path, title: str) -> P
     axes[0][0].set_ylabel("mean episode reward")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("tmp_" + path.name)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return atomic_save_figure(fig, path, dpi=110)

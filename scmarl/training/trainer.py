@@ -53,6 +53,7 @@ intra-op threading can slow a step down by an order of magnitude, so ``num_threa
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -76,7 +77,8 @@ from scmarl.algorithms import (  # re-exported: they used to live here
 from scmarl.devices import device_problem
 from scmarl.envs.irrigation import IrrigationEnv
 from scmarl.envs.transforms import make_observation_scaling
-from scmarl.io import atomic_write_text, json_safe
+from scmarl.io import append_text, atomic_write_text, json_safe, refuse_links
+from scmarl.locks import FolderLock
 from scmarl.losses import ppo as ppo_lib
 from scmarl.modules.agents import Agents
 from scmarl.physics.units import MM_PER_M
@@ -140,9 +142,9 @@ class RunResult:
 # ----------------------------------------------------------------------------- building blocks
 def make_env(config: TrainConfig, batch_size: int | None = None) -> TransformedEnv:
     """The training env: ``IrrigationEnv`` (built-in weather) + optional observation scaling."""
-    solver = SolverConfig(compile=config.compile_solver)
-    if config.steps_per_day is not None:
-        solver = dataclasses.replace(solver, steps_per_day=config.steps_per_day)
+    # Built, not replaced: a given steps_per_day selects fixed stepping (SolverConfig resolves
+    # its stepping when it is built, so dataclasses.replace would keep "adaptive").
+    solver = SolverConfig(compile=config.compile_solver, steps_per_day=config.steps_per_day)
     env_cfg = IrrigationEnvConfig(
         episode_days=config.episode_days,
         solver=solver,
@@ -269,6 +271,24 @@ def truncate_csv_logs(run_dir: str | Path, last_step: int) -> list[Path]:
 
 # ----------------------------------------------------------------------------- the loop
 def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
+    """One seed in ``run_dir``, as its only writer (see :func:`_train_run`).
+
+    The folder is refused when it holds a link (:func:`~scmarl.io.refuse_links`: its files would
+    be written through it), and locked for the whole run (:class:`~scmarl.locks.FolderLock`):
+    a second process writing it gets one line naming this one.
+
+    Raises:
+        ValueError: a link in the folder, an unreadable checkpoint, or one of other settings.
+        scmarl.locks.FolderBusyError: another process is writing the folder.
+    """
+    run_dir = Path(run_dir)
+    refuse_links(run_dir, "run folder")
+    with FolderLock(run_dir, "run folder"):
+        refuse_links(run_dir, "run folder")  # again, now that no other writer can add one
+        return _train_run(config, run_dir)
+
+
+def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     """One seed: the training loop (see the module docstring).
 
     Resuming (``config.resume`` and a checkpoint in ``run_dir``): the checkpoint's settings must
@@ -328,10 +348,13 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
             opt.load_state_dict(checkpoint["optimisers"][g])
         start, history = int(checkpoint["update"]), list(checkpoint["history"])
     _write_json(run_dir / CONFIG_FILE, recorded)
-    # Both rewritten from the checkpoint on resume.
-    with open(run_dir / METRICS_FILE, "w") as f, open(run_dir / TIMING_FILE, "w") as g:
-        for row in history:
-            _write_rows(row, f, g)
+    # Both rewritten from the checkpoint on resume, each replaced atomically: a kill during the
+    # rewrite leaves the old files whole.
+    metrics_text, timing_text = io.StringIO(), io.StringIO()
+    for row in history:
+        _write_rows(row, metrics_text, timing_text)
+    atomic_write_text(run_dir / METRICS_FILE, metrics_text.getvalue())
+    atomic_write_text(run_dir / TIMING_FILE, timing_text.getvalue())
     truncate_csv_logs(run_dir, start)  # rows of updates after the checkpoint are trained again
     logger = _make_logger(config, run_dir)
 
@@ -404,8 +427,10 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
             )
             t_last = t2
             history.append(row)
-            with open(run_dir / METRICS_FILE, "a") as f, open(run_dir / TIMING_FILE, "a") as g:
-                _write_rows(row, f, g)
+            metrics_text, timing_text = io.StringIO(), io.StringIO()
+            _write_rows(row, metrics_text, timing_text)
+            append_text(run_dir / METRICS_FILE, metrics_text.getvalue())
+            append_text(run_dir / TIMING_FILE, timing_text.getvalue())
             if logger is not None:
                 for k, v in row.items():
                     if k != "update":

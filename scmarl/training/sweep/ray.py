@@ -18,7 +18,8 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from scmarl.io import atomic_write_text
+from scmarl.io import atomic_write_text, refuse_links
+from scmarl.locks import FolderLock
 from scmarl.training.config import TrainConfig
 from scmarl.training.sweep.runs import (
     FAILED,
@@ -198,7 +199,9 @@ def run_sweep(
         meta: extra entries for ``sweep.json`` (e.g. the command line).
 
     Raises:
-        ValueError: a run folder holds a run with other settings (nothing is started).
+        ValueError: a run folder holds a run with other settings, or the sweep folder holds a
+            link (nothing is started).
+        scmarl.locks.FolderBusyError: another sweep is writing ``out_dir``.
         ImportError: Ray is missing and some run has to be trained.
 
     Examples:
@@ -208,10 +211,24 @@ def run_sweep(
         >>> [o.status for o in result.outcomes][:2], result.failed  # doctest: +SKIP
         (['trained', 'trained'], [])
     """
+    out = Path(out_dir).resolve()
+    refuse_links(out, "sweep folder")
+    with FolderLock(out, "sweep folder"):  # one sweep writes a folder at a time
+        return _run_sweep(runs, out, workers=workers, address=address, progress=progress, meta=meta)
+
+
+def _run_sweep(
+    runs: Sequence[SweepRun],
+    out: Path,
+    *,
+    workers: int | None,
+    address: str | None,
+    progress: bool,
+    meta: Mapping[str, Any] | None,
+) -> SweepResult:
     from tqdm.auto import tqdm
 
     t_start = time.perf_counter()
-    out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     outcomes: dict[int, RunOutcome] = {}
     todo: list[int] = []

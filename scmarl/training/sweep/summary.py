@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from scmarl.io import atomic_write_text
+from scmarl.io import atomic_save_figure, atomic_write_text
 from scmarl.training.sweep.runs import (
     FAILED,
     SKIPPED,
@@ -363,9 +362,4 @@ def plot_sweep_rewards(outcomes: Sequence[RunOutcome], path: Path) -> Path:
     fig.tight_layout(
         rect=(0, min(0.4, (0.25 * legend_rows + 0.1 * bool(labels)) / fig.get_figheight()), 1, 1)
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("tmp_" + path.name)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return atomic_save_figure(fig, path, dpi=110)
