@@ -70,8 +70,12 @@ def non_negative_int(text: str) -> int:
 non_negative_int.__name__ = "integer >= 0"
 
 
-#: The seeds torch accepts (``torch.manual_seed``, ``torch.Generator.manual_seed``).
-SEED_RANGE = (-(2**63), 2**64 - 1)
+#: The seeds every generator here takes: numpy's ``SeedSequence`` needs them >= 0, torch's
+#: ``manual_seed`` <= 2**64 - 1, and the seeds derived from one (``seed + 1``, a zone's
+#: ``seed + 1000·i``) must stay in range, so [0, 2**63 - 1].
+SEED_RANGE = (0, 2**63 - 1)
+#: :data:`SEED_RANGE` as messages write it.
+SEED_RANGE_TEXT = "[0, 2**63 - 1]"
 
 
 def seed_int(text: str) -> int:
@@ -88,7 +92,7 @@ def seed_int(text: str) -> int:
         value = None
     if value is None or not lo <= value <= hi:
         raise argparse.ArgumentTypeError(
-            f"must be an integer in [-2**63, 2**64 - 1] (a seed), got {text!r}"
+            f"must be an integer in {SEED_RANGE_TEXT} (a seed), got {text!r}"
         )
     return value
 

@@ -244,3 +244,95 @@ def test_agents_with_non_finite_weights_are_refused(tmp_path):
     save_checkpoint(path, **keep)  # a diverged run saves such weights honestly
     with pytest.raises(ValueError, match="non-finite"):
         load_trained_agents(tmp_path / "r")
+
+
+@pytest.mark.parametrize(
+    ("settings", "field"),
+    [({"resume": "false"}, "resume"), ({"episodes": True}, "episodes"), ({"lr": "1e-3"}, "lr")],
+)
+def test_config_json_of_the_wrong_types_is_one_line(tmp_path, capsys, settings, field):
+    cfg = tmp_path / "c.json"
+    cfg.write_text(json.dumps(settings))
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--config", str(cfg), "--out", str(tmp_path / "runs")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"TrainConfig.{field} must be" in err[0]
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("where", ["absent", "given"])
+def test_a_checkpoint_given_to_rules_is_not_ignored(tmp_path, capsys, where):
+    run = tmp_path / "nonexistent" if where == "absent" else tmp_path
+    argv = ["evaluate", "--scheduler", "triggered", "--checkpoint", str(run), "--days", "2"]
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--out", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    assert "--checkpoint" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_initial_theta_offset_is_never_clipped_silently():
+    import warnings
+
+    import torch
+
+    from scmarl.evaluation.season import theta_offset_heads
+    from scmarl.field import Field
+    from scmarl.settings.season import SeasonConfig
+
+    with pytest.raises(ValueError, match="initial_theta_offset"):
+        SeasonConfig(initial_estimate="theta_offset", initial_theta_offset=1.0)
+    f = Field.lethbridge()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        theta_offset_heads(f.initial_heads(), f.soil_parameters(), 0.04)  # inside: no warning
+    with pytest.warns(UserWarning, match="clipped to the soil's range"):
+        h = theta_offset_heads(f.initial_heads(), f.soil_parameters(), 0.6)
+    assert bool(torch.isfinite(h).all())
+
+
+def _processes_mentioning(text: str) -> list[str]:
+    """Command lines of the live processes that mention ``text`` (Ray's keep their session
+    folder, below the sweep's temporary folder, on theirs)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode("utf-8", "replace")
+            state = (entry / "stat").read_text().split()[2]
+        except OSError:
+            continue
+        if text in cmd and state != "Z":
+            out.append(cmd[:120])
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
+def test_a_terminated_sweep_leaves_no_ray_process(tmp_path):
+    """SIGTERM ends a sweep as Ctrl-C does: its tasks cancelled, its Ray instance shut down."""
+    import signal
+    import tempfile
+
+    out = tmp_path / "sweep"
+    cfg = tmp_path / "tiny.json"
+    cfg.write_text(json.dumps(TINY_RUNS | {"logger": "csv", "episodes": 400}))
+    cmd = [sys.executable, "-m", "scmarl.cli", "sweep", "--config", str(cfg), "--out", str(out)]
+    cmd += ["--workers", "1", "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    metrics = out / "scmarl" / "seed_0" / METRICS_FILE
+    deadline = time.monotonic() + 120
+    while not (metrics.exists() and metrics.read_text().count("\n") >= 1):
+        assert proc.poll() is None, proc.stdout.read()
+        assert time.monotonic() < deadline, "the sweep did not start training"
+        time.sleep(0.1)
+    # Ray's session of this sweep (its processes name the session folder on their command lines)
+    session = os.path.realpath(Path(tempfile.gettempdir()) / "ray" / "session_latest")
+    assert _processes_mentioning(Path(session).name)  # Ray is running for it
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    deadline = time.monotonic() + 30
+    while (left := _processes_mentioning(Path(session).name)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert left == []

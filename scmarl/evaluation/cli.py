@@ -150,6 +150,15 @@ def _schedulers(names: list[str] | None, checkpoint: Path | None) -> dict[str, S
     """The schedulers of ``scmarl evaluate --scheduler NAMES [--checkpoint DIR]`` (default: the
     rules, and with a checkpoint the agents of its algorithm)."""
     available = list(scheduler_names(RULE))
+    if checkpoint is not None and not checkpoint.is_dir():
+        raise SystemExit(f"--checkpoint {checkpoint}: no such run folder")
+    if (
+        checkpoint is not None and names and all(n in available for n in names)
+    ):  # rules only: the run would be ignored, silently
+        raise SystemExit(
+            f"--checkpoint {checkpoint} is for trained schedulers, and {', '.join(names)} "
+            "use no run: drop --checkpoint, or add the run's --scheduler"
+        )
     if checkpoint is not None:
         # By default only the run's own algorithm: the others refuse its run.
         agents = scheduler_names(AGENTS)

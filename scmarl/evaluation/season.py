@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import date, timedelta
@@ -122,8 +123,15 @@ def theta_offset_heads(
     """
     s = soil.nodal()
     th = theta_profile(heads, soil) + offset
-    th = torch.minimum(torch.maximum(th, s.theta_r + THETA_R_MARGIN), s.theta_s.expand_as(th))
-    return pressure_head(th, s.theta_r, s.theta_s, s.alpha, s.n)
+    clipped = torch.minimum(torch.maximum(th, s.theta_r + THETA_R_MARGIN), s.theta_s.expand_as(th))
+    n = int((clipped != th).sum())
+    if n:  # said, not silent: the estimate is then less far off than the offset asks
+        warnings.warn(
+            f"the initial θ offset {offset:+g} leaves [θ_r, θ_s] at {n} of {th.numel()} nodes; "
+            "there θ is clipped to the soil's range",
+            stacklevel=2,
+        )
+    return pressure_head(clipped, s.theta_r, s.theta_s, s.alpha, s.n)
 
 
 @dataclass

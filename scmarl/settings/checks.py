@@ -53,3 +53,53 @@ def require_integers(obj: Any, names: Iterable[str], *, low: int = 1) -> None:
         v = getattr(obj, name)
         if not (isinstance(v, int) and v >= low):
             raise ValueError(f"{type(obj).__name__}.{name} must be an integer >= {low}, got {v!r}")
+
+
+#: Plain annotations :func:`require_field_types` checks, and the Python types they allow
+#: (a bool is not an int here: JSON ``true`` is no episode count, and ``"false"`` no boolean).
+_PLAIN_TYPES: dict[str, tuple[type, ...]] = {
+    "bool": (bool,),
+    "int": (int,),
+    "float": (int, float),
+    "str": (str,),
+}
+
+
+def require_field_types(obj: Any) -> None:
+    """Each field of the dataclass ``obj`` annotated ``bool``, ``int``, ``float`` or ``str``
+    (or one of them ``| None``) holds a value of that type: a JSON file's ``"false"`` is not a
+    boolean, ``2.5`` not an integer, ``true`` not a number.
+
+    Raises:
+        ValueError: naming the class, the field, the type and the value.
+
+    Examples:
+        >>> from dataclasses import dataclass
+        >>> @dataclass
+        ... class Demo:
+        ...     resume: bool = True
+        ...     clip: float | None = None
+        >>> require_field_types(Demo(clip=1))
+        >>> require_field_types(Demo(resume="false"))
+        Traceback (most recent call last):
+        ...
+        ValueError: Demo.resume must be a bool (true or false), got 'false'
+    """
+    import dataclasses
+
+    for f in dataclasses.fields(obj):
+        text = " ".join(str(f.type).split())
+        optional = text.endswith(" | None")
+        base = text.removesuffix(" | None")
+        if base not in _PLAIN_TYPES:
+            continue
+        v = getattr(obj, f.name)
+        if v is None and optional:
+            continue
+        ok = isinstance(v, _PLAIN_TYPES[base]) and (base == "bool" or not isinstance(v, bool))
+        if not ok:
+            what = {"bool": "a bool (true or false)", "int": "an integer", "float": "a number"}
+            raise ValueError(
+                f"{type(obj).__name__}.{f.name} must be {what.get(base, 'a string')}"
+                f"{' or null' if optional else ''}, got {v!r}"
+            )

@@ -106,9 +106,10 @@ class SeasonConfig:
             raise ValueError(f"initial_estimate must be one of {INITIAL_ESTIMATES}")
         if not (math.isfinite(self.initial_head_factor) and self.initial_head_factor > 0):
             raise ValueError("initial_head_factor must be > 0")
-        if not math.isfinite(self.initial_theta_offset):
+        if not (math.isfinite(self.initial_theta_offset) and abs(self.initial_theta_offset) < 1):
             raise ValueError(
-                f"initial_theta_offset must be a finite number, got {self.initial_theta_offset}"
+                "initial_theta_offset must be a finite number in (-1, 1) (θ is a volume "
+                f"fraction), got {self.initial_theta_offset}"
             )
         if self.n_days is not None and int(self.n_days) < 1:
             raise ValueError(f"n_days must be None or >= 1, got {self.n_days}")

@@ -67,6 +67,10 @@ CHECKPOINT_KEYS = ("update", "config", "agents", "optimisers", "rng", "history")
 CHECKPOINT_FORMAT = 2
 #: Keys :func:`save_checkpoint` adds to every checkpoint.
 FORMAT_KEY, VERSION_KEY, HASH_KEY = "format", "scmarl_version", "config_sha256"
+#: Key of the SHA-256 of the whole training state (:func:`state_hash`: every key but these
+#: header keys), written since the second architecture step and checked on load when present.
+STATE_HASH_KEY = "state_sha256"
+HEADER_KEYS = (FORMAT_KEY, VERSION_KEY, HASH_KEY, STATE_HASH_KEY)
 
 
 class CheckpointVersionWarning(UserWarning):
@@ -84,6 +88,44 @@ def config_hash(config: Mapping[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def state_hash(state: Mapping[str, Any]) -> str:
+    """SHA-256 of a checkpoint's training state: every entry but :data:`HEADER_KEYS`, tensors by
+    dtype, shape and bytes, containers in order (dicts by sorted key), other values as JSON.
+
+    Examples:
+        >>> a = {"update": 2, "agents": {"w": torch.ones(2)}, "history": [{"r": 1.5}]}
+        >>> b = {"history": [{"r": 1.5}], "agents": {"w": torch.ones(2)}, "update": 2}
+        >>> state_hash(a) == state_hash(b), state_hash(a) == state_hash({**a, "update": 3})
+        (True, False)
+    """
+    digest = hashlib.sha256()
+
+    def feed(x: Any) -> None:
+        if isinstance(x, torch.Tensor):
+            t = x.detach().cpu().contiguous()
+            digest.update(f"T{t.dtype}{tuple(t.shape)}:".encode())
+            digest.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        elif isinstance(x, Mapping):
+            digest.update(b"{")
+            for k in sorted(x, key=str):
+                digest.update(json.dumps(str(k)).encode())
+                feed(x[k])
+            digest.update(b"}")
+        elif isinstance(x, list | tuple):
+            digest.update(b"[")
+            for v in x:
+                feed(v)
+            digest.update(b"]")
+        else:
+            try:
+                digest.update(("V" + json.dumps(x)).encode())
+            except TypeError:
+                digest.update(("R" + repr(x)).encode())
+
+    feed({k: v for k, v in state.items() if k not in HEADER_KEYS})
+    return digest.hexdigest()
+
+
 def save_checkpoint(path: str | Path, **state: Any) -> None:
     """``torch.save`` ``state`` to ``path`` atomically, in the safe layout (module docstring).
 
@@ -95,6 +137,7 @@ def save_checkpoint(path: str | Path, **state: Any) -> None:
         state[HASH_KEY] = config_hash(state["config"])
     state[FORMAT_KEY] = CHECKPOINT_FORMAT
     state[VERSION_KEY] = scmarl.__version__
+    state[STATE_HASH_KEY] = state_hash(state)
     atomic_write(path, lambda p: torch.save(state, p))
 
 
@@ -140,6 +183,12 @@ def load_checkpoint(
     if missing:
         raise ValueError(f"{path} is not a scmarl training checkpoint (no {', '.join(missing)})")
     _check_header(ckpt, path)
+    if STATE_HASH_KEY in ckpt and state_hash(ckpt) != ckpt[STATE_HASH_KEY]:
+        raise ValueError(
+            f"{path} was edited or damaged: its training state (update, history, weights, "
+            "optimisers or generators) does not match its hash; train the run again from the "
+            "start, or restore the file"
+        )
     return ckpt
 
 

@@ -31,7 +31,13 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from scmarl.cli_support import SEED_RANGE, UserError, check_output_dir, seed_int
+from scmarl.cli_support import (
+    SEED_RANGE,
+    SEED_RANGE_TEXT,
+    UserError,
+    check_output_dir,
+    seed_int,
+)
 from scmarl.flags import (
     FlagSpec,
     add_flags,
@@ -88,7 +94,7 @@ def parse_seeds(text: str) -> list[int]:
     lo, hi = SEED_RANGE
     if len(seeds) > MAX_SEEDS or not all(lo <= s <= hi for s in seeds):
         raise argparse.ArgumentTypeError(
-            f"seeds must be at most {MAX_SEEDS} integers in [-2**63, 2**64 - 1]; got {text!r}"
+            f"seeds must be at most {MAX_SEEDS} integers in {SEED_RANGE_TEXT}; got {text!r}"
         )
     return seeds
 

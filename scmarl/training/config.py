@@ -32,10 +32,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from scmarl.algorithms import algorithm_names, stacked_algorithm_names
-from scmarl.cli_support import SEED_RANGE
+from scmarl.cli_support import SEED_RANGE, SEED_RANGE_TEXT
 from scmarl.devices import DEVICE_CHOICES, DEVICE_PATTERN
 from scmarl.losses.defaults import CRITIC_LOSSES, NEXT_DECISIONS, SCHEDULES
 from scmarl.settings.agents import DEFAULT_SHARE_ZONE_PARAMS
+from scmarl.settings.checks import require_field_types
 from scmarl.settings.env import DEFAULT_ZONE_LAYOUT, ENV_CONFIG_FIELDS, ZONE_LAYOUTS
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 
@@ -223,7 +224,8 @@ class TrainConfig:
     init_scale: float = 1.0
     """Initial std of the zones' pre-squash Gaussians."""
     steps_per_day: int | None = None
-    """Solver steps per day (``None``: the solver's default, 48 = 30 min)."""
+    """Fixed solver steps per day (``None``: the solver's default, adaptive stepping on the
+    48-step grid = 30 min)."""
     compile_solver: bool = False
     """Fuse the solver residual with torch.compile (long runs; ~30–60 s compile)."""
     zone: str | None = None
@@ -261,6 +263,7 @@ class TrainConfig:
     from the field defaults, i.e. :data:`DEFAULT_PROFILE`'s values, plus any overrides)."""
 
     def __post_init__(self) -> None:
+        require_field_types(self)  # a JSON "false" is no boolean, 2.5 no episode count
         if self.run_name is not None:
             check_folder_name(self.run_name, "TrainConfig.run_name")
         algorithms, stacked_algorithms = registered_algorithms()
@@ -368,7 +371,7 @@ class TrainConfig:
         lo, hi = SEED_RANGE
         for s in [self.seed, self.field_seed, *(self.seeds or [])]:
             if int(s) != s or not lo <= s <= hi:
-                raise ValueError(f"seeds must be integers in [-2**63, 2**64 - 1], got {s!r}")
+                raise ValueError(f"seeds must be integers in {SEED_RANGE_TEXT}, got {s!r}")
         if self.seeds is not None and len(self.seeds) > MAX_SEEDS:
             raise ValueError(
                 f"TrainConfig.seeds lists {len(self.seeds)} seeds; at most {MAX_SEEDS}"

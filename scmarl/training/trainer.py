@@ -283,6 +283,9 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     """
     run_dir = Path(run_dir)
     refuse_links(run_dir, "run folder")
+    for name in (CONFIG_FILE, METRICS_FILE, TIMING_FILE, CHECKPOINT_FILE):
+        if (run_dir / name).is_symlink():  # even a link inside the folder, or a dangling one
+            raise ValueError(f"{run_dir / name} is a link; a run folder's own files are files")
     with FolderLock(run_dir, "run folder"):
         refuse_links(run_dir, "run folder")  # again, now that no other writer can add one
         return _train_run(config, run_dir)
@@ -630,6 +633,17 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
         config = dataclasses.replace(config, device=device)
     env = make_env(config, batch_size=1)
     agents = build_agents(config, env)
+    bad = [
+        k
+        for k, v in ckpt["agents"].items()
+        if isinstance(v, torch.Tensor) and v.is_floating_point() and not bool(v.isfinite().all())
+    ]
+    if bad:
+        raise ValueError(
+            f"{ckpt_file} holds non-finite weights (NaN or inf) in {', '.join(bad[:3])}"
+            f"{' …' if len(bad) > 3 else ''}: the run diverged; train it again (another seed "
+            "or a smaller lr)"
+        )
     agents.load_state_dict(ckpt["agents"])
     agents.eval()
     transform = make_observation_scaling(env.base_env) if config.observation_scaling else None

@@ -130,6 +130,44 @@ def init_ray(workers: int | None = None, address: str | None = None):
     return ray
 
 
+#: Signals that end a sweep the way Ctrl-C does: its tasks are cancelled and the local Ray
+#: instance it started is shut down, so no Ray process outlives it (SIGKILL cannot be caught).
+TERMINATING_SIGNALS = ("SIGTERM", "SIGHUP")
+
+
+@contextlib.contextmanager
+def _signals_end_the_sweep():
+    """While the sweep runs, :data:`TERMINATING_SIGNALS` raise ``SystemExit`` (status 128 +
+    signal) in the main thread, so the ``finally`` that shuts Ray down runs."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    received: list[int] = []
+
+    def stop(signum, frame):
+        received.append(signum)
+        raise SystemExit(128 + signum)
+
+    old = {}
+    for name in TERMINATING_SIGNALS:
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            old[sig] = signal.signal(sig, stop)
+    try:
+        yield
+    except SystemExit:
+        if received:  # Ray turns an interrupted wait into SystemExit(1): keep the signal's
+            raise SystemExit(128 + received[0]) from None
+        raise
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
 @contextlib.contextmanager
 def _loopback(ray):
     """Ray's own switch for single-machine use (on Windows / macOS): the loopback address.
@@ -290,8 +328,15 @@ def _run_tasks(
     owned = not ray.is_initialized()
     if owned:
         init_ray(workers=workers or min(available_cpus(), len(todo)), address=address)
-    info["cpus"] = int(ray.cluster_resources().get("CPU", 0))
     info["started_here"] = owned and address is None
+    # After ray.init: Ray's core installs a SIGTERM handler of its own that aborts the driver.
+    with _signals_end_the_sweep() if owned else contextlib.nullcontext():
+        return _wait_for_tasks(ray, runs, todo, bar, owned, info)
+
+
+def _wait_for_tasks(ray, runs, todo, bar, owned: bool, info: dict) -> dict[int, RunOutcome]:
+    """Start one task per run of ``todo`` and collect the outcomes; shut down an owned Ray."""
+    info["cpus"] = int(ray.cluster_resources().get("CPU", 0))
     task = ray.remote(num_cpus=TASK_CPUS, max_retries=TASK_MAX_RETRIES)(_ray_task)
     counter = LineCounter()
     metrics = {
