@@ -336,3 +336,36 @@ def test_a_terminated_sweep_leaves_no_ray_process(tmp_path):
     while (left := _processes_mentioning(Path(session).name)) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert left == []
+
+
+def test_more_workers_than_cpus_are_capped_and_said(tmp_path, capsys):
+    from scmarl.training.sweep.ray import available_cpus
+
+    cfg = tmp_path / "tiny.json"
+    cfg.write_text(json.dumps(TINY_TRAIN | {"logger": "csv"}))
+    argv = ["sweep", "--config", str(cfg), "--out", str(tmp_path / "s"), "--workers", "100000"]
+    assert main([*argv, "--no-progress"]) == 0
+    assert f"--workers 100000 is more than the {available_cpus()} CPUs" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert summary["ray"]["cpus"] == available_cpus()
+
+
+def test_a_closed_pipe_is_not_a_traceback(tmp_path):
+    """``scmarl sweep --print-config | head -1``: the reader stops early, the command quietly."""
+    cmd = [sys.executable, "-m", "scmarl.cli", "sweep", "--seeds", "0-999", "--print-config"]
+    cmd += ["--out", str(tmp_path / "s")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout.read(1) == b"{"  # more than a pipe's buffer follows (1,000 runs)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 0 and "Traceback" not in err and "BrokenPipe" not in err
+
+
+def test_training_a_finished_run_again_says_so(tmp_path, capsys):
+    cfg = tmp_path / "tiny.json"
+    cfg.write_text(json.dumps(TINY_TRAIN))
+    argv = ["train", "--config", str(cfg), "--out", str(tmp_path / "runs")]
+    assert main(argv) == 0
+    assert "already finished" not in capsys.readouterr().out
+    assert main(argv) == 0
+    assert "already finished: nothing was trained" in capsys.readouterr().out

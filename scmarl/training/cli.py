@@ -155,6 +155,11 @@ def _run(args: argparse.Namespace) -> int:
     from scmarl.training.trainer import train
 
     result = train(config)
+    if result.trained_updates == 0:
+        print(
+            f"{result.run_dir} was already finished: nothing was trained (a larger --episodes "
+            "continues it, --no-resume trains it again from the start)"
+        )
     print(f"run folder: {result.run_dir}")
     if result.figure is not None:
         print(f"reward curves: {result.figure}")

@@ -131,12 +131,19 @@ class RunResult:
         history: one metrics dict per update (empty for a multi-seed parent).
         figure: the reward-curve PNG.
         runs: the per-seed results of a multi-seed run.
+        trained_updates: updates this call trained (0: the run was already finished), its
+            unit runs' together for a multi-seed or decentralized run.
     """
 
     run_dir: Path
     history: list[dict[str, float]]
     figure: Path | None
     runs: list[RunResult] = field(default_factory=list)
+    trained_updates: int = 0
+
+    def __post_init__(self) -> None:
+        if self.runs:
+            self.trained_updates = sum(r.trained_updates for r in self.runs)
 
 
 # ----------------------------------------------------------------------------- building blocks
@@ -468,7 +475,7 @@ def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     log_figure(logger, "train/reward_curves", figure, step=last)
     finish(logger)
     env.close(raise_if_closed=False)
-    return RunResult(run_dir, history, figure)
+    return RunResult(run_dir, history, figure, trained_updates=max(remaining, 0))
 
 
 def check_device(device: str) -> None:

@@ -326,8 +326,13 @@ def _run_tasks(
     except ImportError as err:
         raise ImportError(f"scmarl sweep needs Ray: {RAY_EXTRA_HINT}") from err
     owned = not ray.is_initialized()
+    cpus = available_cpus()
+    if owned and address is None and workers is not None and workers > cpus:
+        # more workers than CPUs only slow each other down (and start a process each)
+        bar.write(f"--workers {workers} is more than the {cpus} CPUs here: using {cpus}")
+        workers = cpus
     if owned:
-        init_ray(workers=workers or min(available_cpus(), len(todo)), address=address)
+        init_ray(workers=workers or min(cpus, len(todo)), address=address)
     info["started_here"] = owned and address is None
     # After ray.init: Ray's core installs a SIGTERM handler of its own that aborts the driver.
     with _signals_end_the_sweep() if owned else contextlib.nullcontext():
