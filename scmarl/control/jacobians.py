@@ -13,9 +13,7 @@ import torch
 from torch import Tensor
 
 from scmarl.control.models import ZoneModel
-from scmarl.settings.control import (
-    DEFAULT_FD_STEP_MM,
-)
+from scmarl.settings.control import DEFAULT_FD_STEP_MM
 
 
 def free_days(cmask: Tensor) -> Tensor:

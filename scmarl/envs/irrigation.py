@@ -88,9 +88,7 @@ from scmarl.field import Field
 from scmarl.physics.solver import DailyForcing, RichardsSolver, WaterBalance
 from scmarl.physics.units import MM_PER_M
 from scmarl.rng import randn
-from scmarl.settings.env import (
-    IrrigationEnvConfig,
-)
+from scmarl.settings.env import IrrigationEnvConfig
 from scmarl.weather.sampler import SamplerConfig, TrainingWeatherSampler, WeatherBatch
 
 #: Root key of the diagnostics sub-tensordict.

@@ -54,9 +54,7 @@ from scmarl.physics.solver import (
     step_column_groups,
 )
 from scmarl.physics.uptake import StressParameters
-from scmarl.settings.estimation import (
-    EKFConfig,
-)
+from scmarl.settings.estimation import EKFConfig
 
 
 def step_with_jacobian(

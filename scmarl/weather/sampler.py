@@ -41,9 +41,7 @@ from torch import Tensor
 from scmarl import rng
 from scmarl.crop.kc import DEFAULT_CROP, DEFAULT_GDD_START, KcPolynomial, crop_coefficient
 from scmarl.settings.crop import DEFAULT_CROP_SCHEDULE, CropSchedule
-from scmarl.settings.weather import (
-    ObservationNoise,
-)
+from scmarl.settings.weather import ObservationNoise
 from scmarl.weather.generator import WeatherGenerator
 from scmarl.weather.generator_params import WeatherGeneratorParams
 from scmarl.weather.series import WeatherSeries
