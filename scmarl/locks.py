@@ -57,7 +57,6 @@ class FolderLock:
         self.folder, self.what = Path(folder), what
         self.path = self.folder / LOCK_FILE
         self._fd: int | None = None
-        self._depth = 0
 
     @property
     def enforced(self) -> bool:
@@ -65,15 +64,14 @@ class FolderLock:
         return fcntl is not None
 
     def acquire(self) -> FolderLock:
-        """Take the lock (re-entrant within this object).
+        """Take the lock.
 
         Raises:
             FolderBusyError: another process holds it.
             ValueError: the lock file is a link (a folder set up to redirect writes).
         """
         if self._fd is not None:
-            self._depth += 1
-            return self
+            raise RuntimeError(f"{self.path} is already held by this FolderLock")
         self.folder.mkdir(parents=True, exist_ok=True)
         if self.path.is_symlink():
             raise ValueError(f"{self.path} is a link; a {self.what} holds no links")
@@ -91,15 +89,12 @@ class FolderLock:
                 ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"process {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
-        self._fd, self._depth = fd, 1
+        self._fd = fd
         return self
 
     def release(self) -> None:
         """Give the lock back (the file stays; the next writer overwrites its holder)."""
         if self._fd is None:
-            return
-        self._depth -= 1
-        if self._depth > 0:
             return
         fd, self._fd = self._fd, None
         if fcntl is not None:

@@ -158,15 +158,15 @@ def test_a_failed_rewrite_at_resume_loses_no_row(tmp_path, monkeypatch):
     rows = path.read_text()
     assert len(rows.splitlines()) == 2
     calls = {"n": 0}
-    real = trainer._write_rows
+    real = trainer._row_lines
 
-    def dies_after_one_row(row, metrics, timing):
+    def dies_after_one_row(row):
         calls["n"] += 1
         if calls["n"] > 1:
             raise KeyboardInterrupt  # as a kill in the middle of the rewrite
-        real(row, metrics, timing)
+        return real(row)
 
-    monkeypatch.setattr(trainer, "_write_rows", dies_after_one_row)
+    monkeypatch.setattr(trainer, "_row_lines", dies_after_one_row)
     longer = dataclasses.replace(cfg, episodes=8)
     with pytest.raises(KeyboardInterrupt):
         train(longer)

@@ -6,11 +6,11 @@ The model is :class:`scmarl.surrogate.model.FieldSurrogate` and its training
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
 from typing import TYPE_CHECKING
 
 from scmarl.devices import DEVICE_CHOICES, DEVICE_PATTERN
+from scmarl.settings.checks import require_numbers
 
 if TYPE_CHECKING:
     import torch
@@ -151,10 +151,7 @@ class SurrogateConfig:
                 raise ValueError(f"SurrogateConfig.{name} must be a positive integer, got {v!r}")
         if self.lookback < 2:
             raise ValueError(f"SurrogateConfig.lookback must be >= 2, got {self.lookback}")
-        for name in ("lr", "grad_clip"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"SurrogateConfig.{name} must be a finite number > 0, got {v!r}")
+        require_numbers(self, ("lr", "grad_clip"), strict=True)
         if not 0 < self.lr_final_fraction <= 1:
             raise ValueError("SurrogateConfig.lr_final_fraction must lie in (0, 1]")
         if isinstance(self.one_step_epochs, bool) or not isinstance(self.one_step_epochs, int):

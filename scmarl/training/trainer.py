@@ -53,7 +53,6 @@ intra-op threading can slow a step down by an order of magnitude, so ``num_threa
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -219,11 +218,12 @@ def _make_logger(config: TrainConfig, run_dir: Path):
     return make_train_logger(asdict(config), run_dir)
 
 
-def _write_rows(row: dict[str, float], metrics, timing) -> None:
-    """One update's row: its wall-clock times to ``timing``, everything else to ``metrics``."""
+def _row_lines(row: dict[str, float]) -> tuple[str, str]:
+    """One update's row as its ``metrics.jsonl`` line (everything but the wall-clock times)
+    and its ``timing.jsonl`` line (the times)."""
     times = {k: v for k, v in row.items() if k.startswith(TIMING_PREFIX)}
-    metrics.write(json.dumps({k: v for k, v in row.items() if k not in times}) + "\n")
-    timing.write(json.dumps({"update": row["update"], **times}) + "\n")
+    metrics = json.dumps({k: v for k, v in row.items() if k not in times}) + "\n"
+    return metrics, json.dumps({"update": row["update"], **times}) + "\n"
 
 
 def _write_json(path: Path, data) -> None:
@@ -360,11 +360,9 @@ def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     _write_json(run_dir / CONFIG_FILE, recorded)
     # Both rewritten from the checkpoint on resume, each replaced atomically: a kill during the
     # rewrite leaves the old files whole.
-    metrics_text, timing_text = io.StringIO(), io.StringIO()
-    for row in history:
-        _write_rows(row, metrics_text, timing_text)
-    atomic_write_text(run_dir / METRICS_FILE, metrics_text.getvalue())
-    atomic_write_text(run_dir / TIMING_FILE, timing_text.getvalue())
+    lines = [_row_lines(row) for row in history]
+    atomic_write_text(run_dir / METRICS_FILE, "".join(m for m, _ in lines))
+    atomic_write_text(run_dir / TIMING_FILE, "".join(t for _, t in lines))
     truncate_csv_logs(run_dir, start)  # rows of updates after the checkpoint are trained again
     logger = _make_logger(config, run_dir)
 
@@ -437,10 +435,9 @@ def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
             )
             t_last = t2
             history.append(row)
-            metrics_text, timing_text = io.StringIO(), io.StringIO()
-            _write_rows(row, metrics_text, timing_text)
-            append_text(run_dir / METRICS_FILE, metrics_text.getvalue())
-            append_text(run_dir / TIMING_FILE, timing_text.getvalue())
+            metrics_line, timing_line = _row_lines(row)
+            append_text(run_dir / METRICS_FILE, metrics_line)
+            append_text(run_dir / TIMING_FILE, timing_line)
             if logger is not None:
                 for k, v in row.items():
                     if k != "update":
