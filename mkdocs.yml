@@ -72,6 +72,8 @@ nav:
   - Sweeps on Ray: sweep.md
   - Fields of many zones: zones.md
   - Season-long evaluation: evaluation.md
+  - Advising a real field: advice.md
+  - Field data formats: field_data.md
   - Perfect-information oracle: oracle.md
   - Reproducing the paper: reproduction.md
   - Reliability and security: reliability.md
@@ -79,6 +81,7 @@ nav:
   - Tutorials:
       - SCMARL in your own TorchRL loop: tutorials/torchrl_loop.md
       - Your own field and weather: tutorials/own_field_and_weather.md
+      - Scheduling your own field: tutorials/your_field_every_morning.md
   - API reference:
       - reference/index.md
       - Settings: reference/settings.md
@@ -91,3 +94,4 @@ nav:
       - Evaluation: reference/evaluation.md
       - Estimation: reference/estimation.md
       - Schedulers: reference/schedulers.md
+      - Advice: reference/advice.md

@@ -215,11 +215,13 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument("--json", action="store_true", help="print JSON instead of a table")
     env.set_defaults(func=_bench_env)
 
+    from scmarl.advice.cli import add_advise_parser
     from scmarl.evaluation.parsers import add_compare_parser, add_evaluate_parser
     from scmarl.reproduction.cli import add_reproduce_parser
     from scmarl.surrogate.cli import add_surrogate_parser
     from scmarl.training.cli import add_train_parser
     from scmarl.training.sweep_cli import add_sweep_parser
+    from scmarl.web.cli import add_serve_parser
 
     add_train_parser(sub)
     add_sweep_parser(sub)
@@ -227,6 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_evaluate_parser(sub)
     add_surrogate_parser(sub)
     add_compare_parser(sub)
+    add_advise_parser(sub)
+    add_serve_parser(sub)
     return parser
 
 

@@ -19,6 +19,7 @@ Besides :meth:`Field.lethbridge` (the paper's 3 zones) there are two ways to get
 from __future__ import annotations
 
 import csv
+import io
 import math
 import random
 import re
@@ -37,6 +38,7 @@ from scmarl.physics.hydraulics import (
     VanGenuchten,
 )
 from scmarl.physics.root_zone import theta_profile
+from scmarl.physics.soils import solver_bound_violation
 from scmarl.physics.uptake import DEFAULT_ANAEROBIC_HEAD, StressParameters
 
 #: Smallest irrigation depth on an irrigation day [mm/day] (group's MPC code; docs/model.md).
@@ -126,6 +128,19 @@ class Zone:
         area: area weight (any positive unit; normalised by the field).
         initial_head: initial head [m], a float (uniform) or one value per node.
         anaerobic_head: head defining θ_an [m].
+
+    Besides the physical checks, a zone must lie where the solver is validated
+    (:func:`~scmarl.physics.soils.solver_bound_violation`, docs/physics.md "Soils"): n, α
+    and Ks within their bounds, n ≥ 1 + 0.06 m·α, initial heads in [−1000, 0] m and
+    θ_wp ≥ θ(−1000 m). Anything else raises ``ValueError`` naming the zone, the value and
+    the bound.
+
+    Examples:
+        >>> from scmarl.physics.soils import USDA_TEXTURES
+        >>> Zone("z", USDA_TEXTURES["clay"], nu_lo=0.34, nu_hi=0.37, theta_wp=0.1)
+        Traceback (most recent call last):
+        ...
+        ValueError: zone 'z': theta_wp = 0.1 is below theta(SOLVER_HEAD_MIN = -1000.0 m) = ...
     """
 
     name: str
@@ -144,6 +159,10 @@ class Zone:
         where = f"zone {self.name!r}"
         if not isinstance(s, VanGenuchten):
             raise ValueError(f"{where}: soil must be a VanGenuchten, got {type(s).__name__}")
+        # The soil's solver bounds first, before the band checks that such a soil may also fail.
+        violation = solver_bound_violation(s)
+        if violation:
+            raise ValueError(f"{where}: {violation}")
         for attr in ("nu_lo", "nu_hi", "theta_wp", "u_min_mm", "u_max_mm", "area"):
             v = getattr(self, attr)
             if not isinstance(v, int | float) or not math.isfinite(v):
@@ -181,6 +200,9 @@ class Zone:
         )
         if not heads or not all(isinstance(h, int | float) and math.isfinite(h) for h in heads):
             raise ValueError(f"{where}: initial_head must be finite numbers, got {heads!r}")
+        violation = solver_bound_violation(s, self.theta_wp, heads)
+        if violation:
+            raise ValueError(f"{where}: {violation}")
 
     @property
     def theta_an(self) -> float:
@@ -460,9 +482,24 @@ class Field:
         return cls(zones=tuple(zones), grid=grid or Grid())
 
     def to_csv(self, path: str | Path) -> None:
-        """Write the zones in the format of :meth:`from_csv` (every column).
+        """Write the zones in the format of :meth:`from_csv` (every column; see
+        :meth:`to_csv_text` for what it refuses).
 
         The file is UTF-8.
+
+        Examples:
+            >>> import tempfile, os
+            >>> path = os.path.join(tempfile.mkdtemp(), "field.csv")
+            >>> Field.synthetic(3, seed=2).to_csv(path)
+            >>> open(path).readline().strip()
+            'name,theta_r,theta_s,alpha,n,ks,nu_lo,nu_hi,theta_wp,area,u_min_mm,u_max_mm,initial_head'
+        """
+        text = self.to_csv_text()
+        with open(path, "w", newline="", encoding="utf-8") as f:
+            f.write(text)
+
+    def to_csv_text(self) -> str:
+        """The zones as the text of a CSV file of :meth:`from_csv` (every column).
 
         Raises:
             ValueError: a zone that the format cannot hold (a per-node initial head, a
@@ -471,11 +508,8 @@ class Field:
                 a NUL character).
 
         Examples:
-            >>> import tempfile, os
-            >>> path = os.path.join(tempfile.mkdtemp(), "field.csv")
-            >>> Field.synthetic(3, seed=2).to_csv(path)
-            >>> open(path).readline().strip()
-            'name,theta_r,theta_s,alpha,n,ks,nu_lo,nu_hi,theta_wp,area,u_min_mm,u_max_mm,initial_head'
+            >>> Field.lethbridge().to_csv_text().splitlines()[1]
+            'MZ1,0.078,0.43,4.3,1.56,0.3,0.2,0.28,0.12,1.0,3.888,31.84,-1.0'
         """
         rows = []
         for z in self.zones:
@@ -504,13 +538,12 @@ class Field:
                 initial_head=z.initial_head,
             )
             rows.append(values)
-        with open(path, "w", newline="", encoding="utf-8") as f:
-            writer = csv.DictWriter(f, fieldnames=CSV_REQUIRED_COLUMNS + CSV_OPTIONAL_COLUMNS)
-            writer.writeheader()
-            for values in rows:
-                writer.writerow(
-                    {k: v if isinstance(v, str) else repr(v) for k, v in values.items()}
-                )
+        buf = io.StringIO(newline="")
+        writer = csv.DictWriter(buf, fieldnames=CSV_REQUIRED_COLUMNS + CSV_OPTIONAL_COLUMNS)
+        writer.writeheader()
+        for values in rows:
+            writer.writerow({k: v if isinstance(v, str) else repr(v) for k, v in values.items()})
+        return buf.getvalue()
 
 
 #: Column blamed for a :class:`Zone` error whose message starts with this word.

@@ -35,7 +35,7 @@ import json
 import os
 import re
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -259,3 +259,59 @@ def numbered_csv_rows(
     except csv.Error as e:
         raise ValueError(f"{path}, line {start}: not a CSV {what} ({e})") from None
     return out
+
+
+def csv_columns(
+    where: str, header: Sequence[str], known: Sequence[str], required: Sequence[str]
+) -> dict[str, int]:
+    """Column name → index of a CSV header row whose names must be among ``known``, each once,
+    with every ``required`` one present.
+
+    Raises:
+        ValueError: ``where`` (file and line), then the column: unknown, duplicate or missing.
+
+    Examples:
+        >>> csv_columns("f.csv, line 1", ["b", " a"], known=("a", "b", "c"), required=("a",))
+        {'b': 0, 'a': 1}
+        >>> csv_columns("f.csv, line 1", ["a", "a"], known=("a",), required=())
+        Traceback (most recent call last):
+        ...
+        ValueError: f.csv, line 1, column 2 ('a'): duplicate column (also column 1)
+    """
+    index: dict[str, int] = {}
+    for j, name in enumerate(h.strip() for h in header):
+        if name not in known:
+            raise ValueError(
+                f"{where}, column {j + 1} ({name!r}): unknown column; valid: {', '.join(known)}"
+            )
+        if name in index:
+            raise ValueError(
+                f"{where}, column {j + 1} ({name!r}): duplicate column (also column "
+                f"{index[name] + 1})"
+            )
+        index[name] = j
+    for name in required:
+        if name not in index:
+            raise ValueError(f"{where}, column {name!r}: missing column")
+    return index
+
+
+def csv_records(
+    path: str | Path, rows: Sequence[tuple[int, list[str]]], columns: dict[str, int]
+) -> Iterator[tuple[int, str, dict[str, str]]]:
+    """The body rows of a CSV file as (line, ``"FILE, line N"``, column name → stripped cell),
+    blank lines skipped, a missing trailing cell read as empty.
+
+    Raises:
+        ValueError: a row with more cells than the header.
+    """
+    width = len(columns)
+    for line, row in rows:
+        if not any(cell.strip() for cell in row):
+            continue  # blank line
+        where = f"{path}, line {line}"
+        if len(row) > width:
+            raise ValueError(
+                f"{where}, column {width + 1}: {len(row)} values but {width} columns in the header"
+            )
+        yield line, where, {c: (row[j].strip() if j < len(row) else "") for c, j in columns.items()}

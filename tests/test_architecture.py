@@ -24,6 +24,7 @@ ROOMS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "scmarl.flags",
             "scmarl.cli_support",
             "scmarl.locks",
+            "scmarl.provenance",
             "scmarl.physics.units",
             "scmarl.settings",
             "scmarl.losses.defaults",
@@ -42,6 +43,8 @@ ROOMS: tuple[tuple[str, tuple[str, ...]], ...] = (
         ("scmarl.training", "scmarl.schedulers", "scmarl.evaluation"),
     ),
     ("reproduction", ("scmarl.reproduction",)),
+    ("advice", ("scmarl.advice",)),
+    ("web", ("scmarl.web",)),
     ("bench", ("scmarl.bench",)),
 )
 #: The command line sits on top and may import anything.

@@ -45,6 +45,8 @@ HELP_COMMANDS = (
     ["surrogate", "evaluate"],
     ["bench", "solver"],
     ["bench", "env"],
+    ["advise"],
+    ["serve"],
 )
 
 _PROBE = """

@@ -177,5 +177,9 @@ def test_table4_pair_end_to_end(tmp_path, tiny_runs):
                 if not r.decision[t]
                 else (r.irrigation_mm[t] >= u_min - 1e-12).all()
             )
+    # The MPC schedulers carry no run folder themselves: the comparison names their run.
+    assert res["scmarl+mpc"][0].training_run == str(runs / "scmarl")
+    assert res["lb-ma-mpc"][0].training_run == str(runs / "decentralized")
     doc = comparison_tables({n: [season_metrics(r) for r in v] for n, v in res.items()})
     assert list(doc["tables"]) == ["Table 4: SCMARL + MPC vs LB-MA-MPC"]
+    assert doc["warnings"] == []

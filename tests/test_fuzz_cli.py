@@ -57,6 +57,8 @@ COMPUTE = (
     ("scmarl.surrogate.train", "train_surrogate"),
     ("scmarl.bench.solver", "run_solver_benchmark"),
     ("scmarl.bench.env", "run_env_benchmark"),
+    ("scmarl.advice.advisor.Advisor", "advise"),
+    ("scmarl.web.cli", "run_server"),
 )
 #: Files prepared in the scratch folder: name → content (``None``: a folder).
 PREPARED: dict[str, str | bytes | None] = {

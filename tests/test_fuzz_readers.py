@@ -52,6 +52,7 @@ from scmarl.field import (
     Zone,
 )
 from scmarl.physics.hydraulics import VanGenuchten
+from scmarl.physics.soils import SOLVER_HEAD_MIN, SOLVER_N_PER_ALPHA
 from scmarl.physics.uptake import DEFAULT_ANAEROBIC_HEAD
 from scmarl.weather.readers import (
     ACIS_COLUMNS,
@@ -640,15 +641,19 @@ ZONE_NAME = st.text(
 @st.composite
 def zone_values(draw) -> dict[str, float]:
     """Valid zone values: θr < θwp < νlo < νhi < θan < θs, 0 <= u_min <= u_max, area > 0."""
+    alpha = draw(_finite(*ALPHA))
     soil = {
         "theta_r": draw(_finite(*THETA_R)),
         "theta_s": draw(_finite(*THETA_S)),
-        "alpha": draw(_finite(*ALPHA)),
-        "n": draw(_finite(*N_VG)),
+        "alpha": alpha,
+        # Within the solver's validated bounds (scmarl.physics.soils): n >= 1 + 0.06 m * alpha.
+        "n": draw(_finite(max(N_VG[0], 1.0 + SOLVER_N_PER_ALPHA * alpha), N_VG[1])),
         "ks": draw(_finite(*KS)),
     }
     vg = VanGenuchten(**soil)
-    lo, hi = soil["theta_r"], vg.theta(DEFAULT_ANAEROBIC_HEAD)
+    # theta_wp at or above theta(SOLVER_HEAD_MIN), the driest head the solver is validated at.
+    lo = max(soil["theta_r"], vg.theta(SOLVER_HEAD_MIN))
+    hi = vg.theta(DEFAULT_ANAEROBIC_HEAD)
     a = draw(_finite(0.05, 0.3))
     b = draw(_finite(a + 0.1, 0.6))
     c = draw(_finite(b + 0.1, 0.95))

@@ -16,10 +16,12 @@ from scmarl.schedulers import registry
 from scmarl.schedulers.context import SchedulerContext
 from scmarl.schedulers.registry import (
     AGENTS,
+    FORECAST,
     RULE,
     SCHEDULER_KINDS,
     SCHEDULERS,
     SURROGATE,
+    UNTRAINED_KINDS,
     SchedulerEntry,
     build_scheduler,
     register_scheduler,
@@ -67,7 +69,9 @@ def test_every_entry_says_what_it_needs(name):
     entry = scheduler_entry(name)
     assert entry.name == name and entry.kind in SCHEDULER_KINDS and entry.description
     assert entry.needs == entry.runs + ((SURROGATE,) if entry.surrogate else ())
-    assert (entry.kind == RULE) == (not entry.needs) == (entry.requirements() == "nothing")
+    assert (entry.kind in UNTRAINED_KINDS) == (not entry.needs)
+    assert (entry.kind == RULE) == (entry.requirements() == "nothing")
+    assert ("weather forecast" in entry.requirements()) == (entry.kind == FORECAST)
     for algo in entry.runs:
         assert repr(algo) in entry.requirements()
     assert ("surrogate" in entry.requirements()) == entry.surrogate
@@ -128,7 +132,7 @@ def test_the_commands_take_the_registry_names():
     assert parsers.DEFAULT_RUNS_DIR == context.DEFAULT_RUNS_DIR
 
 
-@pytest.mark.parametrize("name", [n for n in NAMES if scheduler_entry(n).kind != RULE])
+@pytest.mark.parametrize("name", [n for n in NAMES if scheduler_entry(n).runs])
 def test_evaluate_says_what_a_trained_scheduler_needs(name, runs_dir, tmp_path):
     from scmarl.cli import main
 

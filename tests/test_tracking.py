@@ -262,7 +262,7 @@ def test_tensorboard_compare_logs_tables_as_markdown(tmp_path, capsys):
     acc = _events(out / "logs")
     table = _text(acc, "compare/schedulers")
     assert table.startswith("| scheduler | seasons | training_runs |")
-    assert "| triggered | 1 | 1 |" in table and "| never | 1 | 1 |" in table
+    assert "| triggered | 1 | 0 |" in table and "| never | 1 | 0 |" in table  # rules: no run
     assert "compare/paper_tables/text_summary" not in acc.Tags()["tensors"]  # no paper pair
     assert "| never |" in _text(acc, "compare/season_metrics")
     assert acc.Images("compare/season")[0].width > 100

@@ -176,10 +176,38 @@ class ZoneEKF:
         p = a @ self.P @ a.transpose(-1, -2) + self._q
         self.P = 0.5 * (p + p.transpose(-1, -2))
 
-    def update(self, observation: Tensor) -> Tensor:
-        """Update with one observation per zone ``[M]``; returns the innovation ``[M]``."""
+    def update(self, observation: Tensor, *, skip_missing: bool = False) -> Tensor:
+        """Update with one observation per zone ``[M]``; returns the innovation ``[M]``.
+
+        Args:
+            observation: θ per zone ``[M]``.
+            skip_missing: a NaN entry is a zone without a reading that day (a gap in a real
+                sensor log): its estimate and covariance stay the prediction's, and its
+                innovation is NaN. Without it every entry must be finite.
+
+        Examples:
+            >>> f = Field.lethbridge()
+            >>> ekf = ZoneEKF(f, 1.05 * f.initial_heads())
+            >>> p1 = ekf.P[1].clone()
+            >>> nan = float("nan")
+            >>> innov = ekf.update(torch.tensor([0.23, nan, 0.26]), skip_missing=True)
+            >>> bool(innov[1].isnan()), bool((ekf.P[1] == p1).all()), bool(innov[0].isfinite())
+            (True, True, True)
+        """
         o = torch.as_tensor(observation, dtype=self.x.dtype, device=self.x.device)
-        if o.shape != (self.field.n_zones,) or not bool(torch.isfinite(o).all()):
+        if o.shape != (self.field.n_zones,):
+            raise ValueError(f"observation must have shape [{self.field.n_zones}]")
+        seen = torch.isfinite(o)
+        if skip_missing and not bool(seen.all()):
+            if bool(torch.isinf(o).any()):
+                raise ValueError("observation must be finite or NaN (no reading)")
+            x_old, p_old = self.x, self.P
+            innov = self.update(torch.where(seen, o, torch.zeros_like(o)))
+            keep = ~seen
+            self.x = torch.where(keep.unsqueeze(-1), x_old, self.x)
+            self.P = torch.where(keep.view(-1, 1, 1), p_old, self.P)
+            return torch.where(seen, innov, torch.full_like(innov, float("nan")))
+        if not bool(seen.all()):
             raise ValueError(f"observation must be finite, shape [{self.field.n_zones}]")
         y_hat, c = self.sensor.jacobian(self.x)  # [M], [M, N]
         pc = (self.P @ c.unsqueeze(-1)).squeeze(-1)  # P Cᵀ  [M, N]

@@ -308,8 +308,8 @@ def evaluate_alignment(
         scheduler: an :class:`~scmarl.schedulers.rl.RLScheduler` (SCMARL for the paper's
             study; DMARL and centralized runs work the same way) or a run folder.
         config: the settings (default :class:`AlignmentConfig`).
-        field: the field the states are drawn on and whose u_min is used (default Lethbridge,
-            the field the trainer uses).
+        field: the field the states are drawn on and whose u_min is used (default: the
+            field the agents were trained on, Lethbridge when unknown).
 
     Returns:
         An :class:`AlignmentResult`.
@@ -319,7 +319,7 @@ def evaluate_alignment(
     if not isinstance(scheduler, RLScheduler):
         scheduler = RLScheduler.from_run(scheduler)
     cfg = config or AlignmentConfig()
-    f = field or Field.lethbridge()
+    f = field or getattr(scheduler, "field", None) or Field.lethbridge()
     states = sample_states(f, cfg)
     out = scheduler.act_batch(states.theta, states.et0_mm, states.kc, states.rain_mm)
     c, a = out.decision.cpu(), out.raw_amounts_mm.cpu()

@@ -42,6 +42,7 @@ from scmarl.schedulers.context import SchedulerContext
 from scmarl.schedulers.registry import (
     AGENTS,
     RULE,
+    UNTRAINED_KINDS,
     SchedulerEntry,
     build_scheduler,
     register_scheduler,
@@ -49,7 +50,10 @@ from scmarl.schedulers.registry import (
     scheduler_names,
 )
 from scmarl.settings.season import DEFAULT_STATION, DEFAULT_YEAR, SeasonConfig
+from scmarl.settings.weather import DEFAULT_MISSING_POLICY
 from scmarl.tracking import check_available
+from scmarl.weather.seasons import WEATHER_DIR_ENV, find_weather_dir, weather_dir_candidates
+from scmarl.weather.series import GENERATED_STATION
 
 #: Trained schedulers built from one ``--checkpoint`` run (the registry's agents).
 RL_SCHEDULER_NAMES = scheduler_names(AGENTS)
@@ -57,6 +61,8 @@ RL_SCHEDULER_NAMES = scheduler_names(AGENTS)
 RULE_SCHEDULERS: dict[str, Callable[[], Scheduler]] = {
     name: functools.partial(build_scheduler, name) for name in scheduler_names(RULE)
 }
+#: Zones the printed ``field:`` part names before it says "…".
+SHOWN_ZONES = 6
 #: Metrics printed in the summary table (label, key of :func:`season_metrics`).
 TABLE_METRICS = (
     ("total irrigation, sum of zones [m]", "irrigation_total_sum_zones_m"),
@@ -171,7 +177,7 @@ def _schedulers(names: list[str] | None, checkpoint: Path | None) -> dict[str, S
         except ValueError:
             known = ", ".join(scheduler_names())
             raise SystemExit(f"unknown scheduler {name!r}; available: {known}") from None
-        if entry.kind == RULE:
+        if entry.kind in UNTRAINED_KINDS:  # the rules and the forecast MPC: no run
             out[name] = entry.build()
         elif checkpoint is None:
             raise SystemExit(
@@ -312,14 +318,17 @@ def run_evaluation(
     seeds: int = 1,
     out_dir: str | Path = DEFAULT_EVALUATE_OUT,
     device: str | None = None,
+    field=None,
 ) -> dict[str, list[dict]]:
     """Run every scheduler over ``seeds`` noise seeds, write the outputs, return the metrics.
 
     A name may map to several schedulers (e.g. one per training seed); its results are every
     scheduler × noise seed. Schedulers with ``spawn()`` (the built-in ones) are evaluated in
-    one batch (:meth:`SeasonRunner.run_batch`), the others season after season.
+    one batch (:meth:`SeasonRunner.run_batch`), the others season after season. ``field`` is
+    the field of every season (default Lethbridge; the command line passes the runs' own,
+    :func:`~scmarl.training.run_field.evaluation_field`).
     """
-    runner = SeasonRunner(weather=weather, config=config, device=device)
+    runner = SeasonRunner(field=field, weather=weather, config=config, device=device)
     results: dict[str, list] = {name: [] for name in schedulers}
     items, owners, slots = [], [], {}
     for name, scheds in schedulers.items():
@@ -341,8 +350,15 @@ def run_evaluation(
     return {k: [season_metrics(r) for r in v] for k, v in results.items()}
 
 
-def read_weather_file(path: str | Path, *, allow_extreme: bool = False):
+def read_weather_file(
+    path: str | Path, *, allow_extreme: bool = False, missing: str = DEFAULT_MISSING_POLICY
+):
     """The weather CSV given on the command line (``--weather``).
+
+    Args:
+        path: the file.
+        allow_extreme: accept values beyond the plausibility bounds.
+        missing: what a gap does (``--weather-missing``: ``"refuse"`` or ``"fill"``).
 
     Raises:
         FileNotFoundError: no such file.
@@ -353,7 +369,97 @@ def read_weather_file(path: str | Path, *, allow_extreme: bool = False):
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"--weather {path}: no such file")
-    return read_weather_csv(path, allow_extreme=allow_extreme)
+    return read_weather_csv(path, allow_extreme=allow_extreme, missing=missing)
+
+
+def weather_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """How ``--weather`` / ``--year`` / ``--weather-missing`` chose the season (the settings
+    recorded with the outputs)."""
+    missing = getattr(args, "weather_missing", DEFAULT_MISSING_POLICY)
+    if args.weather is not None:
+        return {"file": args.weather, "missing": missing}
+    year = DEFAULT_YEAR if args.year is None else args.year
+    return {"station": DEFAULT_STATION, "year": year, "year_given": args.year is not None}
+
+
+def evaluation_weather(args: argparse.Namespace):
+    """The season's weather of ``evaluate`` and ``compare``: the ``--weather`` file (its gaps
+    as ``--weather-missing`` says), the ``--year`` season of the data folder, or the default
+    season (generated when the data folder is absent).
+
+    Raises:
+        SystemExit: ``--year`` without the data folder (one line saying how to point at it).
+        FileNotFoundError, ValueError: a missing or bad ``--weather`` file.
+    """
+    if args.weather is not None:
+        return read_weather_file(
+            args.weather,
+            allow_extreme=args.allow_extreme_weather,
+            missing=getattr(args, "weather_missing", DEFAULT_MISSING_POLICY),
+        )
+    if args.year is not None and find_weather_dir(required=False) is None:
+        raise SystemExit(
+            f"--year {args.year}: the weather data folder was not found (tried "
+            f"{', '.join(str(p) for p in weather_dir_candidates())}), and a station season comes "
+            f"only from it: point {WEATHER_DIR_ENV} at the folder holding acis/ and tidy/, or "
+            "give a weather file with --weather FILE"
+        )
+    return load_evaluation_weather(
+        DEFAULT_STATION, DEFAULT_YEAR if args.year is None else args.year
+    )
+
+
+def season_line(weather) -> str:
+    """The season in words (``season: ...`` lines): a generated season says so, and why."""
+    year = weather.start.year
+    if weather.generated:
+        return (
+            f"a generated {year} season ({weather.source}; no weather data folder was found: set "
+            f"{WEATHER_DIR_ENV} for the station seasons, or give --weather FILE)"
+        )
+    text = f"{weather.label} {year}"
+    if weather.source and weather.source != weather.label:
+        text += f" ({weather.source})"
+    return text
+
+
+def field_line(field, runs: Sequence[Path], field_csv: str | None) -> str:
+    """The evaluated field in words (the printed ``field:`` part)."""
+    shown = field.zone_names[:SHOWN_ZONES]
+    zones = ", ".join(shown) + (" …" if field.n_zones > len(shown) else "")
+    if field_csv is not None:
+        where = field_csv
+    elif runs:
+        where = "the runs' own field" if len(runs) > 1 else f"the run's own field ({runs[0]})"
+    else:
+        where = "Lethbridge"
+    return f"{where}, {field.n_zones} zones ({zones})"
+
+
+def _evaluated_field(args: argparse.Namespace, runs: Sequence[Path]):
+    """The field of an evaluation of ``runs`` (``--field-csv``, else the runs' own), checked
+    (:func:`~scmarl.training.run_field.evaluation_field`)."""
+    from scmarl.training.run_field import evaluation_field
+
+    try:
+        return evaluation_field(
+            runs,
+            getattr(args, "field_csv", None),
+            other_field=getattr(args, "other_field", False),
+        )
+    except (FileNotFoundError, ValueError) as err:
+        raise SystemExit(str(err)) from None
+
+
+def _scheduler_runs(schedulers: Mapping[str, Scheduler | Sequence[Scheduler]]) -> list[Path]:
+    """The training run folders the schedulers were built from, in order, once each."""
+    out: list[Path] = []
+    for scheds in schedulers.values():
+        for s in list(scheds) if isinstance(scheds, Sequence) else [scheds]:
+            run = getattr(s, "run_dir", None)
+            if run is not None and Path(run) not in out:
+                out.append(Path(run))
+    return out
 
 
 def _print_or_check(args: argparse.Namespace, settings: dict[str, Any], logger_kind: str) -> bool:
@@ -372,6 +478,17 @@ def _print_or_check(args: argparse.Namespace, settings: dict[str, Any], logger_k
 def evaluate_command(args: argparse.Namespace) -> int:
     """``scmarl evaluate``: run the seasons of the named schedulers and write their outputs."""
     config = season_config_from_args(args)
+    planners = [
+        n
+        for n in args.scheduler or ()
+        if n in scheduler_names()
+        and scheduler_entry(n).kind in UNTRAINED_KINDS  # the others need runs: said below
+        and scheduler_entry(n).needs_forecast
+    ]
+    if planners and config.forecast_horizon is None:
+        raise SystemExit(
+            f"{', '.join(planners)} plan(s) on the weather forecast: add --forecast-horizon 14"
+        )
     if args.runs is not None:
         if args.checkpoint is not None:
             raise SystemExit("give --runs DIR --algo A or --checkpoint DIR, not both")
@@ -380,8 +497,11 @@ def evaluate_command(args: argparse.Namespace) -> int:
     logger_kind = getattr(args, "logger", "none")
     settings = {
         "season": dataclasses.asdict(config),
-        "weather": args.weather or {"station": DEFAULT_STATION, "year": args.year},
+        "weather": weather_settings(args),
+        "weather_missing": getattr(args, "weather_missing", DEFAULT_MISSING_POLICY),
         "allow_extreme_weather": args.allow_extreme_weather,
+        "field_csv": getattr(args, "field_csv", None),
+        "other_field": getattr(args, "other_field", False),
         "scheduler": args.scheduler,
         "checkpoint": args.checkpoint,
         "runs": args.runs,
@@ -394,10 +514,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
     if _print_or_check(args, settings, logger_kind):
         return 0
     torch.manual_seed(0)
-    if args.weather is not None:
-        weather = read_weather_file(args.weather, allow_extreme=args.allow_extreme_weather)
-    else:
-        weather = load_evaluation_weather(DEFAULT_STATION, args.year)
+    weather = evaluation_weather(args)
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
     if args.runs is not None:
         all_rules = scheduler_names(RULE)
@@ -412,10 +529,11 @@ def evaluate_command(args: argparse.Namespace) -> int:
         schedulers.update(_run_schedulers(Path(args.runs), args.algo))
     else:
         schedulers = _schedulers(args.scheduler, checkpoint)
-    src = weather.source or weather.station
+    runs = _scheduler_runs(schedulers)
+    field = _evaluated_field(args, runs)
     print(
-        f"season: {weather.station} {weather.start.year} ({src}); schedulers: "
-        f"{', '.join(schedulers)}; seeds: {args.seeds}"
+        f"season: {season_line(weather)}; field: {field_line(field, runs, args.field_csv)}; "
+        f"schedulers: {', '.join(schedulers)}; seeds: {args.seeds}"
     )
     per = run_evaluation(
         schedulers,
@@ -424,6 +542,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
         seeds=args.seeds,
         out_dir=args.out,
         device=args.device,
+        field=field,
     )
     print(format_summary(per))
     print(f"outputs written to {args.out}/ (metrics.json, schedule.csv, season.png)")
@@ -442,21 +561,23 @@ def demo_command(args: argparse.Namespace) -> int:
     from scmarl.weather.generator import WeatherGenerator
     from scmarl.weather.series import WeatherSeries
 
+    field = _evaluated_field(args, [])
     g = WeatherGenerator().sample(1, torch.Generator().manual_seed(args.seed))
     weather = WeatherSeries.from_arrays(
         date(DEFAULT_YEAR, 5, 1),
         g.tavg_c[0].numpy(),
         g.precip_mm[0].numpy(),
         g.et0_mm[0].numpy(),
-        station="generated",
+        station=GENERATED_STATION,
         source=f"WeatherGenerator(seed={args.seed})",
     )
     schedulers = {name: build_scheduler(name) for name in scheduler_names(RULE)}
+    where = "the Lethbridge field" if args.field_csv is None else args.field_csv
     print(
-        "demo: the Lethbridge field (3 zones) over 15 May - 4 Sep of a generated season, "
+        f"demo: {where} ({field.n_zones} zones) over 15 May - 4 Sep of a generated season, "
         "closed loop with the EKF, triggered rule vs never irrigating"
     )
-    per = run_evaluation(schedulers, weather=weather, out_dir=args.out)
+    per = run_evaluation(schedulers, weather=weather, out_dir=args.out, field=field)
     print(format_summary(per))
     print(f"outputs written to {args.out}/ (metrics.json, schedule.csv, season.png)")
     return 0
@@ -484,7 +605,8 @@ def alignment_command(args: argparse.Namespace) -> int:
         config = AlignmentConfig(n_states=args.n, seed=args.seed, tolerances=tolerances)
     except (FileNotFoundError, ValueError) as err:
         raise SystemExit(f"scmarl alignment: {err}") from err
-    result = evaluate_alignment(scheduler, config)
+    field = _evaluated_field(args, [checkpoint])
+    result = evaluate_alignment(scheduler, config, field=field)
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
     else:
@@ -516,13 +638,18 @@ def compare_command(args: argparse.Namespace) -> int:
         train_overrides = read_config_file(args.train_config, "--train-config")
     if args.train_episodes is not None:
         train_overrides["episodes"] = args.train_episodes
+    if getattr(args, "field_csv", None) is not None:  # agents trained here train on it
+        train_overrides.setdefault("field_csv", args.field_csv)
     logger_kind = getattr(args, "logger", "none")
     settings = {
         "schedulers": names,
         "season": dataclasses.asdict(config),
         "mpc": dataclasses.asdict(ctx.mpc) if ctx.mpc is not None else None,
-        "context": {k: v for k, v in dataclasses.asdict(ctx).items() if k != "mpc"},
-        "weather": args.weather or {"station": DEFAULT_STATION, "year": args.year},
+        "context": {k: v for k, v in dataclasses.asdict(ctx).items() if k not in ("mpc", "field")},
+        "weather": weather_settings(args),
+        "weather_missing": getattr(args, "weather_missing", DEFAULT_MISSING_POLICY),
+        "field_csv": getattr(args, "field_csv", None),
+        "other_field": getattr(args, "other_field", False),
         "allow_extreme_weather": args.allow_extreme_weather,
         "seeds": args.seeds,
         "jobs": args.jobs,
@@ -532,20 +659,33 @@ def compare_command(args: argparse.Namespace) -> int:
     }
     if _print_or_check(args, settings, logger_kind):
         return 0
-    # The weather first: a bad file must not wait for the training of missing inputs.
-    if args.weather is not None:
-        weather = read_weather_file(args.weather, allow_extreme=args.allow_extreme_weather)
-    else:
-        weather = load_evaluation_weather(DEFAULT_STATION, args.year)
+    # The weather and the field file first: a bad file must not wait for the training of
+    # missing inputs.
+    weather = evaluation_weather(args)
+    if getattr(args, "field_csv", None) is not None:
+        _evaluated_field(args, [])
     # through compare's module attributes, so that tests can replace the compute
     if compare.missing_inputs(names, ctx) and not args.no_train:
         check_output_dir(ctx.runs_dir, "--runs")
+
+    def field_of_runs():
+        runs = [r for n in names for r in compare.scheduler_runs(n, ctx) if r is not None]
+        return runs, _evaluated_field(args, runs)
+
     compare.ensure_inputs(
-        names, ctx, train_overrides=train_overrides, allow_training=not args.no_train
+        names,
+        ctx,
+        train_overrides=train_overrides,
+        allow_training=not args.no_train,
+        surrogate_field=lambda: field_of_runs()[1],
     )
-    src = weather.source or weather.station
-    title = f"{weather.station} {weather.start.year} ({src}), {args.seeds} seeds"
-    print(f"compare: {', '.join(names)} on {title}; trained inputs from {ctx.runs_dir}")
+    runs, field = field_of_runs()
+    ctx = dataclasses.replace(ctx, field=field)
+    title = f"{season_line(weather)}, {args.seeds} seeds"
+    print(
+        f"compare: {', '.join(names)} on {title}; field: "
+        f"{field_line(field, runs, args.field_csv)}; trained inputs from {ctx.runs_dir}"
+    )
     t0 = time.perf_counter()
     results = compare.run_comparison(
         names,
@@ -556,9 +696,12 @@ def compare_command(args: argparse.Namespace) -> int:
         out_dir=args.out,
         jobs=args.jobs,
         resume=not args.fresh,
+        field=field,
     )
     paths = compare.write_comparison(results, args.out, title)
     print(paths["comparison_md"].read_text())
+    for warning in json.loads(paths["comparison_json"].read_text()).get("warnings", []):
+        print(f"warning: {warning}")
     print(f"outputs written to {args.out}/ ({time.perf_counter() - t0:.0f} s)")
     if logger_kind != "none":
         doc = json.loads(paths["comparison_json"].read_text())

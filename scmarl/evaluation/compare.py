@@ -137,6 +137,13 @@ def _runner(runner_args: dict[str, Any]) -> SeasonRunner:
     return _WORKER_CACHE[key]
 
 
+def _record_run(result: SeasonResult, run: str | Path | None) -> None:
+    """Name the training run a season's scheduler was built from in its result (the MPC
+    schedulers do not carry it themselves), so the tables count the runs each side used."""
+    if run is not None and result.training_run is None:
+        result.training_run = str(run)
+
+
 def _run_one(
     name: str,
     seed: int,
@@ -152,6 +159,7 @@ def _run_one(
         torch.set_num_threads(threads)
     sched = _scheduler_for(name, None if run is None else Path(run), ctx)
     result = _runner(runner_args).run(sched, seed=seed, progress=False)
+    _record_run(result, run)
     path = _season_path(Path(out_dir), name, seed, run_index)
     store_season(result, path)
     return name, seed, str(path)
@@ -169,6 +177,7 @@ def run_comparison(
     threads: int | None = 1,
     resume: bool = True,
     progress: bool = True,
+    field=None,
 ) -> dict[str, list[SeasonResult]]:
     """Every scheduler on every training run of its agents and seeds ``0..seeds−1``; finished
     seasons are stored and reused.
@@ -190,6 +199,8 @@ def run_comparison(
         threads: torch threads per worker.
         resume: reuse stored seasons.
         progress: show a progress bar over the seasons.
+        field: the field of every season (default ``ctx.field``, else Lethbridge; the command
+            line passes the runs' own, :func:`~scmarl.training.run_field.evaluation_field`).
 
     Returns:
         name → one :class:`SeasonResult` per (training run, seed), runs first.
@@ -204,7 +215,8 @@ def run_comparison(
     if config.forecast_horizon is None:
         config = replace(config, forecast_horizon=ctx.horizon)
     config = replace(config, progress=False)
-    runner_args = {"weather": weather, "config": config, "device": None}
+    field = field if field is not None else ctx.field
+    runner_args = {"field": field, "weather": weather, "config": config, "device": None}
     # (name, run folder, run index for the file name, seed); one run keeps the old names.
     plan = []
     for n in names:
@@ -227,6 +239,7 @@ def run_comparison(
             bar.set_postfix_str(f"{len(batch)} seasons in one batch")
             results = _runner(runner_args).run_batch([(s.spawn(), it[3]) for it, s in batch])
             for (it, _), res in zip(batch, results, strict=True):
+                _record_run(res, it[1])
                 store_season(res, _season_path(out, it[0], it[3], it[2]))
             bar.update(len(batch))
         for (n, run, idx, s), _ in one_by_one:

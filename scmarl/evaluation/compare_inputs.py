@@ -40,21 +40,26 @@ def ensure_inputs(
     surrogate_overrides: dict[str, Any] | None = None,
     allow_training: bool = True,
     log: Callable[[str], None] = print,
+    surrogate_field: Any = None,
 ) -> None:
-    """Train what the schedulers ``names`` need and ``ctx.runs_dir`` lacks.
+    """Train what the schedulers ``names`` need and ``ctx.runs_dir`` lacks (the agents first,
+    then the surrogate).
 
     Args:
         names: scheduler names.
         ctx: where the inputs live.
         train_overrides: :class:`~scmarl.training.TrainConfig` fields for missing agents
-            (default: the paper's settings).
+            (default: the paper's settings; ``field_csv`` chooses their field).
         surrogate_overrides: ``SurrogateConfig`` fields for a missing surrogate.
         allow_training: if false, raise ``SystemExit`` naming the commands to run instead.
         log: where the messages go.
+        surrogate_field: the field a missing surrogate models, or a function giving it once
+            the agents are trained (default: Lethbridge).
     """
     missing = missing_inputs(names, ctx)
     if not missing:
         return
+    missing.sort(key=lambda need: need == SURROGATE)  # the surrogate models the runs' field
     if not allow_training:
         cmds = []
         for need in missing:
@@ -72,11 +77,12 @@ def ensure_inputs(
             from scmarl.surrogate import train_surrogate
 
             cfg = SurrogateConfig(**(surrogate_overrides or {}))
+            field = surrogate_field() if callable(surrogate_field) else surrogate_field
             log(
                 f"[compare] no surrogate at {ctx.surrogate_file}: training one now "
                 f"({cfg.layers} x {cfg.hidden} LSTM per zone, {cfg.lookback}-day look-back)"
             )
-            train_surrogate(cfg, out_dir=ctx.surrogate_file.parent)
+            train_surrogate(cfg, field=field, out_dir=ctx.surrogate_file.parent)
         else:
             from scmarl.training import train
             from scmarl.training.config import TrainConfig

@@ -67,16 +67,33 @@ def relative_difference(a: float | None, b: float | None) -> float | None:
     return 100.0 * (a - b) / b
 
 
+def training_runs(metrics: list[dict]) -> int:
+    """How many training runs a scheduler's seasons rest on: the distinct runs they name
+    (``training_run``; 0 for a rule, whose seasons name none).
+
+    Examples:
+        >>> training_runs([{"training_run": "a"}, {"training_run": "a"}, {"training_run": "b"}])
+        2
+        >>> training_runs([{"training_run": None}])
+        0
+    """
+    return len({m["training_run"] for m in metrics if m.get("training_run") is not None})
+
+
 def comparison_tables(per: dict[str, list[dict]]) -> dict[str, Any]:
     """The comparison document: every scheduler's metrics (mean, std over seeds) and, for each
     paper pair present, the relative differences, the paper's values and whether the paper's
-    orderings (less water, higher IWUE for the proposed scheduler) hold."""
+    orderings (less water, higher IWUE for the proposed scheduler) hold.
+
+    ``warnings`` lists the pairs whose sides rest on unequal numbers of training runs (their
+    means average over different numbers of runs)."""
     schedulers = {
         n: {key: _stat(ms, key) for key, _ in COMPARE_METRICS}
-        | {"seeds": len(ms), "training_runs": len({m.get("training_run") for m in ms})}
+        | {"seeds": len(ms), "training_runs": training_runs(ms)}
         for n, ms in per.items()
     }
     tables = {}
+    warnings: list[str] = []
     for title, (a, b) in TABLE_PAIRS.items():
         if a not in per or b not in per:
             continue
@@ -87,6 +104,11 @@ def comparison_tables(per: dict[str, list[dict]]) -> dict[str, Any]:
         )
         i_a, i_b = sa["iwue_paper_kg_m3"]["mean"], sb["iwue_paper_kg_m3"]["mean"]
         pa, pb = PAPER_RESULTS.get(a), PAPER_RESULTS.get(b)
+        if sa["training_runs"] != sb["training_runs"]:
+            warnings.append(
+                f"{title}: {a} rests on {sa['training_runs']} training run(s), {b} on "
+                f"{sb['training_runs']}; the sides average over unequal numbers of runs"
+            )
         tables[title] = {
             "proposed": a,
             "baseline": b,
@@ -103,7 +125,7 @@ def comparison_tables(per: dict[str, list[dict]]) -> dict[str, Any]:
                 "iwue_rel_diff_pct": relative_difference(pa[1], pb[1]),
             },
         }
-    return {"schedulers": schedulers, "tables": tables}
+    return {"schedulers": schedulers, "tables": tables, "warnings": warnings}
 
 
 def _ms(s: dict[str, float | None], digits: int = 3) -> str:
@@ -114,6 +136,13 @@ def _ms(s: dict[str, float | None], digits: int = 3) -> str:
 
 def _pct(v: float | None) -> str:
     return "n/a" if v is None else f"{v:+.1f} %"
+
+
+def _seasons_note(s: dict[str, Any]) -> str:
+    """``"6 seasons: 3 training run(s) × noise seeds"`` (a rule: the noise seeds alone)."""
+    if not s["training_runs"]:
+        return f"{s['seeds']} seasons (noise seeds; no training run)"
+    return f"{s['seeds']} seasons: {s['training_runs']} training run(s) × noise seeds"
 
 
 def format_comparison(doc: dict[str, Any], title: str = "") -> str:
@@ -144,10 +173,16 @@ def format_comparison(doc: dict[str, Any], title: str = "") -> str:
         lines += [
             "",
             f"Less water for {a}: {hold[t['less_water_holds']]}; higher IWUE for {a}: "
-            f"{hold[t['higher_iwue_holds']]} (means over {sa['seeds']} seasons: "
-            f"{sa['training_runs']} training run(s) × noise seeds).",
+            f"{hold[t['higher_iwue_holds']]} (means over the seasons of each side: {a} "
+            f"{_seasons_note(sa)}, {b} {_seasons_note(sb)}).",
             "",
         ]
+        if sa["training_runs"] != sb["training_runs"]:
+            lines += [
+                f"**Warning**: {a} rests on {sa['training_runs']} training run(s) and {b} on "
+                f"{sb['training_runs']}: the two sides average over unequal numbers of runs.",
+                "",
+            ]
     lines += ["## All schedulers", ""]
     keys = [k for k, _ in COMPARE_METRICS]
     labels = dict(COMPARE_METRICS)
@@ -229,5 +264,6 @@ __all__ = [
     "comparison_tracker_tables",
     "format_comparison",
     "relative_difference",
+    "training_runs",
     "write_comparison",
 ]

@@ -58,6 +58,7 @@ from scmarl.settings.season import (
     MODEL_WEATHER,
     SeasonConfig,
 )
+from scmarl.settings.weather import DEFAULT_MISSING_POLICY, MISSING_POLICIES
 from scmarl.tracking import LOGGERS
 
 #: Flags of :class:`~scmarl.settings.season.SeasonConfig` (``crop_schedule``, seasonal ramps,
@@ -85,6 +86,23 @@ MPC_CHOICES = {
     MPC_PREFIX + "method": (*MPC_METHODS, None),
     MPC_PREFIX + "jacobian": MPC_JACOBIAN_RULES,
 }
+#: Help of ``--weather-missing``.
+WEATHER_MISSING_HELP = (
+    "what a gap in the --weather file does: refuse (an error naming the line) or fill "
+    "(temperature and ET0 interpolated, rain 0; said in a warning)"
+)
+#: Help of ``--field-csv`` for the commands that evaluate training runs.
+FIELD_CSV_HELP = (
+    "field CSV to evaluate on (Field.from_csv; default: the training runs' own field, "
+    "Lethbridge without runs)"
+)
+#: Help of ``--field-csv`` for the commands without training runs (``demo``).
+FIELD_CSV_RULES_HELP = "field CSV (Field.from_csv; default: the Lethbridge field)"
+#: Help of ``--other-field``.
+OTHER_FIELD_HELP = (
+    "evaluate runs on a --field-csv field they were not trained on (the same zone count and "
+    "grid: the agents' networks are sized by their field)"
+)
 #: Help of ``--allow-extreme-weather``.
 ALLOW_EXTREME_HELP = (
     "accept weather-file values beyond the plausibility bounds (ET0 > 20 mm/day, rain > "
@@ -182,8 +200,29 @@ def mpc_config_from_args(args: argparse.Namespace) -> Any:
 def _add_weather_source(p: argparse.ArgumentParser, year_help: str) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--weather", default=None, help="weather CSV (ACIS export or tidy)")
-    src.add_argument("--year", type=int, default=DEFAULT_YEAR, help=year_help)
+    # None: not given (the default year, generated when there is no data folder); a year that
+    # is given must come from the data folder.
+    src.add_argument("--year", type=int, default=None, help=year_help)
     p.add_argument("--allow-extreme-weather", action="store_true", help=ALLOW_EXTREME_HELP)
+    p.add_argument(
+        "--weather-missing",
+        choices=MISSING_POLICIES,
+        default=DEFAULT_MISSING_POLICY,
+        help=WEATHER_MISSING_HELP,
+    )
+
+
+def add_field_flags(p: argparse.ArgumentParser, *, runs: bool = True) -> None:
+    """``--field-csv`` (the field evaluated on) and, for commands that evaluate training runs,
+    ``--other-field``."""
+    p.add_argument(
+        "--field-csv",
+        default=None,
+        metavar="FILE",
+        help=FIELD_CSV_HELP if runs else FIELD_CSV_RULES_HELP,
+    )
+    if runs:
+        p.add_argument("--other-field", action="store_true", help=OTHER_FIELD_HELP)
 
 
 def add_logger_flag(p: argparse.ArgumentParser) -> None:
@@ -222,9 +261,10 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     )
     _add_weather_source(
         ev,
-        f"Lethbridge CDA season from the shared data folder (default {DEFAULT_YEAR}; a "
-        "generated season when the folder is absent)",
+        f"Lethbridge CDA season from the weather data folder (SCMARL_WEATHER_DIR; default "
+        f"{DEFAULT_YEAR}, a generated season when no --year is given and the folder is absent)",
     )
+    add_field_flags(ev)
     ev.add_argument("--seeds", type=positive_int, default=1, help="noise seeds 0..N-1")
     ev.add_argument("--out", default=DEFAULT_EVALUATE_OUT)
     ev.add_argument("--device", type=device_name, default=None)
@@ -253,11 +293,13 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     )
     al.add_argument("--json", action="store_true", help="print one JSON object")
     al.add_argument("--device", type=device_name, default=None)
+    add_field_flags(al)
     al.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "alignment_command"))
 
     demo = sub.add_parser("demo", help="a season with built-in weather (no data, no training)")
     demo.add_argument("--seed", type=seed_int, default=0, help="seed of the generated weather")
     demo.add_argument("--out", default=DEFAULT_DEMO_OUT)
+    add_field_flags(demo, runs=False)
     demo.set_defaults(func=lazy_handler("scmarl.evaluation.cli", "demo_command"))
 
 
@@ -282,7 +324,12 @@ def add_compare_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--runs", default=DEFAULT_RUNS_DIR, help="folder of the trained inputs")
     p.add_argument("--surrogate", default=None, help="surrogate file (default RUNS/surrogate/)")
     p.add_argument("--out", default=DEFAULT_COMPARE_OUT)
-    _add_weather_source(p, "Lethbridge CDA season")
+    _add_weather_source(
+        p,
+        f"Lethbridge CDA season from the weather data folder (SCMARL_WEATHER_DIR; default "
+        f"{DEFAULT_YEAR}, a generated season when no --year is given and the folder is absent)",
+    )
+    add_field_flags(p)
     p.add_argument(
         "--horizon",
         type=positive_int,

@@ -52,7 +52,7 @@ from scmarl.physics.solver import (
     WaterBalance,
     step_column_groups,
 )
-from scmarl.schedulers.base import Scheduler, SchedulerInput, scheduler_name
+from scmarl.schedulers.base import Scheduler, SchedulerInput, enforce_decision, scheduler_name
 from scmarl.settings.season import (
     DEFAULT_ESTIMATOR,
     DEFAULT_INITIAL_HEAD_FACTOR,
@@ -65,7 +65,7 @@ from scmarl.weather.forecast import forecast_weather
 from scmarl.weather.generator import WeatherGenerator
 from scmarl.weather.sampler import observe
 from scmarl.weather.seasons import SEASON_START, find_weather_dir, load_season
-from scmarl.weather.series import WeatherSeries
+from scmarl.weather.series import GENERATED_STATION, WeatherSeries
 
 #: Seed of the generated season used when no weather data folder is found.
 DEFAULT_GENERATED_WEATHER_SEED = 2022
@@ -81,9 +81,15 @@ def load_evaluation_weather(
     *,
     root=None,
     generated_seed: int = DEFAULT_GENERATED_WEATHER_SEED,
+    require_data: bool = False,
 ) -> WeatherSeries:
     """The 1 May – 30 Sep season of ``station``/``year``; a generated Lethbridge season (seeded)
-    when the data folder is absent (``series.station == "generated"``).
+    when the data folder is absent (``series.generated``, station
+    :data:`~scmarl.weather.series.GENERATED_STATION`), unless ``require_data``.
+
+    Raises:
+        FileNotFoundError: ``require_data`` and no data folder (the message says how to point at
+            one).
 
     Examples:
         >>> s = load_evaluation_weather()
@@ -92,13 +98,15 @@ def load_evaluation_weather(
     """
     if root is not None or find_weather_dir(required=False) is not None:
         return load_season(station, year, root=root)
+    if require_data:
+        find_weather_dir(required=True)  # raises, naming the folders tried and the variable
     g = WeatherGenerator().sample(1, torch.Generator().manual_seed(int(generated_seed)))
     return WeatherSeries.from_arrays(
         date(int(year), *SEASON_START),
         g.tavg_c[0].numpy(),
         g.precip_mm[0].numpy(),
         g.et0_mm[0].numpy(),
-        station="generated",
+        station=GENERATED_STATION,
         source=f"WeatherGenerator(seed={generated_seed})",
     )
 
@@ -156,7 +164,9 @@ class SeasonResult:
         balance: water-balance terms of the actual field, name → ``[T, M]`` [mm].
         estimator: the estimator used.
         seed: the seed.
-        weather_source: where the weather came from.
+        weather_source: where the weather came from (:attr:`WeatherSeries.label
+            <scmarl.weather.series.WeatherSeries.label>`: the station, the file name of a tidy
+            file, ``generated (...)`` for a generated season).
         wall_s: wall-clock time of the run [s].
         training_run: the training run folder of a trained scheduler (``None`` for rules).
     """
@@ -391,7 +401,7 @@ class SeasonRunner:
             decisions = _decide_all([ss.scheduler for ss in seasons], states)
             groups, owners = [], []
             for ss, dec in zip(seasons, decisions, strict=True):
-                c, u_presc, u = _enforce(dec, m, u_max)
+                c, u_presc, u = enforce_decision(dec, m, u_max)
                 ss.decision[t] = c
                 ss.rec["prescribed_mm"][t] = u_presc.cpu().numpy()
                 ss.rec["irrigation_mm"][t] = u.cpu().numpy()
@@ -528,7 +538,7 @@ class SeasonRunner:
             balance=ss.bal,
             estimator=self.config.estimator,
             seed=ss.seed,
-            weather_source=str(self.weather.station or self.weather.source or ""),
+            weather_source=self.weather.label,
             wall_s=time.perf_counter() - ss.t_start,
             training_run=getattr(ss.scheduler, "run_dir", None),
         )
@@ -609,24 +619,3 @@ _REC_ZONE = (
     "theta_rz_est",
     "sensor",
 )
-
-
-def _enforce(decision, m: int, u_max: Tensor) -> tuple[bool, Tensor, Tensor]:
-    """(c, prescribed u, applied u): u = 0 exactly when c = 0, else clipped to [0, u_max]."""
-    try:
-        c_raw, u_raw = decision
-    except (TypeError, ValueError) as e:
-        raise ValueError(
-            f"a scheduler must return Decision(irrigate, u_mm), got {decision!r}"
-        ) from e
-    c = bool(c_raw)
-    u = torch.as_tensor(u_raw, dtype=torch.float64, device=u_max.device).reshape(-1)
-    if u.numel() == 1:
-        u = u.expand(m)
-    if u.shape != (m,):
-        raise ValueError(f"Decision.u_mm must have one amount per zone ({m}), got {tuple(u.shape)}")
-    if not bool(torch.isfinite(u).all()):
-        raise ValueError(f"Decision.u_mm must be finite, got {u.tolist()}")
-    applied = torch.clamp(u, min=0.0) if c else torch.zeros_like(u)
-    applied = torch.minimum(applied, u_max)
-    return c, u.clone(), applied

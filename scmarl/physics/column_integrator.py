@@ -544,6 +544,22 @@ def _tangent_step(
 
 
 @numba.njit(**_JIT)
+def uptake_feedback_rate(theta, pc, w, tp, vols):
+    """Growth rate λ [1/day] of the root-uptake feedback of one column (mirrors
+    RichardsSolver._uptake_feedback_rate): the largest Tp·w_j/(V_j·(θ_an − ν_hi)) over the
+    nodes on the wet ramp of ρ(θ), ν_hi < θ_j < θ_an (0 where there are none)."""
+    lam = 0.0
+    hi, an = pc[_PC_HI], pc[_PC_AN]
+    inv_vol = vols[1]
+    for j in range(theta.shape[0]):
+        if hi < theta[j] < an:
+            v = tp * w[j] * inv_vol[j] / (an - hi)
+            if v > lam:
+                lam = v
+    return lam
+
+
+@numba.njit(**_JIT)
 def integrate_day(
     h0, soil_all, stress_all, weights, tp_all, ep_all, supply_all, top_all, bottom_all,
     band_all, vols, dz, cfg, icfg, acfg, rec_cap, jac_flags,
@@ -564,7 +580,8 @@ def integrate_day(
             damping floor, head bounds lo/hi, saturation band width, input_end).
         icfg: int settings (adaptive flag, steps_per_day, max_halvings, max_bc_switches, ticks,
             max_doublings, iter_high).
-        acfg: adaptive settings (error_tol, grow_below, shrink_above) as fractions of the tol.
+        acfg: adaptive settings (error_tol, grow_below and shrink_above as fractions of the
+            tol, feedback_limit: the largest λ·Δt of a long step, see uptake_feedback_rate).
         rec_cap: steps recorded per column (0: no records).
         jac_flags: [C] int, 1 where the day's Jacobian ∂h_end/∂h_start is wanted.
 
@@ -579,7 +596,7 @@ def integrate_day(
     adaptive = icfg[0] == 1
     spd, max_halv, max_sw, ticks = icfg[1], icfg[2], icfg[3], icfg[4]
     max_up, iter_high = icfg[5], icfg[6]
-    tol_e, grow_below, shrink_above = acfg[0], acfg[1], acfg[2]
+    tol_e, grow_below, shrink_above, feedback_limit = acfg[0], acfg[1], acfg[2], acfg[3]
     end = spd * ticks
     # Grid points around the end of the rain/irrigation window: large steps stop there, so
     # the nominal step that straddles it is the same as in fixed stepping.
@@ -652,6 +669,11 @@ def integrate_day(
                 h, theta, pc, w, tp, q_pot0, vols, dz, top_fixed, bot_head, cfg[1], wk, rate_th,
             )  # fmt: skip
         while t < end:
+            if adaptive and level < 0 and feedback_limit > 0.0:
+                # A long step may not let the uptake feedback grow by more than the limit.
+                lam = uptake_feedback_rate(theta, pc, w, tp, vols)
+                while level < 0 and (ticks << (-level)) * day_per_tick * lam > feedback_limit:
+                    level += 1
             if level >= 0:
                 dt_ticks = ticks >> level
             else:

@@ -76,6 +76,7 @@ from scmarl.physics.units import MM_PER_M
 from scmarl.physics.uptake import StressParameters, root_uptake_weights
 from scmarl.rng import randn
 from scmarl.settings.solver import (
+    ADAPTIVE_FEEDBACK_LIMIT,
     ADAPTIVE_GROW_BELOW,
     ADAPTIVE_ITER_HIGH,
     ADAPTIVE_SHRINK_ABOVE,
@@ -525,6 +526,15 @@ class RichardsSolver:
                 return x if idx is None else x[..., idx]
 
             lvl, t0 = sel(level), sel(t)
+            ccols = cols.take(idx)
+            if adaptive and ADAPTIVE_FEEDBACK_LIMIT > 0 and bool((lvl < 0).any()):
+                # A long step may not let the uptake feedback grow by more than the limit.
+                lam = self._uptake_feedback_rate(sel(theta), ccols)
+                for _ in range(cfg.max_doublings):
+                    long_dt = (_TICKS * torch.pow(2, (-lvl).clamp(min=0))).to(dtype) * day_per_tick
+                    lvl = torch.where(
+                        (lvl < 0) & (long_dt * lam > ADAPTIVE_FEEDBACK_LIMIT), lvl + 1, lvl
+                    )
             dt_ticks = torch.where(
                 lvl >= 0,
                 torch.div(_TICKS, torch.pow(2, lvl.clamp(min=0)), rounding_mode="floor"),
@@ -538,7 +548,6 @@ class RichardsSolver:
             t_start = t0.to(dtype) * day_per_tick
             dt = dt_ticks.to(dtype) * day_per_tick
             overlap = torch.clamp(torch.clamp(t_start + dt, max=input_end) - t_start, min=0.0)
-            ccols = cols.take(idx)
             supply_share = overlap / (dt * input_end)
             supply_rate = ccols.supply * supply_share
             h_old, theta_old, se_old = sel(h), sel(theta), sel(se)
@@ -649,6 +658,16 @@ class RichardsSolver:
             "parameters and the forcing"
         )
 
+    def _uptake_feedback_rate(self, theta: Tensor, cols: _Columns) -> Tensor:
+        """Growth rate λ [1/day] of the root-uptake feedback per column (``[c]``): the largest
+        Tp·w_j/(V_j·(θ_an − ν_hi)) over the nodes on the wet ramp of ρ(θ), where a drier node
+        takes up more (:data:`~scmarl.settings.solver.ADAPTIVE_FEEDBACK_LIMIT`)."""
+        st = cols.stress
+        inv_vol = 1.0 / self.grid.volumes_tensor(theta.dtype, theta.device).unsqueeze(1)
+        wet = (theta > st.nu_hi) & (theta < st.theta_an)
+        rate = cols.tp * cols.weights * inv_vol / (st.theta_an - st.nu_hi)
+        return torch.where(wet, rate, torch.zeros_like(rate)).amax(0)
+
     def _explicit_rate(self, h: Tensor, theta: Tensor, cols: _Columns, q_pot: Tensor) -> Tensor:
         """dθ/dt [1/day] of the semi-discrete equations at ``h`` with a flux top boundary
         carrying ``q_pot`` (zero on Dirichlet nodes): the adaptive error predictor."""
@@ -719,7 +738,9 @@ class RichardsSolver:
             ],
             dtype=np.int64,
         )
-        acfg = np.array([cfg.error_tol, ADAPTIVE_GROW_BELOW, ADAPTIVE_SHRINK_ABOVE])
+        acfg = np.array(
+            [cfg.error_tol, ADAPTIVE_GROW_BELOW, ADAPTIVE_SHRINK_ABOVE, ADAPTIVE_FEEDBACK_LIMIT]
+        )
         cap = RECORD_CAPACITY if keep else 0
         flags = (
             np.zeros(c, dtype=np.int64)

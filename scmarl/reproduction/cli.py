@@ -5,6 +5,7 @@ Examples::
     scmarl reproduce --out runs/reproduction                   # everything, 10 seeds, 2 workers
     scmarl reproduce --out runs/reproduction --parts table1 table3   # only these parts
     scmarl reproduce --out DIR --runs /shared/runs --workers 8       # runs kept elsewhere
+    scmarl reproduce --out DIR --field-csv my_field.csv              # on your own field
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ def _run(args: argparse.Namespace) -> int:
         alignment_states=args.alignment_states,
         parts=tuple(args.parts),
         progress=not args.no_progress,
+        field_csv=args.field_csv,
     )
     results = reproduce(cfg)
     for claim, v in results["verdicts"].items():
@@ -94,6 +96,13 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
         default=list(PARTS),
         metavar="PART",
         help=f"parts to run, in this order: {', '.join(PARTS)} (default: all)",
+    )
+    p.add_argument(
+        "--field-csv",
+        default=None,
+        metavar="FILE",
+        help="field CSV of every run and season (default: the field of the runs already in "
+        "RUNS, else the Lethbridge field)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_run)

@@ -16,12 +16,12 @@ import json
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import date
 from pathlib import Path
 from typing import Any
 
-from scmarl.io import atomic_write_text, json_safe
+from scmarl.io import atomic_write, atomic_write_text, json_safe
 from scmarl.reproduction.protocol import (
     ALIGNMENT_EXPERIMENT_SEEDS,
     ALIGNMENT_EXPERIMENTS,
@@ -94,12 +94,32 @@ class Reproduction:
     """
 
     def __init__(self, config: ReproduceConfig, now: Callable[[], float] = time.time):
+        if config.field_csv is None:  # the runs' own field: a field file they were trained on
+            found = runs_field_csv(config)
+            if found is not None:
+                config = replace(config, field_csv=found)
         self.cfg = config
         self.out = config.out_path
         self.now = now
         self._finished: dict[str, dict[int, Path]] = {}
         self._kept: dict[str, dict | None] = {}  # a part's stored JSON, read once per part
+        self._field = None
         (self.out / PARTS_DIR).mkdir(parents=True, exist_ok=True)
+
+    @property
+    def field(self):
+        """The field of every run and season (:attr:`ReproduceConfig.field_csv`, else the
+        training field of the protocol's settings, Lethbridge by default)."""
+        if self._field is None:
+            from scmarl.training.config import DEFAULT_FIELD_SEED, training_field
+
+            ov = self.cfg.train_overrides
+            self._field = training_field(
+                field_zones=ov.get("field_zones"),
+                field_seed=ov.get("field_seed", DEFAULT_FIELD_SEED),
+                field_csv=self.cfg.field_csv or ov.get("field_csv"),
+            )
+        return self._field
 
     # ------------------------------------------------------------------ bookkeeping
     def part_path(self, name: str) -> Path:
@@ -168,7 +188,7 @@ class Reproduction:
     def context(self):
         from scmarl.schedulers.context import SchedulerContext
 
-        return SchedulerContext(runs_dir=self.cfg.runs_path)
+        return SchedulerContext(runs_dir=self.cfg.runs_path, field=self.field)
 
     # ------------------------------------------------------------------ training
     def training_inputs(self) -> dict:
@@ -200,7 +220,7 @@ class Reproduction:
             from scmarl.settings.surrogate import SurrogateConfig
             from scmarl.surrogate import train_surrogate
 
-            train_surrogate(SurrogateConfig(), out_dir=path.parent)
+            train_surrogate(SurrogateConfig(), field=self.field, out_dir=path.parent)
         metrics = path.parent / "metrics.json"
         return {"path": str(path), "metrics": json.loads(metrics.read_text())}
 
@@ -209,7 +229,13 @@ class Reproduction:
         run folders that :func:`~scmarl.training.load_trained_agents` reads, under
         ``agents/{algo}/seed_{s}``: small enough to keep with the results."""
         from scmarl.training.checkpoint import load_checkpoint, save_checkpoint
-        from scmarl.training.trainer import CHECKPOINT_FILE, CONFIG_FILE
+        from scmarl.training.trainer import CHECKPOINT_FILE, CONFIG_FILE, FIELD_FILE
+
+        def keep(src: Path, dst: Path) -> None:  # config.json, and the field file's copy
+            atomic_write_text(dst / CONFIG_FILE, (src / CONFIG_FILE).read_text())
+            if (src / FIELD_FILE).is_file():
+                data = (src / FIELD_FILE).read_bytes()
+                atomic_write(dst / FIELD_FILE, lambda p: p.write_bytes(data))
 
         out: dict[str, Any] = {}
         for algo in self.cfg.algos:
@@ -228,10 +254,10 @@ class Reproduction:
                             agents=ckpt["agents"],
                             history=(ckpt.get("history") or [])[-1:],
                         )
-                    atomic_write_text(target / CONFIG_FILE, (unit / CONFIG_FILE).read_text())
+                    keep(unit, target)
                 if (run / CONFIG_FILE).exists():
                     dest.mkdir(parents=True, exist_ok=True)
-                    atomic_write_text(dest / CONFIG_FILE, (run / CONFIG_FILE).read_text())
+                    keep(run, dest)
                 size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
                 out.setdefault(algo, {})[seed] = {"path": str(dest), "bytes": size}
         return out
@@ -630,6 +656,7 @@ class Reproduction:
                 self.season_dir("oracle"),
                 self.season_config(),
                 range(self.cfg.noise_seeds),
+                field=self.field,
             )
             costs = self.schedule_costs(season, rows)
             per = {}
@@ -659,7 +686,9 @@ class Reproduction:
         from scmarl.evaluation.season import SeasonRunner, load_evaluation_weather
 
         key = season_key(season)
-        runner = SeasonRunner(weather=load_evaluation_weather(*season), config=self.season_config())
+        runner = SeasonRunner(
+            field=self.field, weather=load_evaluation_weather(*season), config=self.season_config()
+        )
         model = SeasonZoneModel.from_runner(runner)
         per: dict[str, list[float]] = {}
         for r in rows:
@@ -677,9 +706,12 @@ class Reproduction:
         return {label: (sum(v) / len(v), len(v)) for label, v in per.items()}
 
 
-def oracle_season(season, store_dir: Path, config, noise_seeds: Sequence[int]) -> dict:
-    """Solve the oracle of one season (or read it from ``store_dir``), replay its schedule
-    through the closed loop on ``noise_seeds``, and return its summary and mean metrics."""
+def oracle_season(
+    season, store_dir: Path, config, noise_seeds: Sequence[int], *, field=None
+) -> dict:
+    """Solve the oracle of one season on ``field`` (default Lethbridge; or read it from
+    ``store_dir``), replay its schedule through the closed loop on ``noise_seeds``, and return
+    its summary and mean metrics."""
     import torch
 
     from scmarl.evaluation.oracle import evaluate_oracle, solve_oracle
@@ -693,9 +725,9 @@ def oracle_season(season, store_dir: Path, config, noise_seeds: Sequence[int]) -
         return json.loads(path.read_text())
     weather = load_evaluation_weather(*season)
     t0 = time.perf_counter()
-    res = solve_oracle(weather=weather, config=config)
+    res = solve_oracle(field, weather=weather, config=config)
     solve_s = time.perf_counter() - t0
-    seasons = evaluate_oracle(res, weather=weather, config=config, seeds=list(noise_seeds))
+    seasons = evaluate_oracle(res, field, weather=weather, config=config, seeds=list(noise_seeds))
     jobs = [SeasonJob("oracle", "oracle", None, None, int(n), key) for n in noise_seeds]
     rows = metric_rows(jobs, seasons)
     doc = {
@@ -774,7 +806,7 @@ def generated_weathers(n: int) -> dict[str, Any]:
     import torch
 
     from scmarl.weather.generator import GENERATOR_SEASON_START, WeatherGenerator
-    from scmarl.weather.series import WeatherSeries
+    from scmarl.weather.series import GENERATED_STATION, WeatherSeries
 
     g = WeatherGenerator().sample(n, torch.Generator().manual_seed(GENERATED_SEASONS_SEED))
     start = date(PAPER_SEASON[1], *GENERATOR_SEASON_START)
@@ -784,11 +816,26 @@ def generated_weathers(n: int) -> dict[str, Any]:
             g.tavg_c[k].numpy(),
             g.precip_mm[k].numpy(),
             g.et0_mm[k].numpy(),
-            station="generated",
+            station=GENERATED_STATION,
             source=f"WeatherGenerator(seed={GENERATED_SEASONS_SEED})[{k}]",
         )
         for k in range(n)
     }
+
+
+def runs_field_csv(cfg: ReproduceConfig) -> str | None:
+    """The field file the protocol's runs already in the runs folder were trained on (the
+    first such run's copy, :func:`~scmarl.training.run_field.recorded_field_csv`; ``None``: none
+    was, or there are no runs yet)."""
+    from scmarl.training.run_field import recorded_field_csv
+
+    if not cfg.runs_path.is_dir():
+        return None
+    for run in plan(cfg):
+        found = recorded_field_csv(run.run_dir)
+        if found is not None:
+            return found
+    return None
 
 
 def _rewards(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
@@ -973,6 +1020,8 @@ def reproduce(config: ReproduceConfig, log_fn: Callable[[str], None] = print) ->
     from scmarl.reproduction.report import write_results
 
     rep = Reproduction(config)
+    if rep.cfg.field_csv is not None:
+        log_fn(f"[reproduce] field: {rep.cfg.field_csv} ({rep.field.n_zones} zones)")
     results = write_results(rep)
     for name in config.parts:
         t0 = time.perf_counter()

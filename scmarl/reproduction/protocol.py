@@ -17,6 +17,7 @@ Examples:
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -116,6 +117,9 @@ class ReproduceConfig:
             smaller studies; the protocol itself has none).
         parts: the parts to run (default :data:`PARTS`).
         progress: progress bars.
+        field_csv: the field of every run and season, a field CSV file (made absolute;
+            ``None``: the field of the runs already in the runs folder when they were trained
+            on a field file, else the Lethbridge field).
     """
 
     out_dir: str | Path
@@ -135,8 +139,11 @@ class ReproduceConfig:
     train_overrides: dict = field(default_factory=dict)
     parts: tuple[str, ...] = field(default_factory=lambda: PARTS)
     progress: bool = True
+    field_csv: str | None = None
 
     def __post_init__(self) -> None:
+        if self.field_csv is not None:  # a run folder must load from any working directory
+            self.field_csv = os.path.abspath(os.path.expanduser(str(self.field_csv)))
         for name in ("seeds", "noise_seeds", "mpc_noise_seeds", "heldout_noise_seeds"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -180,7 +187,8 @@ def plan(cfg: ReproduceConfig, algos=None, seeds=None, **kw):
     from scmarl.training.sweep.plan import plan_sweep
 
     algos = list(algos or cfg.algos)
-    base = dict(cfg.train_overrides) | kw.pop("base", {})
+    field_file = {"field_csv": cfg.field_csv} if cfg.field_csv is not None else {}
+    base = dict(cfg.train_overrides) | field_file | kw.pop("base", {})
     runs = plan_sweep(
         kw.pop("out", cfg.runs_path),
         algos,

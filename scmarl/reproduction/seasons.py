@@ -87,7 +87,8 @@ def run_jobs(
     Args:
         jobs: the seasons.
         weathers: weather series by :attr:`SeasonJob.weather_key`.
-        ctx: where the trained inputs are (runs folder, surrogate, MPC settings).
+        ctx: where the trained inputs are (runs folder, surrogate, MPC settings) and the
+            field of the seasons (``ctx.field``; ``None``: Lethbridge).
         store_dir: folder of the stored seasons.
         config: season settings (default: EKF, forecast over ``ctx.horizon`` days).
         progress: a progress bar over the seasons to run.
@@ -106,7 +107,7 @@ def run_jobs(
     for j in todo:
         by_weather.setdefault(j.weather_key, []).append(j)
     for key, group in by_weather.items():
-        runner = SeasonRunner(weather=weathers[key], config=config)
+        runner = SeasonRunner(field=ctx.field, weather=weathers[key], config=config)
         built = [(j, _build(j, ctx, cache)) for j in group]
         batch = [(j, s) for j, s in built if hasattr(s, "spawn")]
         for start in range(0, len(batch), MAX_BATCH_SEASONS):

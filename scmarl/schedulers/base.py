@@ -87,3 +87,36 @@ def scheduler_name(scheduler: Scheduler) -> str:
 def zero_amounts(state: SchedulerInput) -> Tensor:
     """Amounts ``[M]`` of a day without irrigation: zeros like ``state.theta_rz``."""
     return torch.zeros_like(state.theta_rz)
+
+
+def enforce_decision(decision, m: int, u_max: Tensor) -> tuple[bool, Tensor, Tensor]:
+    """(c, prescribed u, applied u) of a scheduler's decision on a field of ``m`` zones: u = 0
+    exactly when c = 0, else clipped to [0, u_max] (the constraints every scheduler is held
+    to, in the season-long evaluation and in ``scmarl advise``).
+
+    Raises:
+        ValueError: not a (c, u) pair, a wrong number of amounts, or non-finite amounts.
+
+    Examples:
+        >>> c, presc, u = enforce_decision(Decision(True, torch.tensor([5.0, 40.0])), 2,
+        ...                                torch.tensor([31.84, 31.84], dtype=torch.float64))
+        >>> c, u.tolist()
+        (True, [5.0, 31.84])
+    """
+    try:
+        c_raw, u_raw = decision
+    except (TypeError, ValueError) as e:
+        raise ValueError(
+            f"a scheduler must return Decision(irrigate, u_mm), got {decision!r}"
+        ) from e
+    c = bool(c_raw)
+    u = torch.as_tensor(u_raw, dtype=torch.float64, device=u_max.device).reshape(-1)
+    if u.numel() == 1:
+        u = u.expand(m)
+    if u.shape != (m,):
+        raise ValueError(f"Decision.u_mm must have one amount per zone ({m}), got {tuple(u.shape)}")
+    if not bool(torch.isfinite(u).all()):
+        raise ValueError(f"Decision.u_mm must be finite, got {u.tolist()}")
+    applied = torch.clamp(u, min=0.0) if c else torch.zeros_like(u)
+    applied = torch.minimum(applied, u_max)
+    return c, u.clone(), applied

@@ -79,6 +79,7 @@ def agents_with_mpc(ctx: SchedulerContext, *, algo: str, model: str) -> Schedule
         surrogate=surrogate,
         config=horizon_config(ctx, model),
         mpc_config=ctx.mpc,
+        field=ctx.field,
     )
 
 
@@ -93,13 +94,24 @@ def lb_ma_mpc(ctx: SchedulerContext, *, model: str) -> Scheduler:
         rule=ctx.unification,
         config=horizon_config(ctx, model),
         mpc_config=ctx.mpc,
+        field=ctx.field,
     )
+
+
+def forecast_mpc(ctx: SchedulerContext) -> Scheduler:
+    """The receding-horizon forecast MPC over ``ctx.horizon`` days (no training run; the
+    season must carry a forecast, ``SeasonConfig.forecast_horizon``)."""
+    from scmarl.schedulers.forecast_mpc import ForecastMPCScheduler
+    from scmarl.settings.forecast_mpc import ForecastMPCConfig
+
+    return ForecastMPCScheduler(ForecastMPCConfig(horizon=int(ctx.horizon)))
 
 
 __all__ = [
     "agents",
     "agents_with_mpc",
     "decentralized",
+    "forecast_mpc",
     "horizon_config",
     "lb_ma_mpc",
     "load_surrogate",

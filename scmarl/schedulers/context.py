@@ -34,7 +34,12 @@ def run_is_trained(path: str | Path, algo: str) -> bool:
     if not (path / CONFIG_FILE).exists():
         return False
     if algo == "decentralized":
-        zones = training_field().zone_names
+        try:  # the zones of the run's own field (a field file, a synthetic field)
+            from scmarl.training.run_field import run_field
+
+            zones = run_field(path).zone_names
+        except (OSError, ValueError):
+            zones = training_field().zone_names
         return all((path / ZONE_RUN_DIR.format(name=z) / CHECKPOINT_FILE).exists() for z in zones)
     return (path / CHECKPOINT_FILE).exists()
 
@@ -52,6 +57,8 @@ class SchedulerContext:
         device: device of the agents.
         chosen_runs: run folders chosen with :meth:`with_run`, as ``(algo, path)`` pairs.
         mpc: weights and solver settings of the per-zone MPC (``None``: ``MPCConfig()``).
+        field: the field the schedulers act on, which the MPC schedulers model (``None``: the
+            runs' own training field).
 
     Examples:
         >>> ctx = SchedulerContext(runs_dir=Path("runs")).with_run("scmarl", Path("x/seed_1"))
@@ -67,6 +74,7 @@ class SchedulerContext:
     device: str | None = None
     chosen_runs: tuple[tuple[str, str], ...] = ()
     mpc: Any = None
+    field: Any = None
 
     @property
     def surrogate_file(self) -> Path:

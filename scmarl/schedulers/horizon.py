@@ -219,7 +219,8 @@ class AgentRollout:
 
     Args:
         agents: the trained agents as an :class:`~scmarl.schedulers.rl.RLScheduler`.
-        field: the field (its zones must be the agents').
+        field: the field (its zones must be the agents'; default: the agents' own training
+            field, else Lethbridge).
         steps_per_day: fixed solver steps per day of the rollout model (``None``: adaptive).
         device: device of the rollout model's state.
     """
@@ -232,7 +233,7 @@ class AgentRollout:
         device: torch.device | str | None = None,
     ):
         self.agents = agents
-        self.field = field or Field.lethbridge()
+        self.field = field or getattr(agents, "field", None) or Field.lethbridge()
         if agents.n_zones != self.field.n_zones:
             raise ValueError(
                 f"the agents control {agents.n_zones} zones, the field has {self.field.n_zones}"
@@ -285,7 +286,8 @@ class DecentralizedRollout:
     Args:
         zone_agents: zone name → the zone's trained one-zone agent (an ``RLScheduler`` of a
             ``"centralized"`` run on that zone; see :func:`load_decentralized_schedulers`).
-        field: the field; every zone needs an agent.
+        field: the field; every zone needs an agent (default: the agents' training field, else
+            Lethbridge).
         rule: unification rule of :func:`unify_decisions`.
         steps_per_day: fixed solver steps per day of the rollout model (``None``: adaptive).
         device: device of the rollout model's state.
@@ -299,7 +301,8 @@ class DecentralizedRollout:
         steps_per_day: int | None = DEFAULT_ROLLOUT_STEPS_PER_DAY,
         device: torch.device | str | None = None,
     ):
-        self.field = field or Field.lethbridge()
+        first = next(iter(zone_agents.values()), None)
+        self.field = field or getattr(first, "field", None) or Field.lethbridge()
         missing = [z for z in self.field.zone_names if z not in zone_agents]
         if missing:
             raise ValueError(f"no decentralized agent for zones {missing}")

@@ -133,7 +133,7 @@ class HorizonMPCScheduler:
             if c0:
                 u = sol.u_mm[:, 0].detach().clone()
         self.log.append(entry)
-        self._remember(state, u)
+        self.remember(state, u)
         return Decision(c0, u.to(state.theta_rz.device))
 
     # ------------------------------------------------------------------ pieces
@@ -173,7 +173,10 @@ class HorizonMPCScheduler:
         ]
         return pad_past(torch.stack(rows, 1), lookback)
 
-    def _remember(self, state: SchedulerInput, u_mm: Tensor) -> None:
+    def remember(self, state: SchedulerInput, u_mm: Tensor) -> None:
+        """Add a day the scheduler did not decide to its look-back history: ``state`` as it
+        would have seen it and the amounts ``u_mm`` [mm] applied that day (``scmarl advise``
+        warms a scheduler up this way from a field's past days)."""
         self._history.append(surrogate_features(state, u_mm))
 
     def __repr__(self) -> str:
@@ -201,9 +204,10 @@ def scmarl_mpc(
     mpc_config=None,
     name: str | None = None,
     device: torch.device | str | None = None,
+    field=None,
 ) -> HorizonMPCScheduler:
     """SCMARL + MPC: the joint agents' rollout gives c, the MPC the amounts (``device``: of the
-    rollout model).
+    rollout model; ``field``: the field it models, default the agents' training field).
 
     ``agents`` may be any joint policy (SCMARL, DMARL, centralized). The default name is
     ``"{algo}+mpc"`` (``"{algo}+physics-mpc"`` with the physics model).
@@ -224,7 +228,7 @@ def scmarl_mpc(
         ('scmarl+physics-mpc', 2, 2)
     """
     config = config or HorizonMPCConfig()
-    rollout = AgentRollout(agents, steps_per_day=config.rollout_steps_per_day, device=device)
+    rollout = AgentRollout(agents, field, steps_per_day=config.rollout_steps_per_day, device=device)
     suffix = "mpc" if config.model == "surrogate" else "physics-mpc"
     return HorizonMPCScheduler(
         rollout,
@@ -244,12 +248,13 @@ def lb_ma_mpc(
     mpc_config=None,
     name: str | None = None,
     device: torch.device | str | None = None,
+    field=None,
 ) -> HorizonMPCScheduler:
     """LB-MA-MPC: the decentralized agents' rollouts, unified by ``rule``, give c; the MPC the
-    amounts (paper §6.3.1, Fig. 4)."""
+    amounts (paper §6.3.1, Fig. 4; ``field``: the field it models, default the agents')."""
     config = config or HorizonMPCConfig()
     rollout = DecentralizedRollout(
-        zone_agents, rule=rule, steps_per_day=config.rollout_steps_per_day, device=device
+        zone_agents, field, rule=rule, steps_per_day=config.rollout_steps_per_day, device=device
     )
     suffix = "" if config.model == "surrogate" else "-physics"
     return HorizonMPCScheduler(

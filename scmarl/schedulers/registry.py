@@ -29,9 +29,14 @@ from scmarl.schedulers.context import SchedulerContext
 #: Kinds of schedulers: rules need nothing; ``agents`` are the trained agents of one run (an
 #: :class:`~scmarl.schedulers.rl.RLScheduler`); ``zone-agents`` are the per-zone agents of a
 #: decentralized run with a unification rule; ``mpc`` schedulers take the agents' decisions and
-#: the amounts of a per-zone MPC (they use the MPC settings of the context).
+#: the amounts of a per-zone MPC (they use the MPC settings of the context); ``forecast``
+#: schedulers are built from settings alone, like the rules, but plan on the season's weather
+#: forecast (``SeasonConfig.forecast_horizon``), like the MPC ones, e.g. the forecast MPC.
 RULE, AGENTS, ZONE_AGENTS, MPC = "rule", "agents", "zone-agents", "mpc"
-SCHEDULER_KINDS = (RULE, AGENTS, ZONE_AGENTS, MPC)
+FORECAST = "forecast"
+SCHEDULER_KINDS = (RULE, AGENTS, ZONE_AGENTS, MPC, FORECAST)
+#: Kinds built without a training run (``runs`` may be empty).
+UNTRAINED_KINDS = (RULE, FORECAST)
 #: The need of a scheduler built on the field surrogate (next to the training runs' names).
 SURROGATE = "surrogate"
 #: Module of the built-in builders (imported when a scheduler is built).
@@ -64,7 +69,7 @@ class SchedulerEntry:
     def __post_init__(self) -> None:
         if self.kind not in SCHEDULER_KINDS:
             raise ValueError(f"kind {self.kind!r} is not one of {', '.join(SCHEDULER_KINDS)}")
-        if self.kind != RULE and not self.runs:
+        if self.kind not in UNTRAINED_KINDS and not self.runs:
             raise ValueError(f"a {self.kind!r} scheduler is built from a training run: give runs")
 
     @property
@@ -76,6 +81,11 @@ class SchedulerEntry:
     def uses_mpc(self) -> bool:
         """Whether it uses the MPC settings of the context (horizon, ``MPCConfig``)."""
         return self.kind == MPC
+
+    @property
+    def needs_forecast(self) -> bool:
+        """Whether it plans on the season's forecast (``SeasonConfig.forecast_horizon``)."""
+        return self.kind in (MPC, FORECAST)
 
     @property
     def training_algo(self) -> str | None:
@@ -90,6 +100,8 @@ class SchedulerEntry:
             parts.append("a surrogate")
         if self.uses_mpc:
             parts.append("MPC settings")
+        if self.kind == FORECAST:
+            parts.append("a weather forecast (forecast_horizon)")
         if not parts:
             return "nothing"
         return ", ".join(parts[:-1]) + " and " + parts[-1] if len(parts) > 1 else parts[0]
@@ -164,6 +176,10 @@ SCHEDULERS: dict[str, SchedulerEntry] = {
             "dmarl+mpc", MPC, "DMARL decisions + LSTM MPC", "agents_with_mpc",
             runs=("dmarl",), surrogate=True, options={"algo": "dmarl", "model": "surrogate"},
         ),
+        _entry(
+            "forecast-mpc", FORECAST, "the oracle's problem over the forecast, every day",
+            "forecast_mpc",
+        ),
     )
 }
 # fmt: on
@@ -210,11 +226,13 @@ def build_scheduler(name: str, ctx: SchedulerContext | None = None) -> Any:
 
 __all__ = [
     "AGENTS",
+    "FORECAST",
     "MPC",
     "RULE",
     "SCHEDULERS",
     "SCHEDULER_KINDS",
     "SURROGATE",
+    "UNTRAINED_KINDS",
     "ZONE_AGENTS",
     "SchedulerContext",
     "SchedulerEntry",

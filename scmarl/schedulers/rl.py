@@ -181,6 +181,8 @@ class RLScheduler:
         self.name = name or self.algo
         self.coordinator_group: str = self.agents.coordinator_group
         self.zone_groups: tuple[str, ...] = tuple(self.agents.zone_groups)
+        #: The field the agents were trained on (the run's whole field; ``None`` if unknown).
+        self.field = getattr(trained, "field", None)
         self.device = torch.device(trained.config.device)
         self.observation_dtype = DEFAULT_OBSERVATION_DTYPE
         n_in = _coordinator_inputs(self.policy)

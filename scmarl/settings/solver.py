@@ -38,6 +38,16 @@ ADAPTIVE_SHRINK_ABOVE = 0.8
 #: Newton linear solves in a step from which the next step does not grow and a long one halves
 #: (the iteration heuristic of HYDRUS: hard steps are followed by shorter ones).
 ADAPTIVE_ITER_HIGH = 7
+#: Largest growth λ·Δt of the root-uptake feedback over a step longer than the nominal one.
+#: Where θ lies on the wet ramp of ρ(θ) (ν_hi < θ < θ_an), drier soil takes up more water, so a
+#: perturbation of θ grows at λ = Tp·w_j / (V_j·(θ_an − ν_hi)) [1/day] (node j's share w_j of
+#: the potential transpiration Tp, its layer V_j): a positive feedback that amplifies every
+#: step's error, which the local error estimate does not see. Before each long step the step is
+#: halved (not below the nominal one) until λ·Δt ≤ this. Fine soils with a narrow wet ramp
+#: (silty clay with ν_hi = θ(−3.3 m): λ ≈ 1 /day) then keep 30-minute steps where their errors
+#: compounded to 2e-3 in θ_RZ; on the Lethbridge soils (λ ≤ 0.5 /day) it costs 0–7 % more Newton
+#: solves (docs/physics.md, "Soils").
+ADAPTIVE_FEEDBACK_LIMIT = 0.01
 #: Surface head below which evaporation is limited [m] (docs/model.md).
 DEFAULT_H_CRIT = -100.0
 #: Newton iterations before a step counts as failed and is halved.

@@ -12,6 +12,12 @@ from dataclasses import dataclass
 from scmarl.physics.units import MM_PER_M
 from scmarl.settings.checks import require_numbers
 
+#: Accepted missing-value policies of the weather readers: ``"refuse"`` (default) raises,
+#: ``"fill"`` interpolates temperature and ET0 linearly, sets rain to zero, records and warns
+#: (:mod:`scmarl.weather.series`, which re-exports both; here for the torch-free parsers).
+MISSING_POLICIES = ("refuse", "fill")
+#: The default missing-value policy.
+DEFAULT_MISSING_POLICY = "refuse"
 #: Relative std of the observed ET0 (project default; the paper does not print it).
 DEFAULT_OBS_ET0_RELATIVE_STD = 0.10
 #: Absolute std of the observed Kc (project default).

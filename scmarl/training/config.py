@@ -109,6 +109,15 @@ RESUME_FIELD_DEFAULTS = {
     "field_seed": DEFAULT_FIELD_SEED,
     "field_csv": None,
 }
+#: Keys a run's ``config.json`` holds besides the ``TrainConfig`` fields: records of what the run
+#: was trained on, written by the trainer, never settings (:meth:`TrainConfig.from_dict` drops
+#: them, so a run's ``config.json`` still serves as a ``--config`` file).
+#: ``field_sha256``: :func:`scmarl.provenance.field_sha256` of the run's whole field (for a
+#: one-zone unit of a ``"decentralized"`` run, the field its zone was cut from);
+#: ``training_weather``: where the training weather came from
+#: (:meth:`scmarl.weather.sampler.TrainingWeatherSampler.provenance`).
+FIELD_SHA256_KEY, TRAINING_WEATHER_KEY = "field_sha256", "training_weather"
+RUN_RECORD_KEYS = (FIELD_SHA256_KEY, TRAINING_WEATHER_KEY)
 #: ``TrainConfig`` fields the sweep sets itself (``--algo``, ``--seeds``, ``--out``,
 #: ``--profile``, ``--logger``) or fixes for every run; they cannot be swept with ``--set``.
 SWEEP_MANAGED_FIELDS = (
@@ -288,6 +297,11 @@ class TrainConfig:
             )
         if self.field_zones is not None and self.field_csv is not None:
             raise ValueError("give field_zones (a synthetic field) or field_csv, not both")
+        if self.field_csv is not None:
+            if not isinstance(self.field_csv, str | os.PathLike) or not str(self.field_csv):
+                raise ValueError(f"field_csv must be a file path, got {self.field_csv!r}")
+            # Stored absolute: a run folder must load from any working directory.
+            self.field_csv = os.path.abspath(os.path.expanduser(self.field_csv))
         if int(self.field_seed) != self.field_seed:
             raise ValueError(f"field_seed must be an integer, got {self.field_seed!r}")
         if self.zone is not None or self.field_zones is not None or self.field_csv is not None:
@@ -379,8 +393,13 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        """Build from a dict (e.g. a JSON file), rejecting unknown fields."""
+        """Build from a dict (e.g. a JSON file), rejecting unknown fields.
+
+        The records of a run's ``config.json`` (:data:`RUN_RECORD_KEYS`) are not settings and
+        are dropped.
+        """
         names = {f.name for f in dataclasses.fields(cls)}
+        data = {k: v for k, v in data.items() if k not in RUN_RECORD_KEYS}
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"unknown TrainConfig fields {unknown}; valid: {sorted(names)}")
@@ -411,19 +430,39 @@ class TrainConfig:
         """PPO updates of the run: ``ceil(episodes / num_envs)``."""
         return math.ceil(self.episodes / self.num_envs)
 
-    def make_field(self) -> Field:
+    def make_field(self, whole: bool = False) -> Field:
         """The training field of this config (see :func:`training_field`).
+
+        Args:
+            whole: the whole field, even when ``zone`` keeps one zone of it (the field a
+                ``"decentralized"`` run's zones come from).
 
         Examples:
             >>> TrainConfig(field_zones=24, field_seed=1).make_field().n_zones
             24
+            >>> TrainConfig(zone="MZ2").make_field(whole=True).n_zones
+            3
         """
         return training_field(
-            self.zone,
+            None if whole else self.zone,
             field_zones=self.field_zones,
             field_seed=self.field_seed,
             field_csv=self.field_csv,
         )
+
+    def field_sha256(self) -> str:
+        """:func:`scmarl.provenance.field_sha256` of the whole training field (what a run's
+        ``config.json`` records as ``field_sha256``).
+
+        Examples:
+            >>> from scmarl.field import Field
+            >>> from scmarl.provenance import field_sha256
+            >>> TrainConfig().field_sha256() == field_sha256(Field.lethbridge())
+            True
+        """
+        from scmarl.provenance import field_sha256
+
+        return field_sha256(self.make_field(whole=True))
 
 
 def training_field(
@@ -467,12 +506,26 @@ def training_field(
     return f.with_zones([f.zones[names.index(zone)]])
 
 
-def resume_differences(saved: dict[str, Any], config: TrainConfig) -> list[str]:
+def resume_differences(
+    saved: dict[str, Any], config: TrainConfig, *, weather: dict[str, Any] | None = None
+) -> list[str]:
     """What stops ``config`` from resuming a run saved with the settings ``saved``.
 
     Every field but :data:`RESUME_NEUTRAL_FIELDS` must be equal; :data:`RESUME_GROWABLE_FIELDS`
     may grow. Fields an older checkpoint lacks take :data:`RESUME_FIELD_DEFAULTS` (the field
     options) or are not compared (other fields added since).
+
+    The field is compared by content where the run recorded it (``field_sha256``, see
+    :data:`RUN_RECORD_KEYS`): a field file that moved is the same field, one whose content
+    changed is not. Older runs compare the ``field_csv`` paths (made absolute). The training
+    weather is compared when ``weather`` (the record the new run would write) is given and the
+    run recorded its own (:func:`scmarl.provenance.weather_fingerprint`: the files' hashes or the
+    generator's parameters, not where the files are).
+
+    Args:
+        saved: the saved settings (a checkpoint's ``config``, or a run's ``config.json``).
+        config: the settings of the new run.
+        weather: the new run's weather record (``None``: not compared).
 
     Returns:
         One ``"field: saved → now"`` entry per difference (empty: the run may resume).
@@ -483,14 +536,22 @@ def resume_differences(saved: dict[str, Any], config: TrainConfig) -> list[str]:
         []
         >>> resume_differences(saved, TrainConfig(episodes=32, lr=1e-3))
         ['episodes: 64 → 32 (it may only grow)', 'lr: 0.0003 → 0.001']
+        >>> saved[FIELD_SHA256_KEY] = TrainConfig(field_zones=3).field_sha256()
+        >>> resume_differences(saved, TrainConfig(episodes=64, lr=3e-4))[0][:23]
+        'field_sha256: the field'
     """
     saved = {**RESUME_FIELD_DEFAULTS, **saved}
+    recorded_field = saved.get(FIELD_SHA256_KEY)
     out = []
     for f in dataclasses.fields(config):
         name = f.name
         if name in RESUME_NEUTRAL_FIELDS or name not in saved:
             continue
+        if name == "field_csv" and recorded_field is not None:
+            continue  # compared by content below: a field file that moved is the same field
         old, now = saved[name], getattr(config, name)
+        if name == "field_csv" and isinstance(old, str):
+            old = os.path.abspath(os.path.expanduser(old))  # older runs stored it as given
         if isinstance(now, tuple) and isinstance(old, (list, tuple)):
             old = tuple(old)
         if name in RESUME_GROWABLE_FIELDS:
@@ -498,4 +559,51 @@ def resume_differences(saved: dict[str, Any], config: TrainConfig) -> list[str]:
                 out.append(f"{name}: {old!r} → {now!r} (it may only grow)")
         elif old != now:
             out.append(f"{name}: {old!r} → {now!r}")
+    field_options = ("field_zones:", "field_seed:")
+    if recorded_field is not None and not any(d.startswith(field_options) for d in out):
+        from scmarl.provenance import short_hash
+
+        now_hash = config.field_sha256()
+        if now_hash != recorded_field:
+            out.append(
+                f"field_sha256: the field's content changed ({short_hash(recorded_field)} → "
+                f"{short_hash(now_hash)}): {field_description(config)} is not the field the run "
+                "was trained on"
+            )
+    if weather is not None:
+        problem = weather_difference(saved.get(TRAINING_WEATHER_KEY), weather)
+        if problem is not None:
+            out.append(problem)
     return out
+
+
+def weather_difference(saved: dict[str, Any] | None, now: dict[str, Any]) -> str | None:
+    """``"training_weather: saved → now"`` when two weather records differ in content (``None``:
+    the same weather, or no saved record: a run of an older scmarl).
+
+    Examples:
+        >>> gen = {"source": "generated", "generator": {"months": [5]}}
+        >>> weather_difference(gen, gen) is None, weather_difference(None, gen) is None
+        (True, True)
+        >>> weather_difference(gen, {"source": "historical", "seasons": [{"sha256": "0"}]})
+        'training_weather: generated seasons (the weather generator) → 1 station season(s)'
+    """
+    from scmarl.provenance import describe_weather, weather_fingerprint
+
+    if saved is None or weather_fingerprint(saved) == weather_fingerprint(now):
+        return None
+    return f"{TRAINING_WEATHER_KEY}: {describe_weather(saved)} → {describe_weather(now)}"
+
+
+def field_description(config: TrainConfig) -> str:
+    """The training field of ``config`` in words (messages).
+
+    Examples:
+        >>> field_description(TrainConfig()), field_description(TrainConfig(field_zones=4))
+        ('the Lethbridge field', 'Field.synthetic(4, seed=0)')
+    """
+    if config.field_csv is not None:
+        return f"the field file {config.field_csv}"
+    if config.field_zones is not None:
+        return f"Field.synthetic({config.field_zones}, seed={config.field_seed})"
+    return "the Lethbridge field"

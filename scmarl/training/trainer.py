@@ -27,7 +27,10 @@ Defaults: the fields a training profile sets (:data:`~scmarl.training.profiles.P
 default to the values of :data:`~scmarl.training.profiles.DEFAULT_PROFILE`;
 :meth:`TrainConfig.from_profile` starts from another profile and records its name.
 
-Run folder (``out_dir/run_name``): ``config.json`` (the settings that were run),
+Run folder (``out_dir/run_name``): ``config.json`` (the settings that were run, and the records
+:data:`~scmarl.training.config.RUN_RECORD_KEYS` of what trained the run: the field's
+``field_sha256`` and the ``training_weather``, :func:`run_records`), ``field.csv``
+(:data:`FIELD_FILE`: a copy of a ``field_csv`` file, which loading prefers),
 ``metrics.jsonl`` (one row per update; byte-identical for the same seed and command),
 ``timing.jsonl`` (the rows' wall-clock ``time/...`` keys), ``logs/`` (the torchrl logger's files),
 ``checkpoints/last.pt`` (atomic: written to a temporary file, then ``os.replace``; tensors and
@@ -37,7 +40,8 @@ where it stopped: weights, optimisers, the torch, env and minibatch / subsamplin
 the update counter are restored, so the continued run reproduces the uninterrupted one. Only a
 larger ``episodes`` (and the fields of
 :data:`~scmarl.training.config.RESUME_NEUTRAL_FIELDS`) may differ from the saved settings;
-anything else is refused before any compute. ``metrics.jsonl`` and the CSV logs are cut back
+anything else is refused before any compute, the field by its content and the training weather
+by its record included. ``metrics.jsonl`` and the CSV logs are cut back
 to the checkpoint's update (:func:`truncate_csv_logs`), so after a kill no update is logged
 twice. :class:`TrainConfig` itself lives in :mod:`scmarl.training.config` (no torch) and is
 re-exported here.
@@ -54,6 +58,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -76,7 +81,7 @@ from scmarl.algorithms import (  # re-exported: they used to live here
 from scmarl.devices import device_problem
 from scmarl.envs.irrigation import IrrigationEnv
 from scmarl.envs.transforms import make_observation_scaling
-from scmarl.io import append_text, atomic_write_text, json_safe, refuse_links
+from scmarl.io import append_text, atomic_write, atomic_write_text, json_safe, refuse_links
 from scmarl.locks import FolderLock
 from scmarl.losses import ppo as ppo_lib
 from scmarl.modules.agents import Agents
@@ -91,10 +96,14 @@ from scmarl.training.checkpoint import (  # re-exported: they used to live here
     save_checkpoint,
 )
 from scmarl.training.config import (
+    FIELD_SHA256_KEY,
     RESUME_GROWABLE_FIELDS,
     RESUME_NEUTRAL_FIELDS,
+    TRAINING_WEATHER_KEY,
     TrainConfig,
     resume_differences,
+    training_field,
+    weather_difference,
 )
 from scmarl.training.plots import plot_reward_curves
 
@@ -119,6 +128,15 @@ CSV_SCALARS_DIR = "logs/scalars"
 DECENTRALIZED_ZONE_ALGO = Decentralized.zone_algorithm
 #: Summary figure of a multi-seed run.
 SEEDS_FIGURE_FILE = "reward_curves_mean_std.png"
+#: The run folder's copy of its field file (``field_csv`` runs): the original bytes, so the
+#: run still loads when the original moved (:func:`load_trained_agents` prefers the copy).
+FIELD_FILE = "field.csv"
+#: Sub-folders of a multi-seed parent folder (``train --seeds``): one run per seed.
+SEED_RUN_GLOB = "seed_*"
+#: Seed runs a message names before it says "…".
+SHOWN_SEED_RUNS = 6
+#: How a message spells an algorithm it cannot read from the folder.
+ALGO_PLACEHOLDER = "ALGO"
 
 
 @dataclass
@@ -230,6 +248,53 @@ def _write_json(path: Path, data) -> None:
     atomic_write_text(path, json.dumps(data, indent=2))
 
 
+def weather_record(env) -> dict[str, Any]:
+    """Where the training weather of ``env`` comes from (its weather source's ``provenance()``,
+    :meth:`scmarl.weather.sampler.TrainingWeatherSampler.provenance`; another source is named by
+    its class)."""
+    source = getattr(env, "base_env", env).weather
+    describe = getattr(source, "provenance", None)
+    return describe() if callable(describe) else {"source": type(source).__name__}
+
+
+def write_field_copy(config: TrainConfig, run_dir: Path, *, keep: bool = False) -> str:
+    """Copy the field file of ``config`` into ``run_dir`` (:data:`FIELD_FILE`, the original
+    bytes, written atomically) and return the whole field's
+    :func:`~scmarl.provenance.field_sha256`, hashed from what the run folder keeps.
+
+    A built-in field (Lethbridge, synthetic) has no file: only its hash is returned.
+
+    Args:
+        config: the run's settings.
+        run_dir: the run folder.
+        keep: keep a copy that is already there (a resumed run keeps the copy of its start).
+
+    Raises:
+        ValueError: the copy's place is a link (a run folder's own files are files).
+    """
+    from scmarl.provenance import field_sha256
+
+    if config.field_csv is None:
+        return config.field_sha256()
+    target = Path(run_dir) / FIELD_FILE
+    if target.is_symlink():
+        raise ValueError(f"{target} is a link; a run folder's own files are files")
+    if not (keep and target.is_file()):
+        data = Path(config.field_csv).read_bytes()
+        atomic_write(target, lambda p: p.write_bytes(data))
+    return field_sha256(training_field(field_csv=target))
+
+
+def run_records(config: TrainConfig, run_dir: Path, weather: dict[str, Any], **kw) -> dict:
+    """The records a run's ``config.json`` keeps besides its settings
+    (:data:`~scmarl.training.config.RUN_RECORD_KEYS`): the field's hash (after copying its file,
+    :func:`write_field_copy`) and the training weather."""
+    return {
+        FIELD_SHA256_KEY: write_field_copy(config, run_dir, **kw),
+        TRAINING_WEATHER_KEY: weather,
+    }
+
+
 def truncate_csv_logs(run_dir: str | Path, last_step: int) -> list[Path]:
     """Cut every CSV logger file of a run folder back to the rows of steps ≤ ``last_step``.
 
@@ -290,7 +355,7 @@ def train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     """
     run_dir = Path(run_dir)
     refuse_links(run_dir, "run folder")
-    for name in (CONFIG_FILE, METRICS_FILE, TIMING_FILE, CHECKPOINT_FILE):
+    for name in (CONFIG_FILE, METRICS_FILE, TIMING_FILE, CHECKPOINT_FILE, FIELD_FILE):
         if (run_dir / name).is_symlink():  # even a link inside the folder, or a dangling one
             raise ValueError(f"{run_dir / name} is a link; a run folder's own files are files")
     with FolderLock(run_dir, "run folder"):
@@ -335,6 +400,20 @@ def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
 
     env = make_env(config)
     base: IrrigationEnv = env.base_env
+    weather = weather_record(env)
+    if checkpoint is not None:  # the weather is known once the env is built; nothing trained yet
+        problem = weather_difference(checkpoint["config"].get(TRAINING_WEATHER_KEY), weather)
+        if problem is not None:
+            env.close(raise_if_closed=False)
+            raise ValueError(
+                f"cannot resume {run_dir}: it was trained on other weather ({problem}); point "
+                "SCMARL_WEATHER_DIR at the data folder it used (or unset it), use another run "
+                "folder, or train this one from the start (scmarl train --no-resume)"
+            )
+    records = run_records(config, run_dir, weather, keep=checkpoint is not None)
+    if checkpoint is not None:  # a resumed run keeps what its start recorded
+        records = {k: checkpoint["config"].get(k, v) for k, v in records.items()}
+    recorded.update(records)
     algorithm = get_algorithm(config.algo)
     agents = build_agents(config, env)
     losses = algorithm.make_losses(
@@ -513,7 +592,7 @@ def train(config: TrainConfig) -> RunResult:
     for s in config.seeds:
         cfg = dataclasses.replace(config, seed=s, seeds=None)
         runs.append(_train_seed(cfg, parent / f"seed_{s}"))
-    _write_json(parent / CONFIG_FILE, asdict(config))
+    _write_json(parent / CONFIG_FILE, asdict(config) | _parent_records(config, parent, runs))
     histories = [r.history for r in runs if r.history]
     fig = None
     if histories:  # a composite run ("decentralized") keeps its histories in its unit runs
@@ -534,8 +613,17 @@ def _train_seed(config: TrainConfig, run_dir: Path) -> RunResult:
         ((cfg, path),) = units
         return train_run(cfg, path)
     runs = [train_run(cfg, path) for cfg, path in units]
-    _write_json(Path(run_dir) / CONFIG_FILE, asdict(config))
+    records = _parent_records(config, Path(run_dir), runs)
+    _write_json(Path(run_dir) / CONFIG_FILE, asdict(config) | records)
     return RunResult(Path(run_dir), [], None, runs)
+
+
+def _parent_records(config: TrainConfig, folder: Path, runs: list[RunResult]) -> dict[str, Any]:
+    """The records of a folder above its unit or seed runs: the field (and its copy) and the
+    training weather of its first run (they all train on the same)."""
+    first = runs[0].run_dir if runs else None
+    saved = read_run_json(first / CONFIG_FILE) if first and (first / CONFIG_FILE).exists() else {}
+    return run_records(config, folder, saved.get(TRAINING_WEATHER_KEY))
 
 
 # ----------------------------------------------------------------------------- loading
@@ -554,6 +642,9 @@ class TrainedAgents:
         config: the run's :class:`TrainConfig`.
         transform: the observation scaling the agents were trained with (``None`` if off).
         metadata: ``update``, ``episodes`` and the last metrics row of the checkpoint.
+        field: the run's whole field (:meth:`TrainConfig.make_field` with ``whole=True``; for a
+            one-zone unit of a decentralized run, the field its zone comes from), read from the
+            run folder's copy of a field file when it has one.
     """
 
     policy: Any
@@ -561,9 +652,10 @@ class TrainedAgents:
     config: TrainConfig
     transform: Any
     metadata: dict[str, Any]
+    field: Any = None
 
 
-def _read_config(path: Path) -> dict[str, Any]:
+def read_run_json(path: Path) -> dict[str, Any]:
     """A run's ``config.json`` (``ValueError`` naming the file when it is not a JSON object)."""
     try:
         data = json.loads(path.read_text())
@@ -588,6 +680,11 @@ def _check_config_matches(
     """
     if saved is None:  # a bare checkpoint without settings: config.json is all there is
         return
+    old_csv, named = saved.get("field_csv"), data.get("field_csv")
+    if isinstance(old_csv, str) and isinstance(named, str) and config.field_csv != named:
+        # config reads the folder's copy of the file config.json names: compare it as that file
+        if os.path.abspath(old_csv) == os.path.abspath(named):
+            saved = {**saved, "field_csv": config.field_csv}
     diffs = resume_differences(saved, config)  # a larger episodes: a resume under way
     if diffs:
         raise ValueError(
@@ -610,28 +707,111 @@ def _check_config_matches(
         )
 
 
+def seed_runs(folder: str | Path) -> list[Path]:
+    """The ``seed_N`` run folders of a multi-seed parent folder (``train --seeds``), by seed
+    (empty: ``folder`` is not one).
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> for s in (10, 2):
+        ...     (d / f"seed_{s}").mkdir(); _ = (d / f"seed_{s}" / CONFIG_FILE).write_text("{}")
+        >>> [p.name for p in seed_runs(d)]
+        ['seed_2', 'seed_10']
+    """
+    folder = Path(folder)
+    found = [p for p in folder.glob(SEED_RUN_GLOB) if (p / CONFIG_FILE).is_file()]
+    return sorted(found, key=lambda p: (len(p.name), p.name))
+
+
+def check_run_folder(run_dir: str | Path) -> None:
+    """Refuse a folder that is not one run folder, saying what it is.
+
+    Raises:
+        FileNotFoundError: a multi-seed parent folder (naming its ``seed_N`` runs), or a folder
+            without ``config.json`` and ``checkpoints/last.pt``.
+    """
+    run_dir = Path(run_dir)
+    if (run_dir / CHECKPOINT_FILE).exists() and (run_dir / CONFIG_FILE).exists():
+        return
+    seeds = seed_runs(run_dir)
+    if seeds:
+        shown = seeds[:SHOWN_SEED_RUNS]
+        names = ", ".join(p.name for p in shown) + (" …" if len(seeds) > len(shown) else "")
+        try:
+            algo = read_run_json(run_dir / CONFIG_FILE).get("algo") or ALGO_PLACEHOLDER
+        except (OSError, ValueError):
+            algo = ALGO_PLACEHOLDER
+        raise FileNotFoundError(
+            f"{run_dir} is a multi-seed folder (train --seeds), not one run: give one of its "
+            f"runs ({names}), e.g. {seeds[0]} (scmarl evaluate --runs {run_dir} --algo {algo} "
+            "evaluates them all)"
+        )
+    raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE} and {CHECKPOINT_FILE}")
+
+
+def config_with_field_copy(data: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    """``config.json``'s fields with ``field_csv`` pointing at the run folder's copy
+    (:data:`FIELD_FILE`) when it has one: the copy is what the run was trained on, and it stays
+    where the run is when the original moves."""
+    copy = Path(run_dir) / FIELD_FILE
+    if data.get("field_csv") is not None and copy.is_file() and not copy.is_symlink():
+        return {**data, "field_csv": str(copy.absolute())}
+    return data
+
+
+def config_from_run(data: dict[str, Any], run_dir: Path, cfg_file: Path) -> TrainConfig:
+    """The run's :class:`TrainConfig` (its field file the folder's copy, when it has one)."""
+    try:
+        return TrainConfig.from_dict(config_with_field_copy(data, run_dir))
+    except (TypeError, ValueError, OSError) as err:
+        detail = f"{err.strerror}: {err.filename}" if isinstance(err, OSError) else err
+        raise ValueError(f"{cfg_file}: {detail}") from None
+
+
+def check_field_record(config: TrainConfig, data: dict[str, Any], cfg_file: Path) -> Any:
+    """The run's whole field; it must be the one ``config.json`` records (``field_sha256``).
+
+    Raises:
+        ValueError: the field (the folder's copy of its file) is not the recorded one.
+    """
+    from scmarl.provenance import field_sha256, short_hash
+
+    whole = config.make_field(whole=True)
+    recorded = data.get(FIELD_SHA256_KEY)
+    if recorded is not None and field_sha256(whole) != recorded:
+        raise ValueError(
+            f"{cfg_file} records the field sha256 {short_hash(recorded)}, but "
+            f"{config.field_csv or 'the field its settings build'} holds another field: the "
+            "run's field file was changed; restore it, or train the run again"
+        )
+    return whole
+
+
 def load_trained_agents(run_dir: str | Path, device: str | None = None) -> TrainedAgents:
     """Rebuild the agents of a run folder from its ``config.json`` and last checkpoint.
 
     The checkpoint is loaded without running code (``weights_only=True``,
     :func:`~scmarl.training.checkpoint.load_checkpoint`); ``config.json`` must match the settings
-    stored in it (:func:`_check_config_matches`).
+    stored in it (:func:`_check_config_matches`). A field file is read from the folder's copy
+    (:data:`FIELD_FILE`) when there is one, and must be the field ``config.json`` records.
+
+    Raises:
+        FileNotFoundError: not a run folder (a multi-seed parent is named as one).
+        ValueError: damaged or mismatching files.
     """
     run_dir = Path(run_dir)
     cfg_file, ckpt_file = run_dir / CONFIG_FILE, run_dir / CHECKPOINT_FILE
-    data = _read_config(cfg_file) if cfg_file.exists() else {}
+    data = read_run_json(cfg_file) if cfg_file.exists() else {}
     algo = data.get("algo")
     if isinstance(algo, str) and algo in algorithm_names() and get_algorithm(algo).composite:
         raise ValueError(
             f"{run_dir} is a {algo} run (one run per zone): load it with load_decentralized_agents"
         )
-    if not cfg_file.exists() or not ckpt_file.exists():
-        raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE} and {CHECKPOINT_FILE}")
+    check_run_folder(run_dir)
     ckpt = load_checkpoint(ckpt_file, map_location="cpu", required=("update", "agents"))
-    try:
-        config = TrainConfig.from_dict(data)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{cfg_file}: {err}") from None
+    config = config_from_run(data, run_dir, cfg_file)
+    whole = check_field_record(config, data, cfg_file)  # first: a changed field file says so
     _check_config_matches(config, data, ckpt.get("config"), cfg_file)
     if device is not None:
         config = dataclasses.replace(config, device=device)
@@ -655,7 +835,7 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
     meta = {"update": ckpt["update"], "episodes": ckpt["update"] * config.num_envs}
     meta["last_metrics"] = history[-1]
     env.close(raise_if_closed=False)
-    return TrainedAgents(agents.policy, agents, config, transform, meta)
+    return TrainedAgents(agents.policy, agents, config, transform, meta, whole)
 
 
 def load_decentralized_agents(
@@ -671,11 +851,11 @@ def load_decentralized_agents(
     cfg_file = run_dir / CONFIG_FILE
     if not cfg_file.exists():
         raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE}")
-    data = _read_config(cfg_file)
+    data = read_run_json(cfg_file)
     algo = data.get("algo")
     if algo != Decentralized.name:
         raise ValueError(f"{run_dir} is a {algo!r} run, not a decentralized one")
     out = {}
-    for cfg, path in Decentralized().unit_runs(TrainConfig.from_dict(data), run_dir):
+    for cfg, path in Decentralized().unit_runs(config_from_run(data, run_dir, cfg_file), run_dir):
         out[cfg.zone] = load_trained_agents(path, device=device)
     return out

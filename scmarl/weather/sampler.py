@@ -30,16 +30,19 @@ solver's m/s).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from pathlib import Path
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor
 
 from scmarl import rng
 from scmarl.crop.kc import DEFAULT_CROP, DEFAULT_GDD_START, KcPolynomial, crop_coefficient
+from scmarl.io import json_safe
 from scmarl.settings.crop import DEFAULT_CROP_SCHEDULE, CropSchedule
 from scmarl.settings.weather import ObservationNoise
 from scmarl.weather.generator import WeatherGenerator
@@ -203,11 +206,14 @@ class TrainingWeatherSampler:
         self.config = config or SamplerConfig()
         self.dtype, self.device = dtype, device
         source = self.config.source
+        #: The data folder the training seasons were read from (``None``: given or none).
+        self.data_dir: Path | None = None
         if seasons is None and source in ("auto", "historical", "mixed"):
             from scmarl.weather.seasons import TRAINING_SEASONS, find_weather_dir, load_seasons
 
             root = find_weather_dir(required=source != "auto")
             seasons = load_seasons(TRAINING_SEASONS, root=root) if root else None
+            self.data_dir = root
         if source == "auto":
             source = "historical" if seasons else "generated"
         if source in ("historical", "mixed") and not seasons:
@@ -216,8 +222,10 @@ class TrainingWeatherSampler:
         self.generator = WeatherGenerator(generator_params)
         self.season_names: tuple[str, ...] = ()
         self._hist = None
+        self._seasons: tuple[WeatherSeries, ...] = ()
         if seasons and source != "generated":
             self._hist = self._stack(list(seasons))
+            self._seasons = tuple(seasons)
             self.season_names = tuple(f"{s.station} {s.start.year}" for s in seasons)
         n_days = self.n_days
         if self.config.window_days + 1 > n_days:
@@ -225,6 +233,47 @@ class TrainingWeatherSampler:
                 f"window_days + 1 = {self.config.window_days + 1} exceeds the season length "
                 f"{n_days}"
             )
+
+    def provenance(self) -> dict[str, Any]:
+        """Where the training weather comes from, JSON-ready (a run's ``config.json`` records it
+        as ``training_weather``).
+
+        ``source`` is the resolved source (``"historical"``, ``"generated"`` or ``"mixed"``;
+        ``"auto"`` has become one of the first two). Station seasons are listed with their
+        station, year, the file they were read from and its SHA-256
+        (:func:`scmarl.provenance.file_sha256`; ``None`` for a series not read from a file), and
+        ``data_dir`` the data folder; generated seasons give the generator's parameters
+        (``generator``); ``"mixed"`` gives both and the ``generated_fraction``.
+
+        Examples:
+            >>> rec = TrainingWeatherSampler(SamplerConfig(source="generated")).provenance()
+            >>> rec["source"], rec["generator"]["n_seasons_fitted"]
+            ('generated', 20)
+        """
+        from scmarl.provenance import file_sha256
+
+        out: dict[str, Any] = {"source": self.source}
+        if self.source in ("historical", "mixed"):
+            seasons = []
+            for s in self._seasons:
+                path = Path(s.source) if s.source else None
+                seasons.append(
+                    {
+                        "station": s.station,
+                        "year": s.start.year,
+                        "file": str(path) if path is not None else None,
+                        "sha256": file_sha256(path)
+                        if path is not None and path.is_file()
+                        else None,
+                    }
+                )
+            out["data_dir"] = None if self.data_dir is None else str(self.data_dir)
+            out["seasons"] = seasons
+        if self.source in ("generated", "mixed"):
+            out["generator"] = json_safe(dataclasses.asdict(self.generator.params))
+        if self.source == "mixed":
+            out["generated_fraction"] = float(self.config.generated_fraction)
+        return out
 
     def _stack(self, seasons: list[WeatherSeries]) -> dict[str, Tensor]:
         spans = {(s.start.month, s.start.day, len(s)) for s in seasons}

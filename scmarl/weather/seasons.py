@@ -141,6 +141,11 @@ def held_out_seasons() -> tuple[tuple[str, int], ...]:
     return HELD_OUT_SEASONS
 
 
+def weather_dir_candidates() -> list[Path]:
+    """The folders :func:`find_weather_dir` tries, in order (see the module docstring)."""
+    return _candidates()
+
+
 def _candidates() -> list[Path]:
     out = []
     env = os.environ.get(WEATHER_DIR_ENV)

@@ -28,11 +28,17 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import date, timedelta
+from pathlib import PurePath
 from typing import NamedTuple
 
 import numpy as np
 import torch
 from torch import Tensor
+
+from scmarl.settings.weather import (  # re-exported: the missing-value policies live there
+    DEFAULT_MISSING_POLICY,
+    MISSING_POLICIES,
+)
 
 #: Lowest accepted daily mean air temperature [°C]. Far below any growing-season day in Alberta
 #: (the data's coldest day is a few degrees below zero) yet above sensor-failure codes.
@@ -41,11 +47,9 @@ TEMPERATURE_MIN_C = -40.0
 TEMPERATURE_MAX_C = 45.0
 #: Conversion factor from mm/day to m/s (the solver's unit for ET0 and fluxes).
 MM_PER_DAY_TO_M_PER_S = 1e-3 / 86400.0
-#: Accepted missing-value policies: ``"refuse"`` (default) raises, ``"fill"`` interpolates
-#: temperature and ET0 linearly, sets rain to zero, records and warns.
-MISSING_POLICIES = ("refuse", "fill")
-#: The default missing-value policy.
-DEFAULT_MISSING_POLICY = "refuse"
+
+#: Station name of a season drawn by the weather generator (no station behind it).
+GENERATED_STATION = "generated"
 
 #: The three core variables, in the order used throughout (attribute names).
 CORE_VARIABLES = ("tavg_c", "precip_mm", "et0_mm")
@@ -174,7 +178,8 @@ def check_values(
                 continue
             raise ValueError(
                 f"{_where(source, i, dates[i], line, column)}: missing value (the default "
-                "missing-value policy is 'refuse'; pass missing='fill' to interpolate)"
+                "missing-value policy is 'refuse'; pass missing='fill', on the command line "
+                "--weather-missing fill, to interpolate)"
             )
         if not math.isfinite(v):
             raise ValueError(f"{_where(source, i, dates[i], line, column)}: non-finite value {v}")
@@ -395,6 +400,33 @@ class WeatherSeries:
             filled=tuple(cells),
             temperature_bounds=tuple(temperature_bounds),
         )
+
+    @property
+    def label(self) -> str:
+        """How outputs name the series: its station; a generated season says so (with its
+        source); a file without a station column (tidy CSV) is named by its file name.
+
+        Examples:
+            >>> s = WeatherSeries.from_arrays(date(2022, 5, 1), [11.0], [0.0], [3.4],
+            ...                               source="/data/my_weather.csv")
+            >>> s.label
+            'my_weather.csv'
+            >>> WeatherSeries.from_arrays(date(2022, 5, 1), [11.0], [0.0], [3.4],
+            ...     station=GENERATED_STATION, source="WeatherGenerator(seed=1)").label
+            'generated (WeatherGenerator(seed=1))'
+        """
+        if self.station == GENERATED_STATION:
+            return f"{GENERATED_STATION} ({self.source})" if self.source else GENERATED_STATION
+        if self.station:
+            return self.station
+        if self.source:
+            return PurePath(self.source).name
+        return "weather series"
+
+    @property
+    def generated(self) -> bool:
+        """Whether the series was drawn by the weather generator (:data:`GENERATED_STATION`)."""
+        return self.station == GENERATED_STATION
 
     def __len__(self) -> int:
         return len(self.dates)
