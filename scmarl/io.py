@@ -32,6 +32,7 @@ import csv
 import io
 import itertools
 import json
+import math
 import os
 import re
 import tempfile
@@ -315,3 +316,39 @@ def csv_records(
                 f"{where}, column {width + 1}: {len(row)} values but {width} columns in the header"
             )
         yield line, where, {c: (row[j].strip() if j < len(row) else "") for c, j in columns.items()}
+
+
+def csv_number(
+    text: str, where: str, column: str, what: str | None = None, hint: str = ""
+) -> float:
+    """A finite number from a stripped CSV cell (an empty cell is an error, not a gap).
+
+    Args:
+        text: the cell.
+        where: the file and line (``"f.csv, line 3"``).
+        column: the column's name.
+        what: what the value is, for the message (``None``: "value").
+        hint: added to the message of an empty cell.
+
+    Raises:
+        ValueError: naming file, line and column: an empty cell, not a number, not finite.
+
+    Examples:
+        >>> csv_number("2.5", "f.csv, line 2", "et0_mm")
+        2.5
+        >>> csv_number("x", "f.csv, line 2", "theta", "θ")
+        Traceback (most recent call last):
+        ...
+        ValueError: f.csv, line 2, column 'theta': θ 'x' is not a number
+    """
+    at = f"{where}, column {column!r}"
+    if not text:
+        raise ValueError(f"{at}: empty {what or 'value'}{hint}")
+    named = f"{what} {text!r}" if what else repr(text)
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{at}: {named} is not a number") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{at}: {named} is not finite")
+    return v

@@ -58,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scmarl.io import atomic_write, csv_columns, csv_records, numbered_csv_rows
+from scmarl.io import atomic_write, csv_columns, csv_number, csv_records, numbered_csv_rows
 
 __all__ = [
     "SENSOR_LOG_COLUMNS",
@@ -305,17 +305,9 @@ def _parse_time(text: str, where: str) -> time:
 
 
 def _parse_number(text: str, where: str, column: str, what: str) -> float:
-    if not text:
-        # A gap is a missing row: an empty cell is more likely a broken export.
-        hint = " (a missing reading is a missing row)" if column in THETA_COLUMNS else ""
-        raise ValueError(f"{where}, column {column!r}: empty {what}{hint}")
-    try:
-        v = float(text)
-    except ValueError:
-        raise ValueError(f"{where}, column {column!r}: {what} {text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{where}, column {column!r}: {what} {text!r} is not finite")
-    return v
+    # A gap is a missing row: an empty cell is more likely a broken export.
+    hint = " (a missing reading is a missing row)" if column in THETA_COLUMNS else ""
+    return csv_number(text, where, column, what, hint)
 
 
 def _theta(text: str, column: str, where: str) -> float:

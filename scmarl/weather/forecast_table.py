@@ -44,7 +44,6 @@ from __future__ import annotations
 import bisect
 import hashlib
 import json
-import math
 import re
 from dataclasses import dataclass
 from datetime import date, datetime, timedelta
@@ -52,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scmarl.io import csv_columns, csv_records, numbered_csv_rows
+from scmarl.io import csv_columns, csv_number, csv_records, numbered_csv_rows
 from scmarl.weather.readers import EXTREME_ET0_MM, EXTREME_RAIN_MM, EXTREME_TEMPERATURE_C
 from scmarl.weather.series import TEMPERATURE_MAX_C, TEMPERATURE_MIN_C
 
@@ -278,18 +277,6 @@ def _header(path: Path, line: int, header: list[str]) -> dict[str, int]:
     return index
 
 
-def _number(text: str, where: str, column: str) -> float:
-    if not text:
-        raise ValueError(f"{where}, column {column!r}: empty value")
-    try:
-        v = float(text)
-    except ValueError:
-        raise ValueError(f"{where}, column {column!r}: {text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{where}, column {column!r}: {text!r} is not finite")
-    return v
-
-
 def _check_plausible(values: dict[str, float], where: str, allow_extreme: bool) -> None:
     """Refuse negative amounts, tmin > tmax and (unless ``allow_extreme``) implausible values."""
     for column in ("et0_mm", "precip_mm"):
@@ -393,7 +380,7 @@ def read_forecast_csv(path: str | Path, *, allow_extreme: bool = False) -> Forec
             raise ValueError(
                 f"{where}, column 'lead_day': lead {lead} days is past the last date"
             ) from None
-        values = {c: _number(cells[c], where, c) for c in numeric}
+        values = {c: csv_number(cells[c], where, c) for c in numeric}
         _check_plausible(values, where, allow_extreme)
         leads = issues.setdefault(issued, {})
         if lead in leads:
