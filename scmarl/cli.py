@@ -32,7 +32,13 @@ import traceback
 from collections.abc import Sequence
 from typing import NoReturn
 
-from scmarl.cli_support import UserError, device_name, non_negative_int, positive_int
+from scmarl.cli_support import (
+    UserError,
+    device_name,
+    non_negative_int,
+    positive_int,
+    thread_count,
+)
 
 #: Exit status of a user error (as argparse's own errors).
 EXIT_USAGE = 2
@@ -139,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--threads",
-        type=positive_int,
+        type=thread_count,
         default=None,
         help="torch intra-op threads (1 is fastest on a busy machine: OpenMP threads spin "
         "against other processes)",

@@ -50,6 +50,30 @@ def positive_int(text: str) -> int:
 
 positive_int.__name__ = "integer >= 1"
 
+#: Most torch intra-op threads ``--threads`` takes (far above any machine's cores; OpenMP
+#: crashes the process, not with an error, at about 1e5 threads).
+MAX_THREADS = 1024
+
+
+def thread_count(text: str) -> int:
+    """An ``argparse`` type: torch threads, an integer in [1, :data:`MAX_THREADS`].
+
+    Examples:
+        >>> thread_count("2")
+        2
+        >>> thread_count("100000")
+        Traceback (most recent call last):
+        ...
+        argparse.ArgumentTypeError: must be an integer in [1, 1024], got '100000'
+    """
+    value = positive_int(text)
+    if value > MAX_THREADS:
+        raise argparse.ArgumentTypeError(f"must be an integer in [1, {MAX_THREADS}], got {text!r}")
+    return value
+
+
+thread_count.__name__ = f"integer in [1, {MAX_THREADS}]"
+
 
 def non_negative_int(text: str) -> int:
     """An ``argparse`` type: an integer ≥ 0.
