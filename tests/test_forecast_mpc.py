@@ -5,6 +5,7 @@ the registry."""
 from __future__ import annotations
 
 from dataclasses import replace
+from datetime import date
 
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ from scmarl.settings.forecast_mpc import ForecastMPCConfig
 from scmarl.settings.oracle import OracleConfig
 from scmarl.settings.season import ActualFieldConfig, SeasonConfig
 from scmarl.settings.weather import ForecastNoise
+from scmarl.weather.series import WeatherSeries
 
 #: A small per-day budget bounded by the move count, not the clock (deterministic results).
 FAST = OracleConfig(
@@ -56,10 +58,19 @@ def _scheduler(**kw) -> ForecastMPCScheduler:
     return ForecastMPCScheduler(ForecastMPCConfig(horizon=HORIZON, search=FAST, **kw))
 
 
+def _dry_season() -> WeatherSeries:
+    """A season without rain at ET0 6 mm/day: the same with or without the data folder."""
+    n = 153
+    return WeatherSeries.from_arrays(
+        date(2022, 5, 1), np.full(n, 15.0), np.zeros(n), np.full(n, 6.0), station="dry"
+    )
+
+
 def test_decisions_respect_the_constraints_with_ekf_and_a_noisy_forecast():
     cfg = SeasonConfig(n_days=8, forecast_horizon=HORIZON, progress=False)  # EKF, noise on
     sched = _scheduler()
-    res = SeasonRunner(config=cfg).run(sched, seed=3, initial_heads=_dry_heads())
+    runner = SeasonRunner(weather=_dry_season(), config=cfg)
+    res = runner.run(sched, seed=3, initial_heads=_dry_heads())
     u_min, u_max = (b.numpy() for b in Field.lethbridge().irrigation_bounds_mm(torch.float64))
     presc = res.prescribed_mm  # what the scheduler asked for, before the runner's clipping
     assert res.decision.any(), "the dry start should need an irrigation"
