@@ -7,6 +7,8 @@ Examples::
     scmarl bench env --batch-sizes 1 64 # environment steps/s and its overhead over the solver
     scmarl train                        # SCMARL on the Lethbridge preset, paper defaults
     scmarl train --algo dmarl --episodes 960 --seeds 0-2
+    scmarl imitate --windows 16         # behaviour cloning of the oracle (training windows)
+    scmarl train --init-from runs/bc_scmarl_seed0   # PPO from the BC agents
     scmarl demo                         # a season on the Lethbridge field, built-in weather
     scmarl evaluate --scheduler triggered never --seeds 5   # the 2022 Lethbridge season
     scmarl compare --runs runs --seeds 5  # the paper's Tables 1 and 4 (trains what is missing)
@@ -25,6 +27,7 @@ Start-up: building the parsers imports no torch, torchrl, numpy, matplotlib or R
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import sys
@@ -53,6 +56,17 @@ USER_ERRORS: tuple[type[BaseException], ...] = (
     IsADirectoryError,
     NotADirectoryError,
     PermissionError,
+)
+
+#: ``OSError`` numbers of storage the user must free or fix (a full disk, a quota, a read-only
+#: file system, a file past the size limit), also reported as one line.
+STORAGE_ERRNOS = frozenset(
+    getattr(errno, name) for name in ("ENOSPC", "EDQUOT", "EROFS", "EFBIG") if hasattr(errno, name)
+)
+#: What the one line adds to a storage error.
+STORAGE_HINT = (
+    "; no file was left half-written (the last good checkpoint and outputs stay): free space "
+    "and run the command again (training resumes from its last checkpoint)"
 )
 
 
@@ -133,6 +147,90 @@ def _bench_env(args: argparse.Namespace) -> int:
         args.batch_sizes, args.steps, json=args.json, warmup=args.warmup, device=args.device
     )
     return 0
+
+
+def _imitation_flag_specs():
+    """The flags of ``scmarl imitate`` from :class:`~scmarl.settings.imitation.ImitationConfig`."""
+    from scmarl.flags import dataclass_flag_specs
+    from scmarl.settings.imitation import ImitationConfig
+
+    return tuple(dataclass_flag_specs(ImitationConfig))
+
+
+def _imitate(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from scmarl.cli_support import check_output_dir
+    from scmarl.flags import given_values
+    from scmarl.settings.imitation import ImitationConfig
+    from scmarl.training.cli import config_from_args, print_config
+
+    config = config_from_args(args)
+    icfg = ImitationConfig(**given_values(args, _imitation_flag_specs()))
+    if args.print_config:
+        print_config({"train": dataclasses.asdict(config), "imitation": dataclasses.asdict(icfg)})
+        return 0
+    from scmarl.training.imitation import imitate, run_folder
+
+    check_output_dir(run_folder(config), "--out")
+    result = imitate(config, icfg)
+    cost = result.record["cost"]
+    print(f"BC run folder: {result.run_dir}")
+    print(
+        f"oracle solve time {cost['oracle_solve_s']:.1f} s (teacher {cost['teacher_solve_s']:.1f} s"
+        f", DAgger {cost['dagger_solve_s']:.1f} s), BC {cost['bc_s']:.1f} s"
+    )
+    print(f"PPO from it: scmarl train --init-from {result.run_dir} (and the same agent flags)")
+    return 0
+
+
+def _add_imitate_parser(sub) -> None:
+    """``scmarl imitate``: the agents' ``train`` flags and the ``ImitationConfig`` flags."""
+    from scmarl.cli_support import seed_int
+    from scmarl.flags import add_flags
+    from scmarl.settings.imitation import ET0_MODES, IDLE_ZONE_TARGETS, WINDOW_SOURCES
+    from scmarl.training.cli import TRAIN_FLAG_ALIASES, profile_defaults_shown, train_flag_specs
+    from scmarl.training.config import TRAIN_CHOICES
+    from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES
+
+    p = sub.add_parser(
+        "imitate",
+        help="pretrain agents by behaviour cloning of the oracle on training windows",
+        description="Solve the oracle on training windows (never held-out seasons; cached), "
+        "clone its decisions and amounts into the agents (optionally DAgger) and write a run "
+        "folder that scmarl train --init-from starts PPO from (docs/training.md).",
+    )
+    p.add_argument(
+        "--profile",
+        choices=PROFILE_NAMES,
+        default=None,
+        help=f"training profile of the agents (default: {DEFAULT_PROFILE})",
+    )
+    p.add_argument("--config", default=None, help="JSON file of TrainConfig fields")
+    p.add_argument(
+        "--print-config", action="store_true", help="print the resolved settings and exit"
+    )
+    p.add_argument("--seed", type=seed_int, default=None, help="seed of the run (default 0)")
+    teacher = p.add_argument_group("ImitationConfig fields", "the teacher's and BC's settings")
+    add_flags(
+        teacher,
+        _imitation_flag_specs(),
+        choices={
+            "window_source": WINDOW_SOURCES,
+            "et0_mode": ET0_MODES,
+            "idle_zone_target": IDLE_ZONE_TARGETS,
+        },
+    )
+    fields = p.add_argument_group("TrainConfig fields", "the agents' settings (as scmarl train)")
+    add_flags(
+        fields,
+        train_flag_specs(),
+        aliases=TRAIN_FLAG_ALIASES,
+        choices=TRAIN_CHOICES,
+        shown_defaults=profile_defaults_shown(),
+        skip=("init_from",),
+    )
+    p.set_defaults(func=_imitate)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -230,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     from scmarl.web.cli import add_serve_parser
 
     add_train_parser(sub)
+    _add_imitate_parser(sub)
     add_sweep_parser(sub)
     add_reproduce_parser(sub)
     add_evaluate_parser(sub)
@@ -269,9 +368,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print("scmarl: interrupted", file=sys.stderr)
         raise SystemExit(EXIT_INTERRUPTED) from None
-    except (*USER_ERRORS, SystemExit) as err:
+    except (*USER_ERRORS, SystemExit, OSError) as err:
         if isinstance(err, SystemExit) and not isinstance(err.code, str):
             raise
+        if isinstance(err, OSError) and not isinstance(err, USER_ERRORS):
+            if err.errno not in STORAGE_ERRNOS:
+                raise
+            err = OSError(err.errno, f"{err.strerror or err}{STORAGE_HINT}", err.filename)
         if args.debug:
             traceback.print_exc()
             raise CommandLineError(error_message(err)) from err

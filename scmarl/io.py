@@ -36,9 +36,12 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = [
     "PlainLoadError",
@@ -48,6 +51,8 @@ __all__ = [
     "atomic_write_text",
     "first_line",
     "json_safe",
+    "load_module_state",
+    "load_optimiser_state",
     "load_plain",
     "numbered_csv_rows",
     "refuse_links",
@@ -352,3 +357,103 @@ def csv_number(
     if not math.isfinite(v):
         raise ValueError(f"{at}: {named} is not finite")
     return v
+
+
+def load_module_state(module: torch.nn.Module, state: Any, source: str | Path) -> None:
+    """``module.load_state_dict(state)`` after checking that ``state`` fits ``module``.
+
+    A checkpoint that is plain data (so it loads safely) can still hold tensors that do not
+    belong to these settings: of another field, another network size, or edited in an older
+    checkpoint without a state hash. torch would stop with a traceback on a size mismatch and
+    would load NaN weights silently; this names the file and the tensor instead.
+
+    Args:
+        module: the freshly built module the state is for.
+        state: the state dict from the checkpoint.
+        source: the file it came from (for the message).
+
+    Raises:
+        ValueError: ``state`` is not a dict of tensors, lacks or adds keys, or holds a tensor of
+            another shape or dtype kind, or non-finite values.
+
+    Examples:
+        >>> import torch
+        >>> net = torch.nn.Linear(2, 1)
+        >>> load_module_state(net, {"weight": torch.ones(1, 2), "bias": torch.zeros(1)}, "a.pt")
+        >>> load_module_state(net, {"weight": torch.ones(3, 2), "bias": torch.zeros(1)}, "a.pt")
+        ... # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: a.pt: tensor 'weight' has shape (3, 2), these settings build (1, 2): ...
+    """
+    expected = module.state_dict()
+    if not isinstance(state, Mapping):
+        raise ValueError(f"{source}: the weights are a {type(state).__name__}, not a state dict")
+    missing = [k for k in expected if k not in state]
+    extra = [k for k in state if k not in expected]
+    if missing or extra:
+        names = ", ".join(repr(k) for k in (missing or extra)[:3])
+        raise ValueError(
+            f"{source}: the weights {'lack' if missing else 'hold unknown'} tensor(s) {names}"
+            f"{' …' if len(missing or extra) > 3 else ''}: the checkpoint belongs to another "
+            "algorithm or network layout"
+        )
+    for key, want in expected.items():
+        got = state[key]
+        _check_tensor_fits(got, want, f"{source}: tensor {key!r}")
+    module.load_state_dict(state)
+
+
+def load_optimiser_state(
+    optimiser: torch.optim.Optimizer, state: Any, source: str | Path, group: str
+) -> None:
+    """``optimiser.load_state_dict(state)`` after checking each moment tensor fits its parameter.
+
+    torch checks the count of parameters per group, not the shapes of the stored moments, which
+    would fail later, inside the first optimiser step.
+
+    Raises:
+        ValueError: naming ``source``, ``group`` and what does not fit.
+    """
+    import torch
+
+    where = f"{source}: optimiser of {group!r}"
+    if not isinstance(state, Mapping) or not isinstance(state.get("param_groups"), list | tuple):
+        raise ValueError(f"{where} is not an optimiser state")
+    params = [p for g in optimiser.param_groups for p in g["params"]]
+    stored = [i for g in state["param_groups"] for i in (g.get("params") or [])]
+    if len(stored) != len(params):
+        raise ValueError(
+            f"{where} holds {len(stored)} parameters, these settings build {len(params)}: "
+            "the checkpoint belongs to other settings"
+        )
+    moments = state.get("state") or {}
+    if not isinstance(moments, Mapping):
+        raise ValueError(f"{where} is not an optimiser state")
+    for index, param in zip(stored, params, strict=True):
+        for name, value in (moments.get(index) or {}).items():
+            if isinstance(value, torch.Tensor) and value.ndim > 0:
+                _check_tensor_fits(value, param.detach(), f"{where}: moment {name!r}")
+    try:
+        optimiser.load_state_dict(state)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{where} does not fit these settings ({err})") from None
+
+
+def _check_tensor_fits(got: Any, want: torch.Tensor, where: str) -> None:
+    import torch
+
+    if not isinstance(got, torch.Tensor):
+        raise ValueError(f"{where} is a {type(got).__name__}, not a tensor")
+    if tuple(got.shape) != tuple(want.shape):
+        raise ValueError(
+            f"{where} has shape {tuple(got.shape)}, these settings build {tuple(want.shape)}: "
+            "the checkpoint belongs to other settings (another field, zone count or network size)"
+        )
+    if got.is_floating_point() != want.is_floating_point() or got.is_complex():
+        raise ValueError(f"{where} is of dtype {got.dtype}, expected {want.dtype}")
+    if got.is_floating_point() and not bool(got.isfinite().all()):
+        raise ValueError(
+            f"{where} holds non-finite values (NaN or inf): the run diverged; train it again "
+            "(another seed or a smaller lr)"
+        )

@@ -25,6 +25,7 @@ ROOMS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "scmarl.cli_support",
             "scmarl.locks",
             "scmarl.provenance",
+            "scmarl.estimates",
             "scmarl.physics.units",
             "scmarl.settings",
             "scmarl.losses.defaults",

@@ -152,6 +152,7 @@ OUT_COMMANDS = {
         ["surrogate", "train", "--out", "{out}"],
         "scmarl.surrogate.train.train_surrogate",
     ),
+    "reproduce": (["reproduce", "--out", "{out}"], "scmarl.reproduction.pipeline.reproduce"),
 }
 
 

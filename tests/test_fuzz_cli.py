@@ -49,6 +49,7 @@ MAX_FLAGS = 6
 #: The entry points that compute, replaced by :func:`_reached` (module, attribute).
 COMPUTE = (
     ("scmarl.training.trainer", "train"),
+    ("scmarl.training.imitation", "imitate"),
     ("scmarl.training.sweep.ray", "run_sweep"),
     ("scmarl.evaluation.cli", "run_evaluation"),
     ("scmarl.evaluation.alignment", "evaluate_alignment"),

@@ -50,7 +50,7 @@ from scmarl.dynamics import FieldDynamics
 from scmarl.estimation.ekf import ZoneEKF
 from scmarl.estimation.sensor import SoilMoistureSensor
 from scmarl.estimation.sensor_log import SensorLog
-from scmarl.evaluation.season import scaled_heads, theta_offset_heads
+from scmarl.evaluation.season import scaled_heads, season_forecast_horizon, theta_offset_heads
 from scmarl.field import Field
 from scmarl.physics.solver import DailyForcing
 from scmarl.provenance import canonical_json, field_sha256
@@ -324,7 +324,9 @@ class Advisor:
         field_name: the field's label in outputs.
         scheduler_id: what identifies the scheduler in the inputs hash (default its name; a
             trained run adds its checkpoint's hash).
-        needs_forecast: give the scheduler the forecast (schedulers that plan ahead need it).
+        needs_forecast: give the scheduler the forecast (schedulers that plan ahead need it;
+            a scheduler that asks for forecast days itself, e.g. trained agents of a run with
+            ``forecast_days`` K > 0 (``forecast_horizon`` = K + 1), gets it anyway).
         device: device of the simulation tensors.
 
     Examples:
@@ -355,7 +357,14 @@ class Advisor:
         self.field_id = field_sha256(field)
         self.scheduler_label = scheduler_name(scheduler)
         self.scheduler_id = scheduler_id or self.scheduler_label
-        self.needs_forecast = needs_forecast
+        self.needs_forecast = bool(needs_forecast) or bool(
+            getattr(scheduler, "forecast_horizon", None)
+        )
+        #: Forecast days given to the scheduler: the config's, or more if it asks for more.
+        self.forecast_horizon = int(
+            season_forecast_horizon(self.config.forecast_horizon, scheduler)
+            or self.config.forecast_horizon
+        )
         self.device = device
         season = self.config.season
         self.dynamics = FieldDynamics(field, season.solver, device=device)
@@ -416,16 +425,26 @@ class Advisor:
         et0 = torch.tensor(weather.et0_mm[sl], dtype=torch.float64)
         return rain, et0, kc[sl]
 
+    def _forecast_missing(self, day: date) -> str:
+        """Why the scheduler needs a forecast covering ``day`` (the error without one)."""
+        k = int(getattr(self.scheduler, "forecast_days", 0) or 0)
+        why = (
+            f"observes a {k}-day weather forecast (its training run's forecast_days={k})"
+            if k
+            else "plans ahead"
+        )
+        return (
+            f"scheduler {self.scheduler_label!r} {why} and needs a forecast covering {day} "
+            "(--forecast FILE)"
+        )
+
     def _forecast_input(self, forecast: ForecastTable, day: date, kc_today: float):
         if not self.needs_forecast:
             return None
         issued = forecast.latest(day)
         if issued is None:
-            raise ValueError(
-                f"scheduler {self.scheduler_label!r} plans ahead and needs a forecast covering "
-                f"{day} (--forecast FILE)"
-            )
-        part = issued.starting(day, self.config.forecast_horizon)
+            raise ValueError(self._forecast_missing(day))
+        part = issued.starting(day, self.forecast_horizon)
         h = len(part.dates)
         return Forecast(
             rain_mm=torch.tensor(part.precip_mm, dtype=torch.float64),
@@ -554,7 +573,7 @@ class Advisor:
                     "today": [float(rain[-1]), float(et0[-1]), float(kc[-1])],
                     "forecast": None if forecast is None else forecast.sha256(),
                     "projection": [self.config.projection_days, self.config.persistence_days],
-                    "horizon": self.config.forecast_horizon if self.needs_forecast else None,
+                    "horizon": self.forecast_horizon if self.needs_forecast else None,
                 }
             ),
         )
@@ -608,10 +627,7 @@ class Advisor:
         # Today.
         t = n - 1
         if self.needs_forecast and forecast is None:
-            raise ValueError(
-                f"scheduler {self.scheduler_label!r} plans ahead and needs a forecast covering "
-                f"{today} (--forecast FILE)"
-            )
+            raise ValueError(self._forecast_missing(today))
         state = self._input(t, today, ekf, rain, et0, kc, zr, fcan, forecast)
         decision = self.scheduler.decide(state)
         _, u_max = self.field.irrigation_bounds_mm(torch.float64, self.device)

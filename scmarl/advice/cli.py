@@ -106,7 +106,8 @@ def add_field_inputs(p: argparse.ArgumentParser) -> None:
         "--forecast-horizon",
         type=positive_int,
         default=DEFAULT_HORIZON,
-        help="forecast days given to the MPC schedulers",
+        help="forecast days given to the MPC schedulers (their horizon; agents trained with "
+        "forecast_days=K get at least K + 1, an MPC over them H + K)",
     )
     p.add_argument("--device", type=device_name, default=None)
 
@@ -211,7 +212,7 @@ def field_setup(args: argparse.Namespace, *, store: bool = True) -> dict[str, An
         config,
         field_name=label,
         scheduler_id="/".join(ident),
-        needs_forecast=entry.needs_forecast,
+        needs_forecast=entry.needs_forecast_for(scheduler),
         device=args.device,
     )
     st = None

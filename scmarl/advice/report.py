@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from scmarl.advice.advisor import Advice
+from scmarl.evaluation.outputs import figure_zones
 
 
 @dataclass(frozen=True)
@@ -138,15 +139,18 @@ def format_advice(advice: Advice) -> str:
 
 def advice_figure(advice: Advice, season: SeasonSoFar | None = None):
     """The figure: per zone, θ_RZ so far and over the projection against the band (left) and
-    the estimated θ profile with its ±1 sd (right)."""
+    the estimated θ profile with its ±1 sd (right); a large field shows
+    :data:`~scmarl.evaluation.outputs.MAX_FIGURE_ZONES` zones, evenly spaced."""
     from matplotlib.figure import Figure  # not pyplot: no global state, safe in a server thread
 
-    m = len(advice.zone_names)
+    shown = figure_zones(len(advice.zone_names))
+    m = len(shown)
     fig = Figure(figsize=(10, 2.4 * m + 0.6))
     axes = fig.subplots(m, 2, squeeze=False, gridspec_kw={"width_ratios": [3, 1]})
     p = advice.projection
-    for i, z in enumerate(advice.zone_names):
-        ax, axp = axes[i]
+    for row, i in enumerate(shown):
+        z = advice.zone_names[i]
+        ax, axp = axes[row]
         ax.axhspan(
             advice.band_lo[i], advice.band_hi[i], color="tab:green", alpha=0.12, label="band"
         )
@@ -204,7 +208,10 @@ def advice_figure(advice: Advice, season: SeasonSoFar | None = None):
         axp.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, ncol=3, loc="lower left")
     title = "irrigate" if advice.irrigate else "no irrigation"
-    fig.suptitle(f"{advice.field_name} — {advice.day}: {title} ({advice.scheduler})")
+    shown_note = (
+        f"; {m} of {len(advice.zone_names)} zones shown" if m < len(advice.zone_names) else ""
+    )
+    fig.suptitle(f"{advice.field_name} — {advice.day}: {title} ({advice.scheduler}){shown_note}")
     fig.autofmt_xdate()
     fig.tight_layout()
     return fig

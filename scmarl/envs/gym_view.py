@@ -77,7 +77,7 @@ def observation_box(env: IrrigationEnv, extra: int = 0) -> spaces.Box:
         ((66,), -1.0, 10000.0)
     """
     obs_spec = env.full_observation_spec[env.coordinator_group, "observation"]
-    n_theta = env.n_zones * env.n_nodes
+    n_theta = env.observation_layout.coordinator_soil_size  # profiles, or θ_RZ per zone
     n_obs = int(obs_spec.shape[-1])
     low = np.full(n_obs + extra, OBS_WEATHER_BOUNDS[0], dtype=np.float32)
     high = np.full(n_obs + extra, OBS_WEATHER_BOUNDS[1], dtype=np.float32)

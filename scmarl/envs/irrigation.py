@@ -11,6 +11,16 @@ Groups (sub-tensordicts; names from :class:`IrrigationEnvConfig`):
 * zone ``i`` (batch ``[B, 1]``): ``observation`` ``[B, 1, 21 + 3]`` = its θ profile, ET0, Kc,
   rain; ``action`` ``[B, 1, 1]`` = a_i in [0, u_max] **m/day** (``Bounded``); ``reward``
   ``[B, 1, 1]`` = α_la r^z_i + β_la(−R_u a_i). The applied irrigation is u_i = c·a_i.
+* ``forecast_days=K`` appends the forecast ET0, Kc, rain of days t+1 … t+K to every
+  observation (day-major after today's three values: ``3·(K + 1)`` weather features), noisy
+  with the config's ``forecast_noise`` (:meth:`IrrigationEnv.forecast`);
+  ``coordinator_inputs="root_zone"`` gives the coordinator θ_RZ per zone (of the observed
+  profiles, today's rooting depth) instead of the profiles: ``[B, 1, M + 3·(K + 1)]``. The
+  sizes are :attr:`IrrigationEnv.observation_layout`
+  (:class:`~scmarl.envs.observations.ObservationLayout`).
+* ``observation="belief"``: every θ profile the agents see (and a root-zone coordinator's
+  θ_RZ) is the estimate of an EKF over each field's columns instead of the true state with
+  output noise (see "Belief state" below); the shapes are the same.
 * band reward r^z_i = −Q_lo|θ_RZ − ν_lo| below the band, −Q_hi|θ_RZ − ν_hi| above, 0 inside,
   with θ_RZ of the successor state.
 * ``done`` / ``terminated`` / ``truncated``: at the root ``[B, 1]`` and in every group
@@ -44,7 +54,10 @@ so a step continues from the state it is given, as in torchrl's ``pendulum.py``)
 * ``heads`` ``[B, M, N]`` (physics dtype): the nodal pressure heads of every column [m];
 * ``day`` ``[B, 1]`` int64: days simulated in the episode (0 after a reset);
 * ``weather_start`` ``[B, 1]`` int64: the column of the episode's first day in the field's weather
-  window (day ``d`` of the episode uses column ``weather_start + d``).
+  window (day ``d`` of the episode uses column ``weather_start + d``);
+* with ``observation="belief"`` also ``estimate`` ``[B, M, N]`` and ``estimate_cov``
+  ``[B, M, N, N]`` (physics dtype): the belief filter's x̂ and P
+  (:attr:`IrrigationEnv.state_entry_keys`).
 
 A step reads the state of its input tensordict when it has one, otherwise the env's own last
 state, so stepping a tensordict of an earlier day again branches from it (with the env's noise
@@ -56,11 +69,28 @@ season's actual field, the EKF, the horizon rollouts and the MPC's physics model
 
 Noise (all switchable in the config): process noise N(0, 0.0002²) on every head after each day
 (after the balance has been recorded); output noise N(0, 0.0005²) on the θ the agents see; the
-agents see the weather source's noisy ET0/Kc/rain while the solver uses the true values.
+agents see the weather source's noisy ET0/Kc/rain while the solver uses the true values; the
+forecast days (``forecast_days``) carry the evaluation's per-lead forecast noise
+(``forecast_noise``, :class:`~scmarl.settings.weather.ForecastNoise`; ``None`` switches it off).
 
 Which θ_RZ the rewards use: by default the *observed* successor profile ``y⁺ = θ(x⁺) + v``
 (paper eq. (2): the reward is computed from y⁺, which carries the output noise), set
-``reward_theta="true"`` for the noise-free one. Both are in the diagnostics.
+``reward_theta="true"`` for the noise-free one. Both are in the diagnostics. This holds for
+``observation="belief"`` too: the rewards are of the true state, never of the estimate.
+
+Belief state (``observation="belief"``; docs/env.md, Belief-state observations): each field
+carries the evaluation's EKF (:func:`~scmarl.estimation.ekf.ekf_predict`,
+:func:`~scmarl.estimation.ekf.ekf_update`: :class:`~scmarl.estimation.ekf.ZoneEKF`'s steps,
+batched over the B × M columns). At reset the estimate is ``belief_initial_head_factor`` (1.05)
+× the true initial heads, clipped, with P = p0·I; each step predicts it with the day's
+*observed* weather and the applied irrigation (its columns share the true columns' solver call,
+with their Jacobian), then updates it with the sensor reading of the true successor state: the
+top-25-cm mean θ plus N(0, σ²) (``belief_sensor``, σ = 0.0008), drawn from a second generator
+of the env, so the true state, its noise and the rewards are those of ``observation="state"``
+for the same seed and actions. The agents see θ(x̂) (no output noise: the estimate is what they
+see in the season). The estimate ``x̂`` and its covariance ``P`` are state entries
+(``estimate`` ``[B, M, N]``, ``estimate_cov`` ``[B, M, N, N]``), and the diagnostics gain
+``theta_rz_estimate`` (θ_RZ of x̂) and ``sensor_theta`` (the day's reading, 0 after a reset).
 
 Dtypes: the physics (heads, solver, diagnostics) run in ``dtype`` (float64 by default, as the
 solver's mass balance needs); observations, actions and rewards are in ``observation_dtype``
@@ -72,6 +102,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
@@ -81,14 +112,27 @@ from torchrl.envs import EnvBase
 from scmarl.dynamics import FieldDynamics
 from scmarl.envs.group_reset import GroupResetMixin
 from scmarl.envs.layout import ZoneLayout
-from scmarl.envs.observations import WEATHER_FEATURES, group_observations
+from scmarl.envs.observations import (
+    WEATHER_FEATURES,
+    ObservationLayout,
+    forecast_features,
+    group_observations,
+)
 from scmarl.envs.rewards import band_reward, coordinator_reward, zone_reward
 from scmarl.envs.weather_source import WeatherSource, weather_columns
+from scmarl.estimation.ekf import (
+    ekf_clip,
+    ekf_initial_covariance,
+    ekf_predict,
+    ekf_update,
+)
+from scmarl.estimation.sensor import SoilMoistureSensor
 from scmarl.field import Field
-from scmarl.physics.solver import DailyForcing, RichardsSolver, WaterBalance
+from scmarl.physics.solver import DailyForcing, DayResult, RichardsSolver, WaterBalance
 from scmarl.physics.units import MM_PER_M
 from scmarl.rng import randn
 from scmarl.settings.env import IrrigationEnvConfig
+from scmarl.weather.forecast import Forecast, forecast_weather
 from scmarl.weather.sampler import SamplerConfig, TrainingWeatherSampler, WeatherBatch
 
 #: Root key of the diagnostics sub-tensordict.
@@ -99,6 +143,12 @@ BALANCE_KEYS = WaterBalance._fields
 STATE_KEY = "state"
 #: Entries of the state sub-tensordict (see :class:`IrrigationEnv`).
 STATE_KEYS = ("heads", "day", "weather_start")
+#: The belief filter's entries of the state (``observation="belief"``): x̂ and P.
+BELIEF_STATE_KEYS = ("estimate", "estimate_cov")
+#: The diagnostics ``observation="belief"`` adds: θ_RZ of the estimate, the sensor reading.
+BELIEF_DIAGNOSTICS = ("theta_rz_estimate", "sensor_theta")
+#: Entropy word that separates the sensor-noise generator's seed from the env's seed.
+SENSOR_STREAM = 1
 
 
 def _check_real_action(key: tuple[str, str], value) -> None:
@@ -123,8 +173,9 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
         batch_size: number of independent fields B simulated together.
         config: rewards, noise, episode length, group names, solver settings.
         weather: weather source (default: a
-            :class:`~scmarl.weather.sampler.TrainingWeatherSampler` with ``episode_days``-day
-            windows); for evaluation a :class:`~scmarl.envs.weather_source.FixedWeatherSource`.
+            :class:`~scmarl.weather.sampler.TrainingWeatherSampler` with windows of
+            ``episode_days + forecast_days`` days); for evaluation a
+            :class:`~scmarl.envs.weather_source.FixedWeatherSource`.
         device: device of the physics and of every tensor in the tensordicts.
         dtype: floating dtype of the physics and diagnostics (float64 by default).
         observation_dtype: dtype of observations, actions and rewards (float32 by default).
@@ -202,10 +253,14 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
         self.zone_layout = self.layout.kind
         self.zone_groups = self.layout.zone_groups
         self.zone_agents = self.layout.zone_agents
+        #: The observation sizes (forecast days, coordinator inputs): read by the scaling.
+        self.observation_layout = ObservationLayout.from_config(
+            cfg, self.field.n_zones, self.field.grid.n_nodes
+        )
         if weather is None:
-            weather = TrainingWeatherSampler(
-                SamplerConfig(window_days=cfg.episode_days), dtype=dtype
-            )
+            # K forecast days need K more days in the window (so the forecast is never padded).
+            window = cfg.episode_days + cfg.forecast_days
+            weather = TrainingWeatherSampler(SamplerConfig(window_days=window), dtype=dtype)
         if not callable(getattr(weather, "sample", None)):
             raise ValueError("weather must provide sample(batch_size, generator) -> WeatherBatch")
         cols = weather_columns(weather)
@@ -222,6 +277,16 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
         _, u_max_mm = self.field.irrigation_bounds_mm(dtype, dev)
         self._u_max_m = u_max_mm / MM_PER_M
         self._h0 = self.field.initial_heads(dtype, dev)
+        #: Whether the agents see the belief filter's estimate (``observation="belief"``).
+        self.belief = cfg.observation == "belief"
+        #: The entries of the ``"state"`` sub-tensordict (the belief filter's too, if any).
+        self.state_entry_keys = STATE_KEYS + (BELIEF_STATE_KEYS if self.belief else ())
+        # The evaluation's sensor (top-25-cm mean θ + noise): the belief filter's H.
+        self._sensor = (
+            SoilMoistureSensor(self.field, cfg.belief_sensor, dtype=dtype, device=dev)
+            if self.belief
+            else None
+        )
         self._make_specs()
         self._init_state()
         if seed is None:
@@ -265,6 +330,30 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
     def day(self) -> Tensor:
         """Current day of each field's episode, ``[B]`` int64 (0 after a reset; a copy)."""
         return self._day.clone()
+
+    @property
+    def estimate(self) -> Tensor:
+        """The belief filter's current estimate x̂ ``[B, M, N]`` m (``observation="belief"``;
+        a copy).
+
+        Examples:
+            >>> env = IrrigationEnv(seed=0, config=IrrigationEnvConfig(
+            ...     episode_days=2, observation="belief"))
+            >>> td = env.reset()
+            >>> bool(torch.equal(env.estimate, 1.05 * td["state", "heads"]))
+            True
+        """
+        if not self.belief:
+            raise AttributeError("the env has no belief filter: pass observation='belief'")
+        return self._est_x.clone()
+
+    @property
+    def estimate_cov(self) -> Tensor:
+        """The belief filter's covariance P ``[B, M, N, N]`` m² (``observation="belief"``; a
+        copy)."""
+        if not self.belief:
+            raise AttributeError("the env has no belief filter: pass observation='belief'")
+        return self._est_p.clone()
 
     @property
     def solver(self) -> RichardsSolver:
@@ -360,7 +449,8 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
 
     def _make_specs(self) -> None:
         """Declare every spec (unbatched; EnvBase adds the batch dimension)."""
-        m, n, w = self.n_zones, self.n_nodes, len(WEATHER_FEATURES)
+        m, n = self.n_zones, self.n_nodes
+        lay = self.observation_layout
         odt, dev = self.observation_dtype, self.device
         groups = (self.coordinator_group, *self.zone_groups)
 
@@ -368,14 +458,18 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
             return Composite(specs, shape=(self.group_size(g),), device=dev)
 
         cg = self.coordinator_group
-        obs = {cg: group(cg, observation=Unbounded((1, m * n + w), dtype=odt, device=dev))}
+        size = lay.coordinator_size
+        obs = {cg: group(cg, observation=Unbounded((1, size), dtype=odt, device=dev))}
         for g in self.zone_groups:
             k = self.group_size(g)
-            obs[g] = group(g, observation=Unbounded((k, n + w), dtype=odt, device=dev))
+            obs[g] = group(g, observation=Unbounded((k, lay.zone_size), dtype=odt, device=dev))
         pdt = self.dtype
         diag = {k: Unbounded((m,), dtype=pdt, device=dev) for k in BALANCE_KEYS}
         for k in ("theta_rz", "theta_rz_true", "irrigation_mm", "rain_mm", "et0_mm", "kc"):
             diag[k] = Unbounded((m,), dtype=pdt, device=dev)
+        if self.belief:
+            for k in BELIEF_DIAGNOSTICS:
+                diag[k] = Unbounded((m,), dtype=pdt, device=dev)
         diag["day"] = Unbounded((1,), dtype=torch.int64, device=dev)
         obs[DIAGNOSTICS_KEY] = Composite(diag, device=dev)
         # The state is observed (so rollouts carry it) and fed back (so a step continues from
@@ -386,6 +480,9 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
             weather_start=Unbounded((1,), dtype=torch.int64, device=dev),
             device=dev,
         )
+        if self.belief:  # the filter's x̂ and P: a step continues from the estimate it is given
+            state["estimate"] = Unbounded((m, n), dtype=pdt, device=dev)
+            state["estimate_cov"] = Unbounded((m, n, n), dtype=pdt, device=dev)
         obs[STATE_KEY] = state
         self.full_observation_spec_unbatched = Composite(obs, device=dev)
 
@@ -429,16 +526,28 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
         self._day = torch.zeros(b, dtype=torch.int64, device=self.device)
         self._start = torch.zeros(b, dtype=torch.int64, device=self.device)
         self._weather: dict[str, Tensor] | None = None
+        if self.belief:
+            self._est_x = ekf_clip(
+                self.config.belief_initial_head_factor * self._heads, self.config.belief_ekf
+            )
+            self._est_p = ekf_initial_covariance(self.config.belief_ekf, (b, m), n, **z)
+            self._sensor_theta = torch.zeros(b, m, **z)
 
     def _set_seed(self, seed: int | None) -> None:
         """Re-seed the env's generator (weather draws, noise, perturbations)."""
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self._generator = torch.Generator().manual_seed(int(seed))
+        if self.belief:  # the sensor noise: its own stream, so the rest draws as without it
+            entropy = [int(seed) % 2**63, SENSOR_STREAM]
+            word = np.random.SeedSequence(entropy).generate_state(1, dtype=np.uint64)[0]
+            self._sensor_generator = torch.Generator().manual_seed(int(word) % 2**63)
 
     def get_rng_state(self) -> Tensor:
         """State of the env's own generator (weather windows, noise, perturbations), a uint8
-        tensor as :meth:`torch.Generator.get_state` gives it; checkpoints store it.
+        tensor as :meth:`torch.Generator.get_state` gives it; checkpoints store it. With
+        ``observation="belief"`` the sensor-noise generator's state follows it in the same
+        tensor (the two states concatenated).
 
         Examples:
             >>> env = IrrigationEnv(config=IrrigationEnvConfig(episode_days=2), seed=0)
@@ -448,11 +557,23 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
             >>> bool((env.reset()["coordinator", "observation"] == a).all())
             True
         """
+        if self.belief:
+            return torch.cat([self._generator.get_state(), self._sensor_generator.get_state()])
         return self._generator.get_state()
 
     def set_rng_state(self, state: Tensor) -> None:
         """Restore the env's generator to ``state``, a uint8 tensor of :meth:`get_rng_state`;
         the draws that follow are those that followed when the state was taken."""
+        if self.belief:
+            n = int(self._generator.get_state().numel())
+            if state.numel() != n + int(self._sensor_generator.get_state().numel()):
+                raise ValueError(
+                    "an env with observation='belief' has two generators: pass the state its "
+                    f"get_rng_state() gave ({2 * n} bytes), got {state.numel()}"
+                )
+            self._generator.set_state(state[:n].clone())
+            self._sensor_generator.set_state(state[n:].clone())
+            return
         self._generator.set_state(state)
 
     def _randn(self, *shape: int) -> Tensor:
@@ -508,8 +629,15 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
         """Group observations of the current state (all fields), as ``{group: {key: value}}``."""
         # The one layout shared with the RL scheduler (scmarl.envs.observations).
         wx = {k: self._weather_at("obs_" + k, self._start, self._day) for k in WEATHER_FEATURES}
+        lay = self.observation_layout
+        # What the agents see of the soil: the true θ with output noise, or the estimate's θ.
+        seen = self.dynamics.theta(self._est_x) if self.belief else self._theta_obs
+        theta_rz = None
+        if lay.root_zone:  # θ_RZ of the observed profiles with today's rooting depth
+            zr = self._weather_at("rooting_depth_m", self._start, self._day)
+            theta_rz = self.dynamics.root_zone(seen, zr)
         obs = group_observations(
-            self._theta_obs,
+            seen,
             wx["et0_mm"],
             wx["kc"],
             wx["rain_mm"],
@@ -517,8 +645,58 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
             zone_groups=self.zone_groups,
             zone_layout=self.zone_layout,
             dtype=self.observation_dtype,
+            forecast=self.forecast() if lay.forecast_days else None,
+            coordinator_inputs=lay.coordinator_inputs,
+            theta_rz=theta_rz,
         )
         return {g: {"observation": o} for g, o in obs.items()}
+
+    def forecast(self, noise: bool = True) -> dict[str, Tensor]:
+        """The forecast of the K = ``forecast_days`` days after each field's current day.
+
+        Issued on the current day t from the window's *true* weather: lead j (day t+j,
+        j = 1 … K) carries the config's :class:`~scmarl.settings.weather.ForecastNoise` at
+        lead j (std (j + 1)·σ, the evaluation's forecast model,
+        :func:`~scmarl.weather.forecast.forecast_weather`), drawn afresh from the env's
+        generator at every call (each day's forecast is a new issue). Days past the window's
+        last column repeat the forecast of that column (persistence,
+        :func:`~scmarl.envs.observations.forecast_features`). With ``noise=False`` or
+        ``forecast_noise=None`` it is the true weather (padded alike) and draws nothing.
+
+        Returns:
+            ``{"et0_mm", "kc", "rain_mm"}`` → ``[B, K]`` in the env dtype.
+
+        Examples:
+            >>> from scmarl.envs import FixedWeatherSource
+            >>> src = FixedWeatherSource.from_arrays([0.0, 1.0, 2.0, 3.0], [5.0] * 4, [1.0] * 4)
+            >>> env = IrrigationEnv(weather=src, seed=0, config=IrrigationEnvConfig(
+            ...     episode_days=3, forecast_days=2, forecast_noise=None))
+            >>> _ = env.reset()
+            >>> env.forecast()["rain_mm"].tolist()
+            [[1.0, 2.0]]
+        """
+        if self._weather is None:
+            raise RuntimeError("the weather windows are drawn at reset; call reset() first")
+        k = int(self.config.forecast_days)
+        ncol = self._weather["rain_mm"].shape[1]
+        col = self._start + self._day  # [B] today's column
+        leads = torch.arange(k + 1, device=self.device)
+        index = (col.unsqueeze(-1) + leads).clamp(max=ncol - 1)  # [B, K + 1], lead 0 = today
+        true = {key: self._weather[key].gather(1, index) for key in ("rain_mm", "et0_mm", "kc")}
+        fc_noise = self.config.forecast_noise
+        if noise and fc_noise is not None and k > 0:
+            fc = forecast_weather(
+                true["rain_mm"],
+                true["et0_mm"],
+                0,
+                k + 1,
+                kc=true["kc"],
+                noise=fc_noise,
+                generator=self._generator,
+            )
+        else:
+            fc = Forecast(true["rain_mm"], true["et0_mm"], true["kc"], None, leads)
+        return forecast_features(fc, k, available=ncol - 1 - col)
 
     def _flags(self, truncated: Tensor) -> dict:
         """Root and per-group done/terminated/truncated from a ``[B]`` truncation mask."""
@@ -560,22 +738,41 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
         return super()._resolve_set_state(bool(set_state), tensordict, select_reset_only)
 
     def _spare_days(self) -> int:
-        """Latest start of an episode in the current weather windows (0: only the first day)."""
-        return self._weather["rain_mm"].shape[1] - 1 - self.config.episode_days
+        """Latest start of an episode in the current weather windows (0: only the first day).
+
+        With K forecast days the K days after the episode's last one are kept for its forecast
+        (never below 0: a window too short for them pads the forecast instead).
+        """
+        spare = self._weather["rain_mm"].shape[1] - 1 - self.config.episode_days
+        k = self.config.forecast_days
+        return max(spare - k, 0) if k else spare
 
     def _given_state(self, tensordict: TensorDictBase | None) -> tuple[Tensor, ...] | None:
         """``(heads [B, M, N], day [B], start [B])`` from ``tensordict``'s state entries, or
-        ``None`` when it has none; ``ValueError`` for a partial or malformed state."""
+        ``None`` when it has none; ``ValueError`` for a partial or malformed state. With
+        ``observation="belief"`` the filter's ``(estimate [B, M, N], estimate_cov
+        [B, M, N, N])`` follow."""
         if tensordict is None:
             return None
-        found = [tensordict.get((STATE_KEY, k), None) for k in STATE_KEYS]
+        keys = self.state_entry_keys
+        found = [tensordict.get((STATE_KEY, k), None) for k in keys]
         if all(v is None for v in found):
             return None
         if any(v is None for v in found):
-            missing = [(STATE_KEY, k) for k, v in zip(STATE_KEYS, found, strict=True) if v is None]
+            missing = [(STATE_KEY, k) for k, v in zip(keys, found, strict=True) if v is None]
             raise KeyError(f"the state is given in part only: missing {missing}")
         b, m, n = self.batch_size[0], self.n_zones, self.n_nodes
-        heads, day, start = found
+        heads, day, start = found[:3]
+        belief = ()
+        if self.belief:
+            est, cov = found[3:]
+            if est.numel() != b * m * n or cov.numel() != b * m * n * n:
+                raise ValueError(
+                    f"the state's estimate must be [{b}, {m}, {n}] and estimate_cov "
+                    f"[{b}, {m}, {n}, {n}]; got {tuple(est.shape)}, {tuple(cov.shape)}"
+                )
+            z = {"device": self.device, "dtype": self.dtype}
+            belief = (est.reshape(b, m, n).to(**z), cov.reshape(b, m, n, n).to(**z))
         if heads.numel() != b * m * n or day.numel() != b or start.numel() != b:
             raise ValueError(
                 f"the state must hold heads [{b}, {m}, {n}], day [{b}, 1] and weather_start "
@@ -587,10 +784,11 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
                 raise ValueError(f"{(STATE_KEY, key)} must be an integer tensor, got {v.dtype}")
             ints.append(v.reshape(b).to(device=self.device, dtype=torch.int64))
         heads = heads.reshape(b, m, n).to(device=self.device, dtype=self.dtype)
-        return heads, *ints
+        return heads, *ints, *belief
 
-    def _check_state(self, heads: Tensor | None, day: Tensor, start: Tensor) -> None:
-        """Refuse a state outside the episode or the weather windows (and non-finite heads)."""
+    def _check_state(self, heads: Tensor | None, day: Tensor, start: Tensor, *belief) -> None:
+        """Refuse a state outside the episode or the weather windows (and non-finite heads,
+        or a non-finite belief ``(estimate, estimate_cov)`` when given)."""
         ed, spare = self.config.episode_days, self._spare_days()
         bad = (day < 0) | (day >= ed) | (start < 0) | (start > spare)
         if bool(bad.any()):
@@ -602,6 +800,8 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
             )
         if heads is not None and not bool(torch.isfinite(heads).all()):
             raise ValueError("the state's heads hold NaN/inf")
+        if belief and not all(bool(torch.isfinite(v).all()) for v in belief):
+            raise ValueError("the state's estimate or estimate_cov hold NaN/inf")
 
     def _reset(
         self, tensordict: TensorDictBase | None = None, *, set_state: bool = False, **kwargs
@@ -610,7 +810,7 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
         mask = None if tensordict is None else self._complete_reset_masks(tensordict)
         given = self._given_state(tensordict) if set_state else None
         if set_state and given is None:
-            raise KeyError(f"reset(set_state=True) needs the state entries {STATE_KEYS}")
+            raise KeyError(f"reset(set_state=True) needs the state entries {self.state_entry_keys}")
         if mask is None or self._weather is None:
             rows = torch.arange(b, device=self.device)
         else:
@@ -638,10 +838,20 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
             if sigma > 0:
                 heads = heads * torch.exp(sigma * self._randn(k, m, 1))
             self._heads[rows] = heads
+            if self.belief:  # the evaluation's initial estimate: factor × the true heads
+                ekf = self.config.belief_ekf
+                self._est_x[rows] = ekf_clip(self.config.belief_initial_head_factor * heads, ekf)
+                self._est_p[rows] = ekf_initial_covariance(
+                    ekf, (k, m), self.n_nodes, dtype=self.dtype, device=self.device
+                )
         elif k:
-            heads, day, start = (v[rows] for v in given)
-            self._check_state(heads, day, start)
+            heads, day, start, *belief = (v[rows] for v in given)
+            self._check_state(heads, day, start, *belief)
             self._heads[rows], self._day[rows], self._start[rows] = heads, day, start
+            if belief:
+                self._est_x[rows], self._est_p[rows] = belief
+        if k and self.belief:
+            self._sensor_theta[rows] = 0.0  # no reading before the first day
         if k:
             theta, obs = self._observe_theta(self._heads[rows])
             self._theta_obs[rows] = obs
@@ -659,6 +869,9 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
             kc=zeros.clone(),
             day=self._day.unsqueeze(-1).clone(),
         )
+        if self.belief:
+            zr_now = self._weather_at("rooting_depth_m", self._start, self._day)
+            diag.update(self._belief_diagnostics(zr_now))
         out = self._observations()
         out[DIAGNOSTICS_KEY] = diag
         out[STATE_KEY] = self._state_entries()
@@ -670,11 +883,49 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
 
     def _state_entries(self) -> dict[str, Tensor]:
         """The current state as the ``"state"`` entries (copies: the env updates in place)."""
-        return {
+        out = {
             "heads": self._heads.clone(),
             "day": self._day.unsqueeze(-1).clone(),
             "weather_start": self._start.unsqueeze(-1).clone(),
         }
+        if self.belief:
+            out["estimate"] = self._est_x.clone()
+            out["estimate_cov"] = self._est_p.clone()
+        return out
+
+    def _belief_diagnostics(self, root_depth: Tensor) -> dict[str, Tensor]:
+        """θ_RZ of the estimate at ``root_depth`` ``[B]`` (that of the θ_RZ the rewards use)
+        and the last sensor reading, ``[B, M]`` each."""
+        theta_rz = self.dynamics.root_zone(self.dynamics.theta(self._est_x), root_depth)
+        return {"theta_rz_estimate": theta_rz, "sensor_theta": self._sensor_theta.clone()}
+
+    def _day_with_estimate(
+        self, heads: Tensor, estimate: Tensor, forcing: DailyForcing, start: Tensor, day: Tensor
+    ) -> tuple[DayResult, Tensor, Tensor]:
+        """The true columns' day and the belief filter's model day of ``estimate`` with its
+        Jacobian, in ONE solver call: ``(true day, F(x̂) [B, M, N], A [B, M, N, N])``.
+
+        The filter's model gets the day's *observed* rain, ET0 and Kc (what the agents see: the
+        evaluation's ``model_weather="observed"``), the applied irrigation and the true
+        rooting depth and canopy (the crop schedule, which the season's filter knows too).
+        Columns are independent in the solver, so the true day is the one the env steps without
+        a filter.
+        """
+        b = heads.shape[0]
+        obs = {k: self._weather_at("obs_" + k, start, day).unsqueeze(-1) for k in WEATHER_FEATURES}
+        model = forcing._replace(rain_mm=obs["rain_mm"], et0_mm=obs["et0_mm"], kc=obs["kc"])
+        parts = zip(forcing, model, strict=True)
+        both = DailyForcing(*[torch.cat([t.expand(b, -1), v.expand(b, -1)]) for t, v in parts])
+        mask = torch.arange(2 * b, device=self.device).ge(b).unsqueeze(-1)  # [2B, 1]: x̂ only
+        out = self.dynamics.step(torch.cat([heads, estimate]), both, jacobian=mask)
+        true = DayResult(
+            out.heads[:b],
+            WaterBalance(*[t[:b] for t in out.balance]),
+            out.substeps[:b],
+            None if out.newton_solves is None else out.newton_solves[:b],
+            None,
+        )
+        return true, out.heads[b:], out.jacobian[b:]
 
     def _read_actions(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor]:
         """Validated (c [B], a [B, M] in m/day, physics dtype): every action is checked here."""
@@ -731,12 +982,13 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
         given = self._given_state(tensordict)
         if given is None:  # no state entries: continue from the env's own last state
             heads, day, start = self._heads, self._day, self._start
+            belief = (self._est_x, self._est_p) if self.belief else ()
         else:  # the state it is given: a rollout may branch from any state it passed
-            heads, day, start = given
+            heads, day, start, *belief = given
         if bool((day >= cfg.episode_days).any()):
             raise RuntimeError("step() on a field whose episode is over: reset it first")
         if given is not None:
-            self._check_state(None, day, start)
+            self._check_state(None, day, start, *belief)
         self._start = start.clone()  # never a view of the caller's tensordict
         wx = {
             k: self._weather_at(k, start, day).unsqueeze(-1)
@@ -750,7 +1002,10 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
             root_depth=wx["rooting_depth_m"],
             canopy_fraction=wx["canopy_fraction"],
         )
-        result = self.dynamics.step(heads, forcing)
+        if self.belief:  # the true day and the filter's prediction in one solver call
+            result, f_x, jac = self._day_with_estimate(heads, belief[0], forcing, start, day)
+        else:
+            result = self.dynamics.step(heads, forcing)
         heads = result.heads
         std = cfg.process_noise_std
         if std > 0:
@@ -762,6 +1017,12 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
         self._theta_rz_true = self.dynamics.root_zone(theta, zr)
         self._theta_rz = self.dynamics.root_zone(obs, zr)
         self._day = day + 1
+        if self.belief:  # predict x̂ and P, then update them with the day's sensor reading
+            ekf = cfg.belief_ekf
+            x, p = ekf_predict(f_x, jac, belief[1], ekf)
+            y = self._sensor.observe(heads, self._sensor_generator)  # of the true state
+            self._est_x, self._est_p, _ = ekf_update(x, p, y, self._sensor, ekf)
+            self._sensor_theta = y
 
         rz_theta = self._theta_rz if cfg.reward_theta == "observed" else self._theta_rz_true
         # The rewards are written once, in scmarl.envs.rewards (the Gymnasium view and the
@@ -788,6 +1049,8 @@ class IrrigationEnv(GroupResetMixin, EnvBase):
             kc=wx["kc"].expand(-1, m).clone(),
             day=self._day.unsqueeze(-1).clone(),
         )
+        if self.belief:
+            diag.update(self._belief_diagnostics(zr))
         out[DIAGNOSTICS_KEY] = diag
         out[STATE_KEY] = self._state_entries()
         flags = self._flags(self._day >= cfg.episode_days)

@@ -132,9 +132,10 @@ class IrrigationParallelEnv(ParallelEnv):
     def _zone_observation_box(self, env: IrrigationEnv) -> spaces.Box:
         """A zone's observation: the coordinator bounds of one zone's θ, the weather, c."""
         full = observation_box(env)
-        n = env.n_nodes
-        low = np.concatenate([full.low[:n], full.low[env.n_zones * n :]])
-        high = np.concatenate([full.high[:n], full.high[env.n_zones * n :]])
+        n, soil = env.n_nodes, env.observation_layout.coordinator_soil_size
+        theta_lo, theta_hi = np.full(n, full.low[0]), np.full(n, full.high[0])
+        low = np.concatenate([theta_lo, full.low[soil:]])  # θ profile, then the weather
+        high = np.concatenate([theta_hi, full.high[soil:]])
         if self.observe_decision:
             low, high = np.append(low, 0.0), np.append(high, 1.0)
         low, high = low.astype(np.float32), high.astype(np.float32)

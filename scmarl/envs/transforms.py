@@ -37,7 +37,8 @@ Observation scaling
 bounds of :class:`ScalingBounds` (θ per zone in [θr, θs] by default, ET0 in [0, 12] mm, Kc in
 [0, 1.3], rain in [0, 100] mm), using torchrl's ``ObservationNorm`` (one per group, in place).
 Values outside the bounds (a storm over 100 mm) map linearly outside [−2, 2]; nothing is
-clipped.
+clipped. Each forecast day (``forecast_days``) gets the bounds of today's weather, and a
+root-zone coordinator (``coordinator_inputs="root_zone"``) the zone's [θr, θs] for its θ_RZ.
 """
 
 from __future__ import annotations
@@ -307,15 +308,26 @@ def observation_bounds(
         >>> lo, hi = observation_bounds(env)["zones"]
         >>> lo.shape, float(lo[2, 0]), float(hi[2, 0])
         (torch.Size([3, 24]), 0.1, 0.39)
+
+        Three forecast days and the root-zone coordinator:
+
+        >>> env = IrrigationEnv(seed=0, config=IrrigationEnvConfig(
+        ...     episode_days=2, forecast_days=3, coordinator_inputs="root_zone"))
+        >>> lo, hi = observation_bounds(env)["coordinator"]
+        >>> lo.shape, hi[:3].tolist(), hi[3:6].tolist() == hi[-3:].tolist()
+        (torch.Size([15]), [0.43, 0.43, 0.39], True)
     """
     bounds = bounds or ScalingBounds()
     n = env.n_nodes
+    lay = env.observation_layout
     soil = env.field.soil_parameters(torch.float64)
-    weather = torch.tensor([bounds.et0_mm, bounds.kc, bounds.rain_mm], dtype=torch.float64)
+    day = torch.tensor([bounds.et0_mm, bounds.kc, bounds.rain_mm], dtype=torch.float64)
+    # Today's weather, then each forecast day's: the same bounds for every day (day-major).
+    weather = day.repeat(lay.forecast_days + 1, 1)
 
-    def theta(i: int) -> torch.Tensor:
+    def theta(i: int, nodes: int = n) -> torch.Tensor:
         lo, hi = bounds.theta or (float(soil.theta_r[i]), float(soil.theta_s[i]))
-        return torch.tensor([lo, hi], dtype=torch.float64).expand(n, 2)
+        return torch.tensor([lo, hi], dtype=torch.float64).expand(nodes, 2)
 
     rows = torch.stack([torch.cat([theta(i), weather]) for i in range(env.n_zones)])  # [M, F, 2]
     out = {}
@@ -323,7 +335,9 @@ def observation_bounds(
         # [F] for a group of one zone, [M, F] for the stacked zone group.
         part = part if env.layout.is_stacked_group(g) else part[0]
         out[g] = (part[..., 0], part[..., 1])
-    coord = torch.cat([*(theta(i) for i in range(env.n_zones)), weather])
+    # θ_RZ is a weighted mean of the zone's θ, so it has the profile's bounds (one per zone).
+    nodes = 1 if lay.root_zone else n
+    coord = torch.cat([*(theta(i, nodes) for i in range(env.n_zones)), weather])
     out[env.coordinator_group] = (coord[:, 0], coord[:, 1])
     return out
 

@@ -272,3 +272,106 @@ class OpenLoopEstimator:
     def theta_rz(self, root_depth: Tensor | float) -> Tensor:
         """Model θ_RZ ``[M]``."""
         return self.dynamics.theta_rz(self.x, root_depth)
+
+
+# ---------------------------------------------------------------------- batched filter steps
+# The steps of ZoneEKF as functions of (x̂, P) with any leading dimensions ``[..., M, N]``: the
+# training env filters its B × M columns with them (IrrigationEnvConfig(observation="belief")),
+# keeping x̂ and P in its tensordict state. They are the same operations in the same order as
+# ZoneEKF.apply_prediction and ZoneEKF.update (tests/test_env_belief.py checks the env's filter
+# against one ZoneEKF per field).
+
+
+def ekf_initial_covariance(
+    config: EKFConfig, shape: tuple[int, ...], n: int, dtype=torch.float64, device=None
+) -> Tensor:
+    """P(0|0) = p0·I for columns ``shape`` (e.g. ``(B, M)``): ``[*shape, n, n]``, as
+    :class:`ZoneEKF` starts.
+
+    Examples:
+        >>> ekf_initial_covariance(EKFConfig(), (2, 3), 21).shape
+        torch.Size([2, 3, 21, 21])
+    """
+    eye = torch.eye(n, dtype=dtype, device=device)
+    return config.p0 * eye.expand(*shape, n, n).clone()
+
+
+def ekf_clip(x: Tensor, config: EKFConfig) -> Tensor:
+    """The filter's physical clipping rule: heads to [``head_floor``, ``head_ceiling``]."""
+    return torch.clamp(x, config.head_floor, config.head_ceiling)
+
+
+def ekf_predict(f_x: Tensor, a: Tensor, p: Tensor, config: EKFConfig) -> tuple[Tensor, Tensor]:
+    """The prediction of :meth:`ZoneEKF.apply_prediction` for any leading dimensions.
+
+    Args:
+        f_x: the model's day F(x̂) ``[..., N]`` (the solver's heads of the estimate's columns).
+        a: its Jacobian A = ∂F/∂x ``[..., N, N]``.
+        p: the covariance P(k|k) ``[..., N, N]``.
+        config: the filter's covariances and clipping.
+
+    Returns:
+        ``(x̂(k+1|k), P(k+1|k))``: F(x̂) clipped, and A P Aᵀ + Q symmetrised.
+
+    Examples:
+        >>> cfg = EKFConfig()
+        >>> p = ekf_initial_covariance(cfg, (2, 3), 21)
+        >>> x, p1 = ekf_predict(-torch.ones(2, 3, 21, dtype=torch.float64),
+        ...                     torch.eye(21, dtype=torch.float64).expand(2, 3, 21, 21), p, cfg)
+        >>> bool(torch.allclose(p1, p + cfg.q * torch.eye(21, dtype=torch.float64)))
+        True
+    """
+    if not (bool(torch.isfinite(a).all()) and bool(torch.isfinite(f_x).all())):
+        raise RuntimeError("the solver Jacobian or prediction is not finite")
+    n = f_x.shape[-1]
+    q = config.q * torch.eye(n, dtype=p.dtype, device=p.device)
+    x = ekf_clip(f_x.detach(), config)
+    p = a @ p @ a.transpose(-1, -2) + q
+    return x, 0.5 * (p + p.transpose(-1, -2))
+
+
+def ekf_update(
+    x: Tensor,
+    p: Tensor,
+    observation: Tensor,
+    sensor: SoilMoistureSensor,
+    config: EKFConfig,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """The update of :meth:`ZoneEKF.update` (one reading per column) for any leading dimensions.
+
+    Args:
+        x: the predicted heads ``[..., M, N]``.
+        p: their covariance ``[..., M, N, N]``.
+        observation: the sensor reading θ per column ``[..., M]`` (finite).
+        sensor: the sensor model H (its per-zone soil broadcasts over the leading dimensions).
+        config: the filter's covariances and clipping.
+
+    Returns:
+        ``(x̂(k+1|k+1), P(k+1|k+1), innovation [..., M])`` (Joseph form, symmetrised, x̂ clipped).
+
+    Examples:
+        >>> f = Field.lethbridge()
+        >>> cfg, sensor = EKFConfig(), SoilMoistureSensor(f)
+        >>> x = (1.05 * f.initial_heads()).expand(2, 3, 21)
+        >>> p = ekf_initial_covariance(cfg, (2, 3), 21)
+        >>> x1, p1, innov = ekf_update(x, p, torch.full((2, 3), 0.24, dtype=torch.float64),
+        ...                            sensor, cfg)
+        >>> x1.shape, innov.shape, bool(torch.linalg.eigvalsh(p1).min() > 0)
+        (torch.Size([2, 3, 21]), torch.Size([2, 3]), True)
+    """
+    o = torch.as_tensor(observation, dtype=x.dtype, device=x.device)
+    if o.shape != x.shape[:-1] or not bool(torch.isfinite(o).all()):
+        raise ValueError(
+            f"observation must be finite with shape {tuple(x.shape[:-1])}, got {tuple(o.shape)}"
+        )
+    n = x.shape[-1]
+    eye = torch.eye(n, dtype=x.dtype, device=x.device)
+    y_hat, c = sensor.jacobian(x)  # [..., M], [..., M, N]
+    pc = (p @ c.unsqueeze(-1)).squeeze(-1)  # P Cᵀ  [..., M, N]
+    s = (c * pc).sum(-1) + config.r  # [..., M]
+    g = pc / s.unsqueeze(-1)  # [..., M, N]
+    innov = o - y_hat
+    x = ekf_clip(x + g * innov.unsqueeze(-1), config)
+    i_gc = eye - g.unsqueeze(-1) * c.unsqueeze(-2)
+    p = i_gc @ p @ i_gc.transpose(-1, -2) + config.r * g.unsqueeze(-1) * g.unsqueeze(-2)
+    return x, 0.5 * (p + p.transpose(-1, -2)), innov

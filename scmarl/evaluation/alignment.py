@@ -42,18 +42,26 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import torch
 from torch import Tensor
 
 from scmarl import rng
+from scmarl.envs.observations import WEATHER_FEATURES
 from scmarl.field import Field
-from scmarl.physics.root_zone import theta_profile
+from scmarl.physics.root_zone import layer_mean, theta_profile
 from scmarl.settings.alignment import DEFAULT_N_STATES, DEFAULT_SEED, DEFAULT_TOLERANCES
+from scmarl.settings.crop import DEFAULT_ROOTING_DEPTH_M
 from scmarl.weather.generator_params import WeatherGeneratorParams
 from scmarl.weather.lethbridge_generator_params import LETHBRIDGE_GENERATOR_PARAMS
 
+if TYPE_CHECKING:
+    from scmarl.schedulers.rl import RLScheduler
+
+#: Rooting depth [m] of the θ_RZ a ``"root_zone"`` coordinator sees on the random states (the
+#: paper's constant 0.50 m, the training weather's default).
+ALIGNMENT_ROOT_DEPTH_M = DEFAULT_ROOTING_DEPTH_M
 #: Range of |h| [m] of the random profiles' surface and bottom heads (log-uniform).
 DEFAULT_HEAD_MAGNITUDE_RANGE_M = (0.1, 15.0)
 #: ET0 range [mm/day] of the random states (training range, paper §5.1).
@@ -321,7 +329,8 @@ def evaluate_alignment(
     cfg = config or AlignmentConfig()
     f = field or getattr(scheduler, "field", None) or Field.lethbridge()
     states = sample_states(f, cfg)
-    out = scheduler.act_batch(states.theta, states.et0_mm, states.kc, states.rain_mm)
+    extras = observation_extras(scheduler, states, f)  # forecast days, θ_RZ where observed
+    out = scheduler.act_batch(states.theta, states.et0_mm, states.kc, states.rain_mm, **extras)
     c, a = out.decision.cpu(), out.raw_amounts_mm.cpu()
     counts = tuple(
         alignment_counts(c, a, resolve_tolerance(t, f), _label(t)) for t in cfg.tolerances
@@ -359,3 +368,43 @@ def format_alignment(result: AlignmentResult | Sequence[AlignmentCount]) -> str:
     s, n = PAPER_ALIGNMENT
     lines.append(f"  paper (Table 3): {s}/{n} = {100 * s / n:.1f} %")
     return "\n".join(lines)
+
+
+def observation_extras(
+    agents: RLScheduler, states: AlignmentStates, field: Field | None = None
+) -> dict[str, Tensor | None]:
+    """The inputs beyond θ and today's weather that ``agents`` observe, built from ``states``
+    (see the module docstring): ``{"forecast": feature → [N, K] or None, "theta_rz": [N, M] or
+    None}``, the keywords of :meth:`~scmarl.schedulers.rl.RLScheduler.act_batch`.
+
+    Args:
+        agents: the trained agents.
+        states: the random states.
+        field: whose grid weights θ_RZ (default: the agents' training field, else Lethbridge).
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> from scmarl.envs.observations import ObservationLayout
+        >>> s = sample_states(config=AlignmentConfig(n_states=4, seed=0))
+        >>> a = SimpleNamespace(observation_layout=ObservationLayout(3, 21, 2, "root_zone"),
+        ...                     field=None)
+        >>> x = observation_extras(a, s)
+        >>> x["forecast"]["rain_mm"].shape, x["theta_rz"].shape
+        (torch.Size([4, 2]), torch.Size([4, 3]))
+        >>> bool((x["forecast"]["et0_mm"][:, 0] == s.et0_mm.roll(-1)).all())
+        True
+    """
+    lay = agents.observation_layout
+    n = int(states.theta.shape[0])
+    forecast = None
+    if lay.forecast_days:
+        idx = (torch.arange(n).unsqueeze(-1) + torch.arange(1, lay.forecast_days + 1)) % n
+        values = {"et0_mm": states.et0_mm, "kc": states.kc, "rain_mm": states.rain_mm}
+        forecast = {k: torch.as_tensor(values[k]).reshape(-1)[idx] for k in WEATHER_FEATURES}
+    theta_rz = None
+    if lay.root_zone:
+        f = field or getattr(agents, "field", None) or Field.lethbridge()
+        th = torch.as_tensor(states.theta, dtype=torch.float64)
+        zr = torch.tensor(float(ALIGNMENT_ROOT_DEPTH_M), dtype=torch.float64, device=th.device)
+        theta_rz = layer_mean(th, f.grid.root_zone_weights(zr).unsqueeze(-2))
+    return {"forecast": forecast, "theta_rz": theta_rz}

@@ -23,6 +23,16 @@ candidate causes that need no retraining:
 * :func:`study_run` / :func:`study_runs` — all of them on one run folder / many (trained and, by
   default, initial agents), with the mean over runs of each algorithm.
 
+Runs trained with the observation options of issue 25 (docs/env.md) are studied on the same
+states, their extra inputs built from them (:func:`observation_extras`): with
+``forecast_days=K`` forecast day j of state i is the weather of state (i + j) mod N (ET0, Kc,
+rain: K more independent draws of the states' weather distribution, no new randomness, so the
+states stay those of :func:`~scmarl.evaluation.alignment.sample_states`); with
+``coordinator_inputs="root_zone"`` the coordinator sees θ_RZ per zone of the state's profile at
+:data:`ALIGNMENT_ROOT_DEPTH_M` (the paper's constant rooting depth, the training default).
+Alignment asks whether the zones agree with the coordinator's c whatever the coordinator
+reads, so it stays meaningful with either option.
+
 Every result is a plain dict of JSON-ready numbers. Group names, keys and bounds are read from
 the trained agents (their policy, actors and distributions); nothing about the layout is assumed.
 Only the ``"scmarl"`` and ``"dmarl"`` algorithms have zone actors; the others are reported as
@@ -42,11 +52,12 @@ from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from scmarl.envs.transforms import ACTION_KEY, AUGMENTED_KEY, OBSERVATION_KEY, SCALED_RANGE
-from scmarl.evaluation.alignment import (
+from scmarl.evaluation.alignment import (  # observation_extras: re-exported, it lived here
     AlignmentConfig,
     AlignmentCount,
     AlignmentStates,
     alignment_counts,
+    observation_extras,
     resolve_tolerance,
     sample_states,
 )
@@ -221,6 +232,9 @@ def policy_pass(
     and the policy's remaining modules (the ``DecisionAugmentation``, then the zone actors) run
     again, so c reaches the zones exactly as in training.
 
+    Agents trained with ``forecast_days`` or ``coordinator_inputs="root_zone"`` get those
+    inputs from :func:`observation_extras`.
+
     Args:
         trained: agents from :func:`~scmarl.training.load_trained_agents` (SCMARL or DMARL).
         states: the random states.
@@ -235,6 +249,7 @@ def policy_pass(
         raise ValueError(f"forced_c must be None, 0 or 1, got {forced_c!r}")
     sched = RLScheduler(trained)
     cg, groups = sched.coordinator_group, sched.zone_groups
+    lay = sched.observation_layout
     obs = build_observations(
         states.theta,
         states.et0_mm,
@@ -242,8 +257,11 @@ def policy_pass(
         states.rain_mm,
         coordinator_group=cg,
         zone_groups=groups,
+        zone_layout=sched.zone_layout,
         dtype=sched.observation_dtype,
         device=sched.device,
+        coordinator_inputs=lay.coordinator_inputs,
+        **observation_extras(sched, states),
     )
     td = sched.scale(obs)
     b = td.batch_size[0]

@@ -25,6 +25,7 @@ from typing import Any
 import torch
 
 from scmarl.cli_support import check_output_dir
+from scmarl.estimates import check_cost, season_cost
 from scmarl.evaluation import compare
 from scmarl.evaluation.metrics import season_metrics, summarize
 from scmarl.evaluation.outputs import write_outputs
@@ -531,6 +532,15 @@ def evaluate_command(args: argparse.Namespace) -> int:
         schedulers = _schedulers(args.scheduler, checkpoint)
     runs = _scheduler_runs(schedulers)
     field = _evaluated_field(args, runs)
+    count = sum(len(s) if isinstance(s, Sequence) else 1 for s in schedulers.values())
+    if config.n_days is not None:
+        days = config.n_days
+    else:
+        days = (date(DEFAULT_YEAR, *config.end) - date(DEFAULT_YEAR, *config.start)).days + 1
+    cost = season_cost(
+        seasons=count * args.seeds, days=days, zones=field.n_zones, nodes=field.grid.n_nodes
+    )
+    check_cost(cost, "scmarl evaluate", force=args.force)
     print(
         f"season: {season_line(weather)}; field: {field_line(field, runs, args.field_csv)}; "
         f"schedulers: {', '.join(schedulers)}; seeds: {args.seeds}"

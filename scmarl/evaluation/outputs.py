@@ -32,6 +32,24 @@ FIGURE_DPI = 120
 PANEL_SIZE_IN = (6.0, 2.6)
 #: Space reserved above the panels for the shared legend [inches].
 LEGEND_HEIGHT_IN = 0.35
+#: Most zone rows in the season figure; a larger field shows this many, evenly spaced (first and
+#: last included), and says so. Shared axes make drawing quadratic in the panels: 500 zones took
+#: over 12 minutes to draw, while ``schedule.csv`` and ``metrics.json`` hold every zone anyway.
+MAX_FIGURE_ZONES = 12
+
+
+def figure_zones(n_zones: int, most: int = MAX_FIGURE_ZONES) -> list[int]:
+    """Indices of the zones the season figure shows: all, or ``most`` evenly spaced.
+
+    Examples:
+        >>> figure_zones(3)
+        [0, 1, 2]
+        >>> figure_zones(500, most=4)
+        [0, 166, 333, 499]
+    """
+    if n_zones <= most:
+        return list(range(n_zones))
+    return sorted({round(k * (n_zones - 1) / (most - 1)) for k in range(most)})
 
 
 def _group(results) -> dict[str, list]:
@@ -140,7 +158,10 @@ def _write_schedule(results: Mapping[str, Any], path: Path) -> None:
 
 
 def plot_seasons(results: Mapping[str, Any] | Sequence[Any], path: str | Path) -> Path:
-    """The Figs 8–9 style figure: rows = zones, columns = schedulers (Agg backend)."""
+    """The Figs 8–9 style figure: rows = zones, columns = schedulers (Agg backend).
+
+    A field of more than :data:`MAX_FIGURE_ZONES` zones shows that many (:func:`figure_zones`).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -151,7 +172,8 @@ def plot_seasons(results: Mapping[str, Any] | Sequence[Any], path: str | Path) -
         results = {r.scheduler: r for r in results}
     names = list(results)
     f0 = results[names[0]].field
-    m = f0.n_zones
+    shown = figure_zones(f0.n_zones)
+    m = len(shown)
     fig, axes = plt.subplots(
         m,
         len(names),
@@ -166,8 +188,8 @@ def plot_seasons(results: Mapping[str, Any] | Sequence[Any], path: str | Path) -
     for j, name in enumerate(names):
         r = results[name]
         x = np.array(r.dates, dtype="datetime64[D]")
-        for i in range(m):
-            ax = axes[i][j]
+        for row, i in enumerate(shown):
+            ax = axes[row][j]
             bx = ax.twinx()
             bx.bar(x, r.rain_mm, width=0.9, color="0.6", alpha=0.6, label="rain")
             bx.bar(
@@ -188,9 +210,9 @@ def plot_seasons(results: Mapping[str, Any] | Sequence[Any], path: str | Path) -
                 label=f"estimated θ_RZ ({r.estimator})",
             )
             ax.set_ylabel(f"{f0.zone_names[i]} θ_RZ [-]")
-            if i == 0:
+            if row == 0:
                 ax.set_title(name)
-            if i == 0 and j == 0:
+            if row == 0 and j == 0:
                 h1, l1 = ax.get_legend_handles_labels()
                 h2, l2 = bx.get_legend_handles_labels()
                 handles, labels = h1 + h2, l1 + l2
@@ -198,5 +220,8 @@ def plot_seasons(results: Mapping[str, Any] | Sequence[Any], path: str | Path) -
     fig.autofmt_xdate()
     top = 1.0 - LEGEND_HEIGHT_IN / fig.get_figheight()
     fig.legend(handles, labels, loc="upper center", ncol=5, fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
+    if m < f0.n_zones:
+        note = f"{m} of {f0.n_zones} zones shown, evenly spaced; schedule.csv holds every zone"
+        fig.text(0.5, 0.0, note, ha="center", va="bottom", fontsize=8)
+    fig.tight_layout(rect=(0.0, 0.02 if m < f0.n_zones else 0.0, 1.0, top))
     return atomic_save_figure(fig, path, dpi=FIGURE_DPI)

@@ -267,6 +267,11 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     add_field_flags(ev)
     ev.add_argument("--seeds", type=positive_int, default=1, help="noise seeds 0..N-1")
     ev.add_argument("--out", default=DEFAULT_EVALUATE_OUT)
+    ev.add_argument(
+        "--force",
+        action="store_true",
+        help="start even when the estimate exceeds the machine's memory or a day of compute",
+    )
     ev.add_argument("--device", type=device_name, default=None)
     add_logger_flag(ev)
     ev.add_argument(

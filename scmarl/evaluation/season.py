@@ -4,7 +4,9 @@ Daily loop from ``start`` to ``end`` (default 15 May – 4 Sep; 113 days in 2022
 
 1. the scheduler sees the state estimate (θ_RZ and heads), today's *noisy* weather observation
    (rain, ET0, Kc; :func:`scmarl.weather.sampler.observe` with :class:`ObservationNoise`) and,
-   optionally, a forecast, and prescribes c and u_i;
+   optionally, a forecast (``SeasonConfig.forecast_horizon`` days, or the days a scheduler asks
+   for with a ``forecast_horizon`` attribute, e.g. forecast-aware trained agents:
+   :func:`season_forecast_horizon`), and prescribes c and u_i;
 2. the runner enforces the constraints for every scheduler: u = 0 exactly on c = 0 days, u
    clipped to [0, u_max] on c = 1 days (non-finite amounts raise ``ValueError``);
 3. the actual field (:class:`~scmarl.evaluation.actual_field.ActualField`, model noise 0.0007)
@@ -482,9 +484,10 @@ class SeasonRunner:
         ss.rec["theta_rz_seen"][t] = th_seen.cpu().numpy()
         ss.rec["theta_rz_true_start"][t] = dyn.theta_rz(ss.actual.heads, zr).cpu().numpy()
         forecast = hz_zr = hz_fc = None
-        if cfg.forecast_horizon is not None:
+        horizon = season_forecast_horizon(cfg.forecast_horizon, ss.scheduler)
+        if horizon is not None:
             i = self.i0 + t
-            hz = min(int(cfg.forecast_horizon), len(self.weather) - i)
+            hz = min(horizon, len(self.weather) - i)
             doy_hz = torch.as_tensor(self.weather.day_of_year[i : i + hz])
             hz_zr = cfg.crop_schedule.rooting_depth(doy_hz).to(torch.float64)
             hz_fc = cfg.crop_schedule.canopy(doy_hz).to(torch.float64)
@@ -590,6 +593,29 @@ class _Season:
     bal: dict[str, np.ndarray]
     decision: np.ndarray
     t_start: float
+
+
+def season_forecast_horizon(configured: int | None, scheduler: Scheduler) -> int | None:
+    """Forecast days a season issues to ``scheduler`` each day (lead 0 = today; ``None``: none).
+
+    The config's ``forecast_horizon``, or more when the scheduler asks for more through a
+    ``forecast_horizon`` attribute (trained agents that observe K forecast days need K + 1,
+    :attr:`~scmarl.schedulers.rl.RLScheduler.forecast_horizon`). A scheduler asking for none
+    leaves the config's horizon as it is.
+
+    Examples:
+        >>> from scmarl.schedulers import TriggeredScheduler
+        >>> season_forecast_horizon(None, TriggeredScheduler()), season_forecast_horizon(14, None)
+        (None, 14)
+        >>> class Needs4:
+        ...     forecast_horizon = 4
+        >>> season_forecast_horizon(None, Needs4()), season_forecast_horizon(14, Needs4())
+        (4, 14)
+    """
+    need = getattr(scheduler, "forecast_horizon", None)
+    if need is None:
+        return None if configured is None else int(configured)
+    return max(int(need), 0 if configured is None else int(configured))
 
 
 def _decide_all(schedulers: Sequence[Scheduler], states: Sequence[SchedulerInput]) -> list:

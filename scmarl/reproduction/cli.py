@@ -12,15 +12,61 @@ from __future__ import annotations
 
 import argparse
 
-from scmarl.cli_support import positive_int
+from scmarl.cli_support import check_output_dir, positive_int
+from scmarl.estimates import Cost, check_cost, season_cost
+from scmarl.training.cli import training_request_cost
+
+#: Days of an evaluation season (15 May – 4 Sep), for the estimate.
+SEASON_DAYS = 113
 
 #: Default reproduction folder.
 DEFAULT_OUT = "runs/reproduction"
 
 
+def reproduction_cost(args: argparse.Namespace) -> Cost:
+    """A lower estimate of the reproduction's cost: the training runs (``--workers`` at a time)
+    and the closed-loop seasons; the oracle and the MPC's searches come on top."""
+    from scmarl.reproduction.protocol import (
+        HELDOUT_SCHEDULERS,
+        HELDOUT_SEASONS,
+        PROTOCOL_ALGOS,
+        PROTOCOL_PROFILE,
+    )
+    from scmarl.training.config import TrainConfig
+
+    config = TrainConfig.from_profile(PROTOCOL_PROFILE, field_csv=args.field_csv)
+    field = config.make_field()
+    run = training_request_cost(config)
+    runs = args.seeds * len(PROTOCOL_ALGOS)
+    at_once = max(1, min(args.workers, runs))
+    per_seed = (
+        args.noise_seeds * len(PROTOCOL_ALGOS)
+        + args.mpc_noise_seeds * 2
+        + args.heldout_noise_seeds * len(HELDOUT_SEASONS) * len(HELDOUT_SCHEDULERS)
+        + max(args.generated_seasons, 0) * len(HELDOUT_SCHEDULERS)
+    )
+    seasons = season_cost(
+        seasons=args.seeds * per_seed,
+        days=SEASON_DAYS,
+        zones=field.n_zones,
+        nodes=field.grid.n_nodes,
+    )
+    training = Cost(
+        run.seconds * runs / at_once,
+        run.memory_bytes * at_once,
+        f"{runs:,} training runs of {run.what}, {at_once} at a time",
+    )
+    return training + seasons
+
+
 def _run(args: argparse.Namespace) -> int:
     from scmarl.reproduction.pipeline import reproduce
     from scmarl.reproduction.protocol import ReproduceConfig
+
+    check_output_dir(args.out, "--out")
+    if args.runs is not None:
+        check_output_dir(args.runs, "--runs")
+    check_cost(reproduction_cost(args), "scmarl reproduce", force=args.force)
 
     cfg = ReproduceConfig(
         out_dir=args.out,
@@ -105,5 +151,10 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
         "RUNS, else the Lethbridge field)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="start even when the estimate exceeds the machine's memory or a day of compute",
+    )
     p.set_defaults(func=_run)
     return p

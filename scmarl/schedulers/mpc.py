@@ -5,7 +5,9 @@ Each day :class:`HorizonMPCScheduler`
 
 1. rolls the agents out over the horizon (:mod:`scmarl.schedulers.horizon`) from the day's state
    estimate with the forecast weather, which gives the decision sequence c_0..c_{H−1} and the
-   agents' amounts (the MPC's warm start);
+   agents' amounts (the MPC's warm start); agents trained with ``forecast_days=K`` see on each
+   rollout day the forecast of the K days after it (the season issues H + K forecast days to
+   them, :attr:`HorizonMPCScheduler.forecast_horizon`);
 2. fixes that sequence and solves every zone's MPC (:class:`~scmarl.control.mpc.ZoneMPC`) on a
    zone model: the LSTM surrogate (:class:`~scmarl.control.models.SurrogateZoneModel`, the
    paper's) or the Richards solver itself (:class:`~scmarl.control.models.PhysicsZoneModel`);
@@ -100,6 +102,16 @@ class HorizonMPCScheduler:
         self.log: list[dict[str, Any]] = []
         self._history: list[Tensor] = []
 
+    @property
+    def forecast_horizon(self) -> int | None:
+        """Forecast days (lead 0 = today) the season issues to this scheduler when its agents
+        observe K > 0 forecast days: H + K, so that on the horizon's last day k = H − 1 they
+        still see the real forecast of days k+1 … k+K (``None`` at K = 0: the season's
+        configured ``forecast_horizon``, which the MPC needs, as before; see
+        :func:`~scmarl.evaluation.season.season_forecast_horizon`)."""
+        k = int(getattr(self.rollout, "forecast_days", 0) or 0)
+        return int(self.config.horizon) + k if k else None
+
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
         """Forget the season's history (called by the runner at the start of a season)."""
@@ -110,7 +122,9 @@ class HorizonMPCScheduler:
         cfg = self.config
         weather = HorizonWeather.from_input(state, cfg.horizon)
         t0 = time.perf_counter()
-        plan = self.rollout.plan(state.heads, weather, stop_if_idle=not cfg.solve_idle_days)
+        plan = self.rollout.plan(
+            state.heads, weather, stop_if_idle=not cfg.solve_idle_days, forecast=state.forecast
+        )
         t_rollout = time.perf_counter() - t0
         c0 = bool(plan.decisions[0])
         entry: dict[str, Any] = {

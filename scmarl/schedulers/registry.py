@@ -84,8 +84,26 @@ class SchedulerEntry:
 
     @property
     def needs_forecast(self) -> bool:
-        """Whether it plans on the season's forecast (``SeasonConfig.forecast_horizon``)."""
+        """Whether it plans on the season's forecast (``SeasonConfig.forecast_horizon``),
+        whatever its training run: the MPC and forecast kinds. Trained agents that observe a
+        forecast (``forecast_days`` K > 0 in their run) need one too; only the built scheduler
+        knows: :meth:`needs_forecast_for`."""
         return self.kind in (MPC, FORECAST)
+
+    def needs_forecast_for(self, scheduler: Any) -> bool:
+        """Whether the built ``scheduler`` of this entry needs the forecast: :attr:`needs_forecast`,
+        or its agents observe K > 0 forecast days (a positive ``forecast_horizon`` attribute,
+        e.g. :attr:`~scmarl.schedulers.rl.RLScheduler.forecast_horizon` of a run trained with
+        ``forecast_days``).
+
+        Examples:
+            >>> class Agents:
+            ...     forecast_horizon = 3
+            >>> e = scheduler_entry("scmarl")
+            >>> e.needs_forecast, e.needs_forecast_for(Agents()), e.needs_forecast_for(object())
+            (False, True, False)
+        """
+        return self.needs_forecast or bool(getattr(scheduler, "forecast_horizon", None))
 
     @property
     def training_algo(self) -> str | None:

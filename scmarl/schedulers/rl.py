@@ -17,6 +17,18 @@
 4. returns ``Decision(irrigate=c == 1, u_mm=c·a·1000)`` with the amounts clamped into the
    field's [0, u_max] (float32 round-off of the squash; the runner clips as well).
 
+Agents trained with the env options of issue 25 read them from the run's settings
+(``TrainConfig.env_kwargs``):
+
+* ``forecast_days=K``: the observations get the forecast of days t+1 … t+K, leads 1 … K of the
+  season's own noisy forecast (``SchedulerInput.forecast``, the forecast object the MPC
+  schedulers get; lead 0 is today), padded by persistence past its last day
+  (:func:`scmarl.envs.observations.forecast_features`). :attr:`RLScheduler.forecast_horizon`
+  (K + 1) tells the season runner how many forecast days to issue even when its config asks
+  for none; a day without a forecast is an error, never a silent zero.
+* ``coordinator_inputs="root_zone"``: the coordinator sees θ_RZ per zone of the estimate
+  (``SchedulerInput.theta_rz``, today's rooting depth) instead of the profiles.
+
 The raw, un-switched zone prescriptions a_i [mm/day] of the last decision are kept in
 :attr:`RLScheduler.last_raw_amounts_mm` (the alignment study of
 :mod:`scmarl.evaluation.alignment` needs them); :meth:`RLScheduler.act_batch` evaluates many
@@ -40,11 +52,21 @@ from tensordict import TensorDict
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from scmarl.envs.observations import WEATHER_FEATURES, group_observations
+from scmarl.envs.layout import ZoneLayout
+from scmarl.envs.observations import (
+    WEATHER_FEATURES,
+    ObservationLayout,
+    forecast_features,
+    group_observations,
+)
 from scmarl.envs.transforms import ACTION_KEY, OBSERVATION_KEY
 from scmarl.physics.units import MM_PER_M
 from scmarl.schedulers.base import Decision, SchedulerInput
-from scmarl.settings.env import DEFAULT_COORDINATOR_GROUP, IrrigationEnvConfig
+from scmarl.settings.env import (
+    DEFAULT_COORDINATOR_GROUP,
+    DEFAULT_COORDINATOR_INPUTS,
+    IrrigationEnvConfig,
+)
 
 #: Dtype the features are assembled in before the cast (the env's physics dtype).
 ASSEMBLY_DTYPE = torch.float64
@@ -63,6 +85,9 @@ def build_observations(
     zone_layout: str = "groups",
     dtype: torch.dtype = DEFAULT_OBSERVATION_DTYPE,
     device: torch.device | str | None = None,
+    forecast: dict[str, Tensor] | None = None,
+    coordinator_inputs: str = DEFAULT_COORDINATOR_INPUTS,
+    theta_rz: Tensor | None = None,
 ) -> TensorDict:
     """Raw (unscaled) group observations of ``B`` states, laid out as the env lays them out.
 
@@ -82,11 +107,16 @@ def build_observations(
         zone_layout: ``"groups"`` or ``"stacked"``.
         dtype: dtype of the observations (the env's ``observation_dtype``).
         device: device of the result (default: ``theta``'s).
+        forecast: the K forecast days, feature → ``[B, K]`` (``None``: K = 0).
+        coordinator_inputs: ``"profile"`` or ``"root_zone"``.
+        theta_rz: θ_RZ per zone ``[B, M]`` (needed for ``"root_zone"``).
 
     Returns:
         A tensordict ``[B]`` with ``(coordinator, "observation")`` ``[B, 1, M·N + 3]`` and
         ``(zone_i, "observation")`` ``[B, 1, N + 3]`` (groups have batch size ``[B, 1]``), or
         with the stacked layout ``(zones, "observation")`` ``[B, M, N + 3]`` (batch ``[B, M]``).
+        With K forecast days 3 becomes W = 3·(K + 1); with ``"root_zone"`` the coordinator's
+        M·N becomes M.
 
     Examples:
         >>> th = torch.full((2, 3, 21), 0.25, dtype=torch.float64)
@@ -117,6 +147,9 @@ def build_observations(
         dtype=dtype,
         assembly_dtype=ASSEMBLY_DTYPE,
         device=device,
+        forecast=forecast,
+        coordinator_inputs=coordinator_inputs,
+        theta_rz=theta_rz,
     )
     out = {
         g: TensorDict({OBSERVATION_KEY: o}, batch_size=o.shape[:2], device=device)
@@ -152,6 +185,9 @@ class RLScheduler:
         last_raw_amounts_mm: the zones' un-switched prescriptions a_i ``[M]`` [mm/day] of the
             last :meth:`decide` call (``None`` before the first).
         last_observation: the raw (unscaled) observation tensordict of the last call.
+        env_config: the run's env settings (``TrainConfig.env_kwargs``; defaults otherwise).
+        observation_layout: the agents' observation sizes (forecast days, coordinator inputs).
+        forecast_days: K, the forecast days after today the agents observe.
 
     Examples:
         >>> import tempfile
@@ -181,13 +217,27 @@ class RLScheduler:
         self.name = name or self.algo
         self.coordinator_group: str = self.agents.coordinator_group
         self.zone_groups: tuple[str, ...] = tuple(self.agents.zone_groups)
+        layout = getattr(self.agents, "layout", None)
+        self.zone_layout: str = layout.kind if isinstance(layout, ZoneLayout) else "groups"
         #: The field the agents were trained on (the run's whole field; ``None`` if unknown).
         self.field = getattr(trained, "field", None)
         self.device = torch.device(trained.config.device)
         self.observation_dtype = DEFAULT_OBSERVATION_DTYPE
-        n_in = _coordinator_inputs(self.policy)
-        m = len(self.zone_groups)
-        self.n_zones, self.n_nodes = m, (n_in - len(WEATHER_FEATURES)) // m
+        self.env_config = IrrigationEnvConfig(
+            **dict(getattr(trained.config, "env_kwargs", None) or {})
+        )
+        m = layout.n_zones if isinstance(layout, ZoneLayout) else len(self.zone_groups)
+        k = int(self.env_config.forecast_days)
+        weather = len(WEATHER_FEATURES) * (k + 1)
+        if self.env_config.coordinator_inputs == "profile":
+            n_nodes = (_coordinator_inputs(self.policy) - weather) // m
+        else:  # the coordinator's inputs do not tell N: the run's field does
+            n_nodes = self.field.grid.n_nodes if self.field is not None else None
+        self.n_zones, self.n_nodes = m, n_nodes
+        self.observation_layout = ObservationLayout(
+            m, n_nodes or 0, k, self.env_config.coordinator_inputs
+        )
+        self.forecast_days = k
         self.last_decision: bool | None = None
         self.last_raw_amounts_mm: Tensor | None = None
         self.last_observation: TensorDict | None = None
@@ -217,20 +267,82 @@ class RLScheduler:
             )
         return cls(trained, name=name, run_dir=str(run_dir))
 
+    @property
+    def forecast_horizon(self) -> int | None:
+        """Forecast days (lead 0 = today) the agents need from the season: K + 1, or ``None``
+        when they see no forecast (the season runner issues at least this many)."""
+        return self.forecast_days + 1 if self.forecast_days else None
+
     # ------------------------------------------------------------------ batched core
+    def state_forecast(self, state: SchedulerInput) -> dict[str, Tensor] | None:
+        """The K forecast days of one day's input, feature → ``[K]`` (``None`` when K = 0).
+
+        Leads 1 … K of ``state.forecast`` (the season's forecast, lead 0 = today), padded by
+        persistence past its last day (:func:`~scmarl.envs.observations.forecast_features`).
+
+        Raises:
+            ValueError: K > 0 and the input carries no forecast (or one without Kc).
+        """
+        if not self.forecast_days:
+            return None
+        if state.forecast is None:
+            raise ValueError(
+                f"the {self.algo} agents observe a {self.forecast_days}-day forecast "
+                f"(forecast_days={self.forecast_days}) but the day's input has none: run the "
+                f"season with SeasonConfig(forecast_horizon >= {self.forecast_days + 1}) (the "
+                "SeasonRunner issues it for these agents)"
+            )
+        return forecast_features(state.forecast, self.forecast_days)
+
     def observations(self, state: SchedulerInput) -> TensorDict:
         """The raw (unscaled) observation tensordict ``[1]`` of one day's input."""
         theta = torch.as_tensor(state.theta)
         self._check_shape(theta.shape)
-        return build_observations(
+        fc = self.state_forecast(state)
+        return self._build(
             theta.unsqueeze(0),
             torch.tensor([state.et0_mm], dtype=ASSEMBLY_DTYPE),
             torch.tensor([state.kc], dtype=ASSEMBLY_DTYPE),
             torch.tensor([state.rain_mm], dtype=ASSEMBLY_DTYPE),
+            forecast=None if fc is None else {k: v.unsqueeze(0) for k, v in fc.items()},
+            theta_rz=torch.as_tensor(state.theta_rz).reshape(1, -1),
+        )
+
+    def _build(
+        self,
+        theta: Tensor,
+        et0_mm: Tensor,
+        kc: Tensor,
+        rain_mm: Tensor,
+        *,
+        forecast: dict[str, Tensor] | None = None,
+        theta_rz: Tensor | None = None,
+    ) -> TensorDict:
+        """:func:`build_observations` with these agents' groups and observation options."""
+        lay = self.observation_layout
+        if lay.forecast_days and forecast is None:
+            raise ValueError(
+                f"the {self.algo} agents observe a {lay.forecast_days}-day forecast: pass "
+                "forecast (feature -> [B, K])"
+            )
+        if lay.root_zone and theta_rz is None:
+            raise ValueError(
+                f"the {self.algo} coordinator observes θ_RZ per zone "
+                "(coordinator_inputs='root_zone'): pass theta_rz [B, M]"
+            )
+        return build_observations(
+            theta,
+            et0_mm,
+            kc,
+            rain_mm,
             coordinator_group=self.coordinator_group,
             zone_groups=self.zone_groups,
+            zone_layout=self.zone_layout,
             dtype=self.observation_dtype,
             device=self.device,
+            forecast=forecast if lay.forecast_days else None,
+            coordinator_inputs=lay.coordinator_inputs,
+            theta_rz=theta_rz if lay.root_zone else None,
         )
 
     def scale(self, observations: TensorDict) -> TensorDict:
@@ -249,24 +361,28 @@ class RLScheduler:
             td = self.policy(td)
         b = td.batch_size[0]
         c = td.get((self.coordinator_group, ACTION_KEY)).reshape(b, -1)[:, 0].to(torch.int64)
-        a = torch.stack([td.get((z, ACTION_KEY)).reshape(b) for z in self.zone_groups], -1).to(
-            ASSEMBLY_DTYPE
-        )
+        # Every zone group's amounts along the agent dimension (either zone layout): [B, M].
+        parts = [td.get((z, ACTION_KEY)).reshape(b, -1) for z in self.zone_groups]
+        a = torch.cat(parts, -1).to(ASSEMBLY_DTYPE)
         return td, PolicyOutput(c, a * MM_PER_M)
 
-    def act_batch(self, theta: Tensor, et0_mm: Tensor, kc: Tensor, rain_mm: Tensor) -> PolicyOutput:
-        """Deterministic c and raw a_i [mm/day] on ``B`` states (``theta`` ``[B, M, N]``)."""
+    def act_batch(
+        self,
+        theta: Tensor,
+        et0_mm: Tensor,
+        kc: Tensor,
+        rain_mm: Tensor,
+        *,
+        forecast: dict[str, Tensor] | None = None,
+        theta_rz: Tensor | None = None,
+    ) -> PolicyOutput:
+        """Deterministic c and raw a_i [mm/day] on ``B`` states (``theta`` ``[B, M, N]``).
+
+        ``forecast`` (feature → ``[B, K]``) is needed by agents with ``forecast_days`` K > 0
+        and ``theta_rz`` ``[B, M]`` by a ``"root_zone"`` coordinator (``ValueError`` else).
+        """
         self._check_shape(theta.shape[1:])
-        obs = build_observations(
-            theta,
-            et0_mm,
-            kc,
-            rain_mm,
-            coordinator_group=self.coordinator_group,
-            zone_groups=self.zone_groups,
-            dtype=self.observation_dtype,
-            device=self.device,
-        )
+        obs = self._build(theta, et0_mm, kc, rain_mm, forecast=forecast, theta_rz=theta_rz)
         return self.act(obs)[1]
 
     # ------------------------------------------------------------------ batches of seasons
@@ -295,15 +411,13 @@ class RLScheduler:
         def col(name: str) -> Tensor:
             return torch.tensor([getattr(st, name) for st in states], dtype=ASSEMBLY_DTYPE)
 
-        obs = build_observations(
-            theta,
-            col("et0_mm"),
-            col("kc"),
-            col("rain_mm"),
-            coordinator_group=first.coordinator_group,
-            zone_groups=first.zone_groups,
-            dtype=first.observation_dtype,
-            device=first.device,
+        forecast = None
+        if first.forecast_days:
+            days = [first.state_forecast(st) for st in states]
+            forecast = {k: torch.stack([d[k] for d in days]) for k in WEATHER_FEATURES}
+        theta_rz = torch.stack([torch.as_tensor(st.theta_rz).reshape(-1) for st in states])
+        obs = first._build(
+            theta, col("et0_mm"), col("kc"), col("rain_mm"), forecast=forecast, theta_rz=theta_rz
         )
         _, out = first.act(obs)
         decisions = []
@@ -334,18 +448,20 @@ class RLScheduler:
         return Decision(c, u)
 
     def _check_shape(self, shape: Sequence[int]) -> None:
-        if tuple(shape) != (self.n_zones, self.n_nodes):
+        want = (self.n_zones, self.n_nodes if self.n_nodes is not None else shape[-1])
+        if tuple(shape) != want:
             raise ValueError(
                 f"the {self.algo} agents were trained on {self.n_zones} zones × {self.n_nodes} "
                 f"nodes, got a state of shape {tuple(shape)}"
             )
 
     def __repr__(self) -> str:
-        return f"RLScheduler(name={self.name!r}, algo={self.algo!r}, zones={len(self.zone_groups)})"
+        return f"RLScheduler(name={self.name!r}, algo={self.algo!r}, zones={self.n_zones})"
 
 
 def _coordinator_inputs(policy) -> int:
-    """Input size of the policy's first actor (coordinator or centralized: M·N + 3)."""
+    """Input size of the policy's first actor (coordinator or centralized: M·N + W, W the
+    weather features)."""
     first = policy.module[0]
     lin = next(mod for mod in first.modules() if isinstance(mod, torch.nn.Linear))
     return int(lin.in_features)

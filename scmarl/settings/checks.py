@@ -25,12 +25,30 @@ from typing import Any
 
 
 def require_numbers(
-    obj: Any, names: Iterable[str], *, low: float = 0.0, strict: bool = False
+    obj: Any,
+    names: Iterable[str],
+    *,
+    low: float = 0.0,
+    strict: bool = False,
+    high: float | None = None,
+    why: str = "",
 ) -> None:
-    """Each field ``names`` of ``obj`` is a finite number ``>= low`` (``> low`` if ``strict``).
+    """Each field ``names`` of ``obj`` is a finite number ``>= low`` (``> low`` if ``strict``),
+    and at most ``high`` when given (``why`` says where that bound comes from).
 
     Raises:
         ValueError: naming the class, the field, the bound and the value.
+
+    Examples:
+        >>> from dataclasses import dataclass
+        >>> @dataclass
+        ... class Noise:
+        ...     std: float
+        >>> require_numbers(Noise(0.5), ["std"], high=1.0)
+        >>> require_numbers(Noise(1e6), ["std"], high=1.0, why="the solver's range")
+        Traceback (most recent call last):
+        ...
+        ValueError: Noise.std must be a finite number in [0, 1] (the solver's range), got 1000000.0
     """
     for name in names:
         v = getattr(obj, name)
@@ -40,6 +58,13 @@ def require_numbers(
             op = ">" if strict else ">="
             raise ValueError(
                 f"{type(obj).__name__}.{name} must be a finite number {op} {low:g}, got {v!r}"
+            )
+        if high is not None and v > high:
+            lo = "(" if strict else "["
+            reason = f" ({why})" if why else ""
+            raise ValueError(
+                f"{type(obj).__name__}.{name} must be a finite number in {lo}{low:g}, {high:g}]"
+                f"{reason}, got {v!r}"
             )
 
 

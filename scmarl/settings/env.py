@@ -7,10 +7,14 @@ enter are in :mod:`scmarl.envs.rewards` (paper §5.2; docs/env.md).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from scmarl.settings.checks import require_numbers
-from scmarl.settings.solver import SolverConfig
+from scmarl.settings.checks import require_integers, require_numbers
+from scmarl.settings.estimation import EKFConfig, SensorConfig
+from scmarl.settings.season import DEFAULT_INITIAL_HEAD_FACTOR
+from scmarl.settings.solver import MAX_HEAD_NOISE_STD, SolverConfig
+from scmarl.settings.weather import ForecastNoise
 
 #: Weight of the band reward above the band, Q_hi (paper §5.2).
 DEFAULT_Q_HI = 1.2e6
@@ -47,6 +51,19 @@ DEFAULT_ZONE_LAYOUT = "groups"
 DEFAULT_STACKED_ZONE_GROUP = "zones"
 #: Which successor θ_RZ the rewards use: ``"observed"`` (with output noise, paper) or ``"true"``.
 REWARD_THETA_CHOICES = ("observed", "true")
+#: Days of weather forecast every agent observes after today's weather (0: none, the paper).
+DEFAULT_FORECAST_DAYS = 0
+#: What the coordinator sees of the soil: every zone's whole θ profile (``"profile"``, the
+#: paper) or one root-zone mean θ_RZ per zone (``"root_zone"``, the paper's conclusion).
+COORDINATOR_INPUTS = ("profile", "root_zone")
+#: The paper's coordinator inputs.
+DEFAULT_COORDINATOR_INPUTS = "profile"
+#: What the agents see of the soil: the true state's θ profile with output noise (``"state"``,
+#: the paper) or the estimate of an EKF fed by the top-25-cm sensor (``"belief"``, the paper's
+#: conclusion: the POMDP with the EKF's estimate as the belief state).
+OBSERVATIONS = ("state", "belief")
+#: The paper's observation.
+DEFAULT_OBSERVATION = "state"
 
 
 @dataclass(frozen=True)
@@ -82,7 +99,39 @@ class IrrigationEnvConfig:
         zone_layout: ``"groups"`` (one group per zone) or ``"stacked"`` (one group of M agents);
             see the module docstring.
         stacked_group: name of the one zone group of the ``"stacked"`` layout.
+        forecast_days: K, the days of forecast ET0, Kc and rain every agent observes after
+            today's weather (days t+1 … t+K; 0, the default, is the paper's observation). Days
+            beyond the weather window repeat the forecast of its last day (docs/env.md,
+            Forecast).
+        forecast_noise: the forecast's noise in training, the evaluation's per-lead model
+            (:class:`~scmarl.settings.weather.ForecastNoise`: the forecast of day t+j is the
+            lead-j value of a forecast issued on day t, std (j + 1)·σ); ``None`` gives the true
+            weather. A mapping of its fields is accepted (a JSON config).
+        coordinator_inputs: ``"profile"`` (every zone's θ profile, the paper) or
+            ``"root_zone"`` (one θ_RZ per zone: M values instead of M·N).
+        observation: ``"state"`` (the true profile plus output noise, the paper) or
+            ``"belief"`` (the profile of an EKF estimate updated each day with the top-25-cm
+            sensor reading of the true state, as in the evaluation's season; docs/env.md,
+            Belief-state observations). The rewards and the physics do not change.
+        belief_ekf: the belief filter's covariances and clipping (default: the evaluation's
+            :class:`~scmarl.settings.estimation.EKFConfig`); a mapping of its fields is accepted.
+        belief_sensor: the belief filter's sensor, depth and noise (default: the evaluation's
+            :class:`~scmarl.settings.estimation.SensorConfig`, 0.25 m, σ = 0.0008); a mapping
+            of its fields is accepted.
+        belief_initial_head_factor: the filter's initial estimate is this factor × the
+            episode's true initial heads (the evaluation's ``"scaled"`` rule, 1.05).
         solver: numerical settings of the Richards solver.
+
+    Examples:
+        >>> cfg = IrrigationEnvConfig(forecast_days=3, coordinator_inputs="root_zone")
+        >>> cfg.forecast_days, cfg.forecast_noise.rain_std_per_lead_mm > 0
+        (3, True)
+        >>> noise = IrrigationEnvConfig(forecast_noise={"rain_std_per_lead_mm": 0.0}).forecast_noise
+        >>> type(noise).__name__, noise.rain_std_per_lead_mm
+        ('ForecastNoise', 0.0)
+        >>> cfg = IrrigationEnvConfig(observation="belief", belief_sensor={"noise_std": 0.001})
+        >>> cfg.belief_sensor.noise_std, cfg.belief_sensor.depth, cfg.belief_ekf.r == 0.0008**2
+        (0.001, 0.25, True)
     """
 
     episode_days: int = DEFAULT_EPISODE_DAYS
@@ -106,6 +155,13 @@ class IrrigationEnvConfig:
     zone_groups: tuple[str, ...] | None = None
     zone_layout: str = DEFAULT_ZONE_LAYOUT
     stacked_group: str = DEFAULT_STACKED_ZONE_GROUP
+    forecast_days: int = DEFAULT_FORECAST_DAYS
+    forecast_noise: ForecastNoise | None = field(default_factory=ForecastNoise)
+    coordinator_inputs: str = DEFAULT_COORDINATOR_INPUTS
+    observation: str = DEFAULT_OBSERVATION
+    belief_ekf: EKFConfig = field(default_factory=EKFConfig)
+    belief_sensor: SensorConfig = field(default_factory=SensorConfig)
+    belief_initial_head_factor: float = DEFAULT_INITIAL_HEAD_FACTOR
     solver: SolverConfig = field(default_factory=SolverConfig)
 
     def __post_init__(self) -> None:
@@ -128,12 +184,42 @@ class IrrigationEnvConfig:
                 "action_tolerance",
             ),
         )
+        why = "the solver's range of heads, docs/reliability.md"
+        require_numbers(self, ("process_noise_std",), high=MAX_HEAD_NOISE_STD, why=why)
+        require_numbers(self, ("output_noise_std",), high=1.0, why="θ lies in [0, 1]")
         if self.reward_theta not in REWARD_THETA_CHOICES:
             raise ValueError(
                 f"reward_theta must be one of {REWARD_THETA_CHOICES}, got {self.reward_theta!r}"
             )
         if self.zone_layout not in ZONE_LAYOUTS:
             raise ValueError(f"zone_layout must be one of {ZONE_LAYOUTS}, got {self.zone_layout!r}")
+        if isinstance(self.forecast_days, bool):
+            raise ValueError(f"forecast_days must be an integer >= 0, got {self.forecast_days!r}")
+        require_integers(self, ("forecast_days",), low=0)
+        if isinstance(self.forecast_noise, Mapping):
+            object.__setattr__(self, "forecast_noise", ForecastNoise(**self.forecast_noise))
+        if self.forecast_noise is not None and not isinstance(self.forecast_noise, ForecastNoise):
+            raise ValueError(
+                "forecast_noise must be a ForecastNoise, a mapping of its fields or None, got "
+                f"{self.forecast_noise!r}"
+            )
+        if self.coordinator_inputs not in COORDINATOR_INPUTS:
+            raise ValueError(
+                f"coordinator_inputs must be one of {COORDINATOR_INPUTS}, got "
+                f"{self.coordinator_inputs!r}"
+            )
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
+        for name, cls in (("belief_ekf", EKFConfig), ("belief_sensor", SensorConfig)):
+            value = getattr(self, name)
+            if isinstance(value, Mapping):  # a JSON config (TrainConfig.env_kwargs)
+                value = cls(**value)
+                object.__setattr__(self, name, value)
+            if not isinstance(value, cls):
+                raise ValueError(
+                    f"{name} must be a {cls.__name__} or a mapping of its fields, got {value!r}"
+                )
+        require_numbers(self, ("belief_initial_head_factor",), strict=True)
         if self.zone_groups is not None:
             if self.zone_layout == "stacked":
                 raise ValueError(

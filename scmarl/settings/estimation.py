@@ -38,6 +38,10 @@ DEFAULT_HEAD_CEILING = 0.0
 DEFAULT_HEAD_FLOOR = DEFAULT_H_CRIT
 
 
+#: Largest sensor noise std accepted [-]: θ itself lies in [0, 1].
+MAX_SENSOR_NOISE_STD = 1.0
+
+
 @dataclass(frozen=True)
 class SensorConfig:
     """Sensor settings.
@@ -54,6 +58,11 @@ class SensorConfig:
         if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
             raise ValueError(
                 f"SensorConfig.noise_std must be finite and >= 0, got {self.noise_std}"
+            )
+        if self.noise_std > MAX_SENSOR_NOISE_STD:
+            raise ValueError(
+                f"SensorConfig.noise_std must be at most {MAX_SENSOR_NOISE_STD} (θ lies in "
+                f"[0, 1]: a larger noise measures nothing), got {self.noise_std}"
             )
         if not (math.isfinite(self.depth) and self.depth > 0):
             raise ValueError(f"SensorConfig.depth must be > 0 m, got {self.depth}")

@@ -9,9 +9,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from scmarl.settings.checks import require_numbers
 from scmarl.settings.crop import DEFAULT_CROP_SCHEDULE, CropSchedule
 from scmarl.settings.estimation import EKFConfig, SensorConfig
-from scmarl.settings.solver import SolverConfig
+from scmarl.settings.solver import MAX_HEAD_NOISE_STD, SolverConfig
 from scmarl.settings.weather import ForecastNoise, ObservationNoise
 
 #: Default station and season of the evaluation (paper §6.1.2: Lethbridge CDA, 2022).
@@ -49,8 +50,8 @@ class ActualFieldConfig:
     noise_std: float = DEFAULT_MODEL_NOISE_STD
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
-            raise ValueError(f"ActualFieldConfig.noise_std must be >= 0, got {self.noise_std}")
+        why = "the solver's range of heads, docs/reliability.md"
+        require_numbers(self, ("noise_std",), high=MAX_HEAD_NOISE_STD, why=why)
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+#: Largest head-noise std per node per day [m] accepted by the noise settings (the actual field's
+#: model noise, the env's process noise). 1,400× the paper's 0.0007 m; up to 10 m the 2022 EKF
+#: season still ran, at 100 m the solver failed within 20 days (heads past its validated range).
+MAX_HEAD_NOISE_STD = 1.0
 #: Implicit-Euler steps per day of the fixed time stepping (paper §5.1: 30-minute steps).
 DEFAULT_STEPS_PER_DAY = 48
 #: Time control: ``"adaptive"`` (error-controlled step sizes, the default) or ``"fixed"``

@@ -38,6 +38,22 @@ FORECAST_KC_STD_PER_LEAD = 0.0
 FORECAST_TAVG_STD_PER_LEAD_C = 0.0
 #: Default horizon [days] (paper §6.3.4: 14-day prediction horizon).
 DEFAULT_FORECAST_HORIZON = 14
+#: Largest noise sizes accepted (project bounds, docs/reliability.md). Beyond them the noisy
+#: weather is no longer an observation or forecast of the true one, and its ET and rain leave
+#: what the solver is validated for (ET0 ≤ 20 mm/day, 500-mm storms): ``--forecast-noise.et0-std
+#: -per-lead-mm 1e6`` and ``--weather-noise.kc-std 1e6`` ended in a solver failure. At these
+#: bounds a 14-day forecast season and a full EKF season run.
+MAX_OBS_RELATIVE_STD = 10.0
+#: Largest std of the observed Kc (Kc itself lies in [0, 1.2]).
+MAX_OBS_KC_STD = 1.0
+#: Largest ET0 forecast std per lead [mm/day] (14 mm/day at lead 14; the default is 0.0017).
+MAX_FORECAST_ET0_STD_PER_LEAD_MM = 1.0
+#: Largest rain forecast std per lead on rainy days [mm] (140 mm at lead 14).
+MAX_FORECAST_RAIN_STD_PER_LEAD_MM = 10.0
+#: Largest Kc forecast std per lead (1.4 at lead 14).
+MAX_FORECAST_KC_STD_PER_LEAD = 0.1
+#: Largest temperature forecast std per lead [°C].
+MAX_FORECAST_TAVG_STD_PER_LEAD_C = 10.0
 
 
 @dataclass(frozen=True)
@@ -61,7 +77,11 @@ class ObservationNoise:
     enabled: bool = True
 
     def __post_init__(self) -> None:
-        require_numbers(self, ("et0_relative_std", "kc_std", "rain_relative_std"))
+        bound = "the largest accepted noise, docs/reliability.md"
+        require_numbers(
+            self, ("et0_relative_std", "rain_relative_std"), high=MAX_OBS_RELATIVE_STD, why=bound
+        )
+        require_numbers(self, ("kc_std",), high=MAX_OBS_KC_STD, why=bound)
 
     @classmethod
     def off(cls) -> ObservationNoise:
@@ -89,3 +109,11 @@ class ForecastNoise:
 
     def __post_init__(self) -> None:
         require_numbers(self, self.__dataclass_fields__)
+        bounds = {
+            "et0_std_per_lead_mm": MAX_FORECAST_ET0_STD_PER_LEAD_MM,
+            "rain_std_per_lead_mm": MAX_FORECAST_RAIN_STD_PER_LEAD_MM,
+            "kc_std_per_lead": MAX_FORECAST_KC_STD_PER_LEAD,
+            "tavg_std_per_lead_c": MAX_FORECAST_TAVG_STD_PER_LEAD_C,
+        }
+        for name, high in bounds.items():
+            require_numbers(self, (name,), high=high, why="the largest accepted forecast noise")

@@ -34,7 +34,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from scmarl.io import PlainLoadError, load_plain
+from scmarl.io import PlainLoadError, load_module_state, load_plain
 from scmarl.settings.surrogate import (
     DEFAULT_LOOKBACK,
     DTYPES,
@@ -308,7 +308,7 @@ class FieldSurrogate(nn.Module):
         config = SurrogateConfig.from_dict(data["config"])
         model = cls(tuple(data["zone_names"]), config)
         model.to(_DTYPES[data["dtype"]])
-        model.load_state_dict(data["state_dict"])
+        load_module_state(model, data["state_dict"], path)
         model.seasons = data.get("seasons", {})
         model.metrics = data.get("metrics", {})
         if device is not None:

@@ -38,6 +38,7 @@ from scmarl.cli_support import (
     check_output_dir,
     seed_int,
 )
+from scmarl.estimates import Cost, check_cost, training_cost
 from scmarl.flags import (
     FlagSpec,
     add_flags,
@@ -111,6 +112,8 @@ def read_config_file(path: str | Path, flag: str = "--config") -> dict[str, Any]
         raise UserError(f"{flag} {path}: {err.strerror or err}") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise UserError(f"{flag} {path}: not a JSON file ({err})") from None
+    except RecursionError:  # nested deeper than the decoder's recursion limit
+        raise UserError(f"{flag} {path}: its JSON nests too deeply to be settings") from None
     if not isinstance(data, dict):
         raise UserError(f"{flag} {path} must hold a JSON object of TrainConfig fields")
     return data
@@ -146,12 +149,39 @@ def print_config(data: Any) -> None:
     print(json.dumps(data, indent=2, default=str))
 
 
+def training_request_cost(config: TrainConfig, fields: dict | None = None) -> Cost:
+    """The estimated cost of ``config``'s runs (:mod:`scmarl.estimates`; all its seeds).
+
+    ``fields`` caches the fields built, by their settings, across the runs of a sweep.
+    """
+    key = (config.field_csv, config.field_zones, config.field_seed, config.zone)
+    fields = {} if fields is None else fields
+    if key not in fields:
+        fields[key] = config.make_field()
+    field = fields[key]
+    env = config.env_kwargs or {}
+    forecast_days = env.get("forecast_days", 0) if isinstance(env, dict) else 0
+    one = training_cost(
+        episodes=config.episodes,
+        episode_days=config.episode_days,
+        num_envs=config.num_envs,
+        zones=field.n_zones,
+        nodes=field.grid.n_nodes,
+        hidden=tuple(config.hidden),
+        extra_inputs=3 * (1 + (forecast_days if isinstance(forecast_days, int) else 0)),
+    )
+    runs = len(config.seeds) if config.seeds else 1
+    what = f"{runs} runs of {one.what}" if runs > 1 else one.what
+    return Cost(one.seconds * runs, one.memory_bytes, what)
+
+
 def _run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if getattr(args, "print_config", False):
         print_config(dataclasses.asdict(config))
         return 0
     check_output_dir(run_folder(config), "--out")
+    check_cost(training_request_cost(config), "scmarl train", force=args.force)
     from scmarl.training.trainer import train
 
     result = train(config)
@@ -195,6 +225,11 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         "--print-config",
         action="store_true",
         help="print the resolved TrainConfig as JSON and exit (trains nothing)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="start even when the estimate exceeds the machine's memory or a day of compute",
     )
     seeds = p.add_mutually_exclusive_group()
     seeds.add_argument("--seed", type=seed_int, default=None, help="one run (default 0)")

@@ -31,13 +31,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from scmarl.algorithms import algorithm_names, stacked_algorithm_names
-from scmarl.cli_support import SEED_RANGE, SEED_RANGE_TEXT
+from scmarl.algorithms import ALGORITHMS, algorithm_names, stacked_algorithm_names
+from scmarl.cli_support import MAX_THREADS, SEED_RANGE, SEED_RANGE_TEXT
 from scmarl.devices import DEVICE_CHOICES, DEVICE_PATTERN
 from scmarl.losses.defaults import CRITIC_LOSSES, NEXT_DECISIONS, SCHEDULES
 from scmarl.settings.agents import DEFAULT_SHARE_ZONE_PARAMS
 from scmarl.settings.checks import require_field_types
-from scmarl.settings.env import DEFAULT_ZONE_LAYOUT, ENV_CONFIG_FIELDS, ZONE_LAYOUTS
+from scmarl.settings.env import (
+    DEFAULT_ZONE_LAYOUT,
+    ENV_CONFIG_FIELDS,
+    ZONE_LAYOUTS,
+    IrrigationEnvConfig,
+)
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 
 if TYPE_CHECKING:  # scmarl.field imports torch
@@ -108,6 +113,7 @@ RESUME_FIELD_DEFAULTS = {
     "field_zones": None,
     "field_seed": DEFAULT_FIELD_SEED,
     "field_csv": None,
+    "init_from": None,
 }
 #: Keys a run's ``config.json`` holds besides the ``TrainConfig`` fields: records of what the run
 #: was trained on, written by the trainer, never settings (:meth:`TrainConfig.from_dict` drops
@@ -116,8 +122,24 @@ RESUME_FIELD_DEFAULTS = {
 #: one-zone unit of a ``"decentralized"`` run, the field its zone was cut from);
 #: ``training_weather``: where the training weather came from
 #: (:meth:`scmarl.weather.sampler.TrainingWeatherSampler.provenance`).
+#: ``imitation``: what built a behaviour-cloning run (:func:`scmarl.training.imitation.imitate`:
+#: the teacher's solves and their time, BC, DAgger, metrics); ``initialised_from``: the run a
+#: PPO run's agents started from (``init_from``) and that run's cost.
 FIELD_SHA256_KEY, TRAINING_WEATHER_KEY = "field_sha256", "training_weather"
-RUN_RECORD_KEYS = (FIELD_SHA256_KEY, TRAINING_WEATHER_KEY)
+IMITATION_KEY, INIT_RECORD_KEY = "imitation", "initialised_from"
+RUN_RECORD_KEYS = (FIELD_SHA256_KEY, TRAINING_WEATHER_KEY, IMITATION_KEY, INIT_RECORD_KEY)
+#: Settings a run started from another run's weights (``init_from``) must share with it: those
+#: that shape the agents' networks and what they observe (the field is compared by content).
+INIT_MATCH_FIELDS = (
+    "algo",
+    "hidden",
+    "zone_layout",
+    "share_zone_params",
+    "decision_values",
+    "observation_scaling",
+    "env_kwargs",
+    "zone",
+)
 #: ``TrainConfig`` fields the sweep sets itself (``--algo``, ``--seeds``, ``--out``,
 #: ``--profile``, ``--logger``) or fixes for every run; they cannot be swept with ``--set``.
 SWEEP_MANAGED_FIELDS = (
@@ -251,7 +273,8 @@ class TrainConfig:
     share_zone_params: bool = DEFAULT_SHARE_ZONE_PARAMS
     """``"stacked"`` only: one actor and one critic shared by all zones (else one per zone)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """Further :class:`~scmarl.envs.IrrigationEnvConfig` fields (rewards, noise, ...)."""
+    # Documented by the class docstring's ``Attributes:`` entry (ENV_KWARGS_HELP below the
+    # class), generated from IrrigationEnvConfig's fields: a docstring here is a literal.
     out_dir: str = "runs"
     """Parent folder of the run folders."""
     run_name: str | None = None
@@ -270,6 +293,11 @@ class TrainConfig:
     profile: str | None = None
     """The training profile this config was built from (:meth:`from_profile`; ``None``: built
     from the field defaults, i.e. :data:`DEFAULT_PROFILE`'s values, plus any overrides)."""
+    init_from: str | None = None
+    """A run folder whose agents' weights the run starts from instead of a fresh initialisation
+    (e.g. a behaviour-cloning run of ``scmarl imitate``; its settings must match in
+    :data:`INIT_MATCH_FIELDS` and its field); recorded as ``initialised_from`` in
+    ``config.json`` with that run's training cost. ``None``: a fresh start."""
 
     def __post_init__(self) -> None:
         require_field_types(self)  # a JSON "false" is no boolean, 2.5 no episode count
@@ -284,6 +312,11 @@ class TrainConfig:
             raise ValueError(
                 f"zone_layout='stacked' supports algo {stacked_algorithms}, not {self.algo!r} "
                 "(use zone_layout='groups')"
+            )
+        if not isinstance(self.env_kwargs, dict):
+            raise ValueError(
+                "TrainConfig.env_kwargs must be a JSON object of IrrigationEnvConfig fields, got "
+                f"{self.env_kwargs!r}"
             )
         if "zone_layout" in self.env_kwargs:
             raise ValueError("set the zone layout with TrainConfig.zone_layout, not env_kwargs")
@@ -306,6 +339,18 @@ class TrainConfig:
             raise ValueError(f"field_seed must be an integer, got {self.field_seed!r}")
         if self.zone is not None or self.field_zones is not None or self.field_csv is not None:
             self.make_field()  # raises on an unknown zone name or a bad CSV file
+        if self.init_from is not None:
+            if not isinstance(self.init_from, str | os.PathLike) or not str(self.init_from):
+                raise ValueError(f"init_from must be a run folder, got {self.init_from!r}")
+            if "\x00" in str(self.init_from):
+                raise ValueError(f"init_from must be a run folder path, got {self.init_from!r}")
+            if ALGORITHMS[self.algo].composite:
+                raise ValueError(
+                    f"init_from starts one run's agents; algo {self.algo!r} trains one run per "
+                    "zone (use one of them)"
+                )
+            # Stored absolute: a run folder must load from any working directory.
+            self.init_from = os.path.abspath(os.path.expanduser(self.init_from))
         if self.logger not in LOGGERS:
             raise ValueError(f"logger must be one of {LOGGERS}, got {self.logger!r}")
         if self.schedule not in SCHEDULES:
@@ -373,6 +418,11 @@ class TrainConfig:
             v = getattr(self, name)
             if v is not None and (int(v) != v or v < 1):
                 raise ValueError(f"TrainConfig.{name} must be None or an integer >= 1, got {v!r}")
+        if self.num_threads is not None and self.num_threads > MAX_THREADS:
+            # OpenMP crashes the interpreter on 1e5 threads instead of raising.
+            raise ValueError(
+                f"TrainConfig.num_threads must be <= {MAX_THREADS}, got {self.num_threads}"
+            )
         # Whether the machine has it is checked when the run starts (trainer.check_device).
         if not isinstance(self.device, str) or not DEVICE_PATTERN.fullmatch(self.device):
             raise ValueError(f"TrainConfig.device must be {DEVICE_CHOICES}, got {self.device!r}")
@@ -382,6 +432,10 @@ class TrainConfig:
                 f"TrainConfig.env_kwargs has unknown IrrigationEnvConfig fields {unknown}; "
                 f"known: {', '.join(ENV_CONFIG_FIELDS)}"
             )
+        try:  # every value checked now, before a run folder exists
+            IrrigationEnvConfig(**self.env_kwargs)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"TrainConfig.env_kwargs: {err}") from None
         lo, hi = SEED_RANGE
         for s in [self.seed, self.field_seed, *(self.seeds or [])]:
             if int(s) != s or not lo <= s <= hi:
@@ -463,6 +517,25 @@ class TrainConfig:
         from scmarl.provenance import field_sha256
 
         return field_sha256(self.make_field(whole=True))
+
+
+#: The :class:`~scmarl.envs.IrrigationEnvConfig` fields ``TrainConfig.env_kwargs`` may set
+#: (all but ``zone_layout``, which is ``TrainConfig.zone_layout``).
+ENV_KWARGS_FIELDS = tuple(n for n in ENV_CONFIG_FIELDS if n != "zone_layout")
+#: The documentation of ``TrainConfig.env_kwargs`` (its ``scmarl train --help`` text), naming
+#: every field it may set.
+ENV_KWARGS_HELP = (
+    "Further :class:`~scmarl.envs.IrrigationEnvConfig` fields, a JSON object (e.g. "
+    '``{"forecast_days": 3, "coordinator_inputs": "root_zone"}``, docs/env.md): '
+    + ", ".join(ENV_KWARGS_FIELDS)
+    + "."
+)
+# The flags read a field's documentation from its docstring, else from the class docstring's
+# ``Attributes:`` section (scmarl.flags.field_docs): env_kwargs has its entry there.
+TrainConfig.__doc__ = (
+    f"{(TrainConfig.__doc__ or '').rstrip()}\n\n    Attributes:\n        env_kwargs: "
+    f"{ENV_KWARGS_HELP}\n    "
+)
 
 
 def training_field(

@@ -24,6 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from scmarl.settings.env import DEFAULT_COORDINATOR_INPUTS, DEFAULT_FORECAST_DAYS
 from scmarl.training.config import FIELD_SHA256_KEY, TrainConfig, field_description
 
 if TYPE_CHECKING:  # scmarl.field imports torch
@@ -33,6 +34,9 @@ if TYPE_CHECKING:  # scmarl.field imports torch
 OTHER_FIELD_FLAG = "--other-field"
 #: The flag that names the field of an evaluation.
 FIELD_CSV_FLAG = "--field-csv"
+#: Weather inputs of each observed day (ET0, Kc, rain: ``scmarl.envs.observations``'s
+#: ``WEATHER_FEATURES``, which imports torch).
+WEATHER_INPUTS_PER_DAY = 3
 
 
 def read_run_config(run_dir: str | Path) -> dict[str, Any]:
@@ -98,13 +102,36 @@ def run_field_label(run_dir: str | Path) -> str:
     return field_description(TrainConfig())
 
 
+def coordinator_inputs_text(config: TrainConfig, m: int, n: int) -> str:
+    """The coordinator's (or the centralized agent's) inputs of a run on ``m`` zones of ``n``
+    nodes, in words: ``"M × N + W inputs"`` (every zone's θ profile) or, with
+    ``coordinator_inputs="root_zone"``, ``"M θ_RZ + W inputs"``; W = 3·(K + 1) weather inputs,
+    today's and K = ``forecast_days`` forecast days (docs/env.md).
+
+    Examples:
+        >>> coordinator_inputs_text(TrainConfig(), 3, 21)
+        '3 × 21 + 3 inputs'
+        >>> cfg = TrainConfig(env_kwargs={"forecast_days": 2, "coordinator_inputs": "root_zone"})
+        >>> coordinator_inputs_text(cfg, 3, 21)
+        '3 θ_RZ + 9 inputs'
+    """
+    env = dict(config.env_kwargs or {})
+    k = int(env.get("forecast_days", DEFAULT_FORECAST_DAYS) or 0)
+    w = WEATHER_INPUTS_PER_DAY * (k + 1)
+    if env.get("coordinator_inputs", DEFAULT_COORDINATOR_INPUTS) == "root_zone":
+        return f"{m} θ_RZ + {w} inputs"
+    return f"{m} × {n} + {w} inputs"
+
+
 def agents_field_problem(run_dir: str | Path, field: Field) -> str | None:
     """Why the agents of a run cannot act on ``field`` (``None``: they can).
 
     The agents' networks are sized by the training field: the coordinator (and the centralized
-    agent) reads every zone's θ profile (zones × nodes + 3 weather inputs) and there is one zone
-    agent per zone (in the stacked layout one network slot per zone); a decentralized run finds
-    each zone's agent by the zone's name.
+    agent) reads every zone's θ profile (zones × nodes + W weather inputs; one θ_RZ per zone
+    instead with ``coordinator_inputs="root_zone"``), W = 3·(K + 1) with K the run's
+    ``forecast_days`` (:func:`coordinator_inputs_text`), and there is one zone agent per zone (in
+    the stacked layout one network slot per zone); a decentralized run finds each zone's agent
+    by the zone's name.
 
     Examples:
         >>> import tempfile, json
@@ -120,17 +147,18 @@ def agents_field_problem(run_dir: str | Path, field: Field) -> str | None:
     trained = run_field(run_dir)
     m, n = trained.n_zones, trained.grid.n_nodes
     if field.n_zones != m:
+        inputs = coordinator_inputs_text(config, m, n)
         if config.algo == "decentralized":
             why = "there is one agent per zone, found by the zone's name"
         elif config.zone_layout == "stacked":
             why = (
                 "the stacked zone networks have one slot per zone and the coordinator reads "
-                f"{m} × {n} + 3 inputs"
+                f"{inputs}"
             )
         elif config.algo == "centralized":
-            why = f"the hybrid agent reads {m} × {n} + 3 inputs and prescribes {m} amounts"
+            why = f"the hybrid agent reads {inputs} and prescribes {m} amounts"
         else:
-            why = f"the coordinator reads {m} × {n} + 3 inputs and there is one zone agent per zone"
+            why = f"the coordinator reads {inputs} and there is one zone agent per zone"
         return (
             f"its agents were trained on {m} zones and the field has {field.n_zones} ({why}); "
             "train agents on this field instead"

@@ -27,6 +27,7 @@ import sys
 from functools import cache
 
 from scmarl.cli_support import check_output_dir
+from scmarl.estimates import Cost, check_cost
 from scmarl.flags import FlagSpec, add_flags, given_values
 from scmarl.training.cli import (
     parse_seeds,
@@ -34,6 +35,7 @@ from scmarl.training.cli import (
     profile_defaults_shown,
     read_config_file,
     train_flag_specs,
+    training_request_cost,
 )
 from scmarl.training.config import LOGGERS, SWEEP_MANAGED_FIELDS, TRAIN_ALGORITHMS, TRAIN_CHOICES
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES
@@ -60,6 +62,20 @@ def _override(text: str) -> tuple[str, list]:
         return parse_override(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def sweep_cost(runs: list, workers: int | None) -> Cost:
+    """The estimated cost of a sweep's runs, ``workers`` (default: every CPU) at a time."""
+    from scmarl.training.sweep.ray import available_cpus
+
+    fields: dict = {}
+    costs = [training_request_cost(run.config, fields) for run in runs]
+    at_once = max(1, min(workers or available_cpus(), len(runs)))
+    return Cost(
+        sum(c.seconds for c in costs) / at_once,
+        max(c.memory_bytes for c in costs) * at_once,
+        f"{len(runs)} runs, {at_once} at a time, the largest of {costs[0].what}",
+    )
 
 
 def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
@@ -111,6 +127,7 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             print(f"{run.name}\t{state}")
         return 0
     check_output_dir(args.out, "--out")
+    check_cost(sweep_cost(runs, args.workers), "scmarl sweep", force=args.force)
     from scmarl.tracking import MEDIA_LOGGERS, check_available
 
     logger = runs[0].config.logger  # --logger, else the --config file's, else csv
@@ -209,6 +226,11 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--logger", choices=LOGGERS, default=None, help="default: csv")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="start even when the estimate exceeds the machine's memory or a day of compute",
+    )
     p.add_argument(
         "--dry-run", action="store_true", help="print the runs and their state; train nothing"
     )

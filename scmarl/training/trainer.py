@@ -81,7 +81,16 @@ from scmarl.algorithms import (  # re-exported: they used to live here
 from scmarl.devices import device_problem
 from scmarl.envs.irrigation import IrrigationEnv
 from scmarl.envs.transforms import make_observation_scaling
-from scmarl.io import append_text, atomic_write, atomic_write_text, json_safe, refuse_links
+from scmarl.envs.weather_source import WeatherSource
+from scmarl.io import (
+    append_text,
+    atomic_write,
+    atomic_write_text,
+    json_safe,
+    load_module_state,
+    load_optimiser_state,
+    refuse_links,
+)
 from scmarl.locks import FolderLock
 from scmarl.losses import ppo as ppo_lib
 from scmarl.modules.agents import Agents
@@ -94,13 +103,18 @@ from scmarl.training.checkpoint import (  # re-exported: they used to live here
     load_checkpoint,
     restore_rng_state,
     save_checkpoint,
+    state_hash,
 )
 from scmarl.training.config import (
     FIELD_SHA256_KEY,
+    IMITATION_KEY,
+    INIT_MATCH_FIELDS,
+    INIT_RECORD_KEY,
     RESUME_GROWABLE_FIELDS,
     RESUME_NEUTRAL_FIELDS,
     TRAINING_WEATHER_KEY,
     TrainConfig,
+    field_description,
     resume_differences,
     training_field,
     weather_difference,
@@ -164,8 +178,21 @@ class RunResult:
 
 
 # ----------------------------------------------------------------------------- building blocks
-def make_env(config: TrainConfig, batch_size: int | None = None) -> TransformedEnv:
-    """The training env: ``IrrigationEnv`` (built-in weather) + optional observation scaling."""
+def make_env(
+    config: TrainConfig,
+    batch_size: int | None = None,
+    *,
+    weather: WeatherSource | None = None,
+    random_start: bool | None = None,
+) -> TransformedEnv:
+    """The training env: ``IrrigationEnv`` + optional observation scaling.
+
+    Args:
+        config: the run's settings.
+        batch_size: fields at once (default ``config.num_envs``).
+        weather: where the episodes' weather comes from (default: the built-in sampler).
+        random_start: overrides ``env_kwargs``' ``random_start`` when given.
+    """
     # Built, not replaced: a given steps_per_day selects fixed stepping (SolverConfig resolves
     # its stepping when it is built, so dataclasses.replace would keep "adaptive").
     solver = SolverConfig(compile=config.compile_solver, steps_per_day=config.steps_per_day)
@@ -175,10 +202,13 @@ def make_env(config: TrainConfig, batch_size: int | None = None) -> TransformedE
         zone_layout=config.zone_layout,
         **config.env_kwargs,
     )
+    if random_start is not None:
+        env_cfg = dataclasses.replace(env_cfg, random_start=random_start)
     base = IrrigationEnv(
         field=config.make_field(),
         batch_size=batch_size or config.num_envs,
         config=env_cfg,
+        weather=weather,
         device=config.device,
         seed=config.seed,
     )
@@ -393,6 +423,9 @@ def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
             )
         recorded.update({k: v for k, v in saved.items() if k in recorded})
         recorded.update({k: getattr(config, k) for k in RESUME_GROWABLE_FIELDS})
+    init = None  # a fresh start from another run's weights: checked before anything is written
+    if checkpoint is None and config.init_from is not None:
+        init = init_source(config)
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
@@ -411,6 +444,8 @@ def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
                 "folder, or train this one from the start (scmarl train --no-resume)"
             )
     records = run_records(config, run_dir, weather, keep=checkpoint is not None)
+    if config.init_from is not None:
+        records[INIT_RECORD_KEY] = None if init is None else init[1]
     if checkpoint is not None:  # a resumed run keeps what its start recorded
         records = {k: checkpoint["config"].get(k, v) for k, v in records.items()}
     recorded.update(records)
@@ -432,10 +467,16 @@ def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     n_updates, b, t = config.num_updates, config.num_envs, config.episode_days
     start, history = 0, []
     if checkpoint is not None:
-        agents.load_state_dict(checkpoint["agents"])
+        source = ckpt_path
+        load_module_state(agents, checkpoint["agents"], source)
+        stored = checkpoint["optimisers"]
         for g, opt in optimisers.items():
-            opt.load_state_dict(checkpoint["optimisers"][g])
+            if not isinstance(stored, dict) or g not in stored:
+                raise ValueError(f"{source} holds no optimiser of group {g!r}")
+            load_optimiser_state(opt, stored[g], source, g)
         start, history = int(checkpoint["update"]), list(checkpoint["history"])
+    elif init is not None:  # the other run's agents (same checks as a resumed run's)
+        load_module_state(agents, init[0], Path(config.init_from) / CHECKPOINT_FILE)
     _write_json(run_dir / CONFIG_FILE, recorded)
     # Both rewritten from the checkpoint on resume, each replaced atomically: a kill during the
     # rewrite leaves the old files whole.
@@ -552,6 +593,50 @@ def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
     finish(logger)
     env.close(raise_if_closed=False)
     return RunResult(run_dir, history, figure, trained_updates=max(remaining, 0))
+
+
+def init_source(config: TrainConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The agents' weights of the run ``config.init_from`` and the record of them
+    (``initialised_from`` in ``config.json``: the run, its update, the weights' SHA-256 and,
+    for a behaviour-cloning run, its ``imitation`` cost, the oracle's solve time included).
+
+    Raises:
+        FileNotFoundError: ``init_from`` is not a run folder.
+        ValueError: its settings differ from ``config``'s in
+            :data:`~scmarl.training.config.INIT_MATCH_FIELDS` or its field, or its checkpoint
+            is damaged.
+    """
+    src = Path(config.init_from)
+    check_run_folder(src)
+    cfg_file = src / CONFIG_FILE
+    data = read_run_json(cfg_file)
+    other = config_from_run(data, src, cfg_file)
+    diffs = []
+    for name in INIT_MATCH_FIELDS:
+        there, here = json_safe(getattr(other, name)), json_safe(getattr(config, name))
+        if there != here:
+            diffs.append(f"{name}: {there!r} there, {here!r} here")
+    recorded_field = data.get(FIELD_SHA256_KEY)
+    if recorded_field is not None and recorded_field != config.field_sha256():
+        diffs.append(
+            f"the field: {field_description(other)} there, {field_description(config)} here"
+        )
+    if diffs:
+        raise ValueError(
+            f"init_from {src}: its agents do not fit this run ({'; '.join(diffs)}); build them "
+            "with the same settings (scmarl imitate takes the train flags)"
+        )
+    ckpt = load_checkpoint(src / CHECKPOINT_FILE, map_location="cpu", required=("update", "agents"))
+    record: dict[str, Any] = {
+        "run": str(src),
+        "update": int(ckpt["update"]),
+        "agents_sha256": state_hash({"agents": ckpt["agents"]}),
+    }
+    imitation = data.get(IMITATION_KEY)
+    if isinstance(imitation, dict):
+        record["imitation_cost"] = imitation.get("cost")
+        record["imitation_teacher"] = imitation.get("teacher")
+    return ckpt["agents"], record
 
 
 def check_device(device: str) -> None:
@@ -817,18 +902,7 @@ def load_trained_agents(run_dir: str | Path, device: str | None = None) -> Train
         config = dataclasses.replace(config, device=device)
     env = make_env(config, batch_size=1)
     agents = build_agents(config, env)
-    bad = [
-        k
-        for k, v in ckpt["agents"].items()
-        if isinstance(v, torch.Tensor) and v.is_floating_point() and not bool(v.isfinite().all())
-    ]
-    if bad:
-        raise ValueError(
-            f"{ckpt_file} holds non-finite weights (NaN or inf) in {', '.join(bad[:3])}"
-            f"{' …' if len(bad) > 3 else ''}: the run diverged; train it again (another seed "
-            "or a smaller lr)"
-        )
-    agents.load_state_dict(ckpt["agents"])
+    load_module_state(agents, ckpt["agents"], ckpt_file)
     agents.eval()
     transform = make_observation_scaling(env.base_env) if config.observation_scaling else None
     history = ckpt.get("history") or [{}]

@@ -12,6 +12,8 @@ import json
 import logging
 import os
 import socket
+import subprocess
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict
@@ -35,6 +37,7 @@ from scmarl.training.sweep.runs import (
     unit_runs,
 )
 from scmarl.training.sweep.summary import write_summary
+from scmarl.training.sweep.watchdog import LOG_FILE, is_own_session, watchdog_command
 from scmarl.training.trainer import CHECKPOINT_FILE, METRICS_FILE
 
 #: CPUs a run's Ray task asks for.
@@ -100,7 +103,9 @@ def init_ray(workers: int | None = None, address: str | None = None):
     Usage statistics are off (:data:`RAY_PRIVACY_ENV`). A local instance binds to the loopback
     address (:data:`RAY_LOOPBACK_ENV`, and the same switch in Ray's constants while it
     starts), has no dashboard and keeps its files in Ray's temporary folder (``/tmp/ray``, or
-    ``$RAY_TMPDIR``), outside the repository.
+    ``$RAY_TMPDIR``), outside the repository. A local instance started here gets a watchdog
+    (:func:`start_watchdog`): should this process be killed with SIGKILL, no process of the
+    instance outlives it.
 
     Returns:
         The ``ray`` module.
@@ -120,6 +125,7 @@ def init_ray(workers: int | None = None, address: str | None = None):
     if address is not None:
         ray.init(address=address, **common)
         return ray
+    started = not ray.is_initialized()  # else ray.init keeps the session there is
     with _loopback(ray):
         ray.init(
             num_cpus=workers or available_cpus(),
@@ -127,11 +133,60 @@ def init_ray(workers: int | None = None, address: str | None = None):
             object_store_memory=LOCAL_OBJECT_STORE_BYTES,
             **common,
         )
+    if started:
+        start_watchdog(ray)
     return ray
 
 
+#: The watchdog of each local Ray instance this process started (finished ones are reaped
+#: when the next one starts).
+_WATCHDOGS: list[subprocess.Popen] = []
+
+
+def start_watchdog(ray) -> subprocess.Popen | None:
+    """Start the :mod:`~scmarl.training.sweep.watchdog` of the local Ray instance this process
+    has just started.
+
+    SIGKILL of this process cannot be caught: the watchdog, a process of its own session, then
+    ends what is left of the instance, and only of this instance (``ray stop`` restricted to its
+    session folder). The session folder is ``os.path.join(get_temp_dir(), get_session_name())``
+    of ``ray.get_runtime_context()``; the log is ``logs/scmarl_watchdog.log`` in that folder.
+
+    Returns:
+        The watchdog, or ``None`` where there is none: not on Linux (it reads ``/proc``), the
+        instance was not started by this process (its session name ends with the PID of the
+        process that started it), or the watchdog could not be started (logged; the sweep
+        goes on without it).
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    context = ray.get_runtime_context()
+    session = context.get_session_name()
+    if not is_own_session(session, os.getpid()):
+        return None
+    folder = Path(context.get_temp_dir()) / session
+    cmd = watchdog_command(os.getpid(), folder)
+    _WATCHDOGS[:] = [w for w in _WATCHDOGS if w.poll() is None]
+    flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
+    try:  # appended, never through a link (as scmarl.io.append_text)
+        with open(os.open(folder / "logs" / LOG_FILE, flags, 0o644), "ab") as log:
+            proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=log,
+                start_new_session=True,  # no Ctrl-C or hang-up of the terminal reaches it
+            )
+    except OSError as err:
+        logging.getLogger(__name__).warning("no watchdog for Ray session %s: %s", session, err)
+        return None
+    _WATCHDOGS.append(proc)
+    return proc
+
+
 #: Signals that end a sweep the way Ctrl-C does: its tasks are cancelled and the local Ray
-#: instance it started is shut down, so no Ray process outlives it (SIGKILL cannot be caught).
+#: instance it started is shut down, so no Ray process outlives it (SIGKILL cannot be caught:
+#: the watchdog of :func:`start_watchdog` ends what it leaves).
 TERMINATING_SIGNALS = ("SIGTERM", "SIGHUP")
 
 
