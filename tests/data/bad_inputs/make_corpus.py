@@ -152,7 +152,7 @@ def cases() -> list[dict]:
     add("reproduce-out-read-only", ["reproduce", "--out", "/sys/kernel/scmarl_out"])
     add("reproduce-out-is-a-file", ["reproduce", "--out", "taken"], {"taken": "a file"})
     add("reproduce-seeds-100000", ["reproduce", "--seeds", "100000", "--out", "out"])
-    add("sweep-seeds-0-999", ["sweep", "--seeds", "0-999", "--out", "out"])
+    add("sweep-seeds-0-999", ["sweep", "--seeds", "0-999", "--workers", "1", "--out", "out"])
     add("sweep-set-lr-nan", ["sweep", "--set", "lr=nan", "--out", "out", "--dry-run"])
     add("unknown-scheduler", ["evaluate", "--scheduler", "magic", "--out", "out"])
     add("unknown-algo", ["train", "--algo", "magic", "--out", "out"])
