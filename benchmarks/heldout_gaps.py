@@ -1,13 +1,17 @@
-"""The oracle-guided agents of ``benchmarks/imitation.py`` on the 31 held-out station seasons.
+"""Trained runs on the 31 held-out station seasons, paired with paper SCMARL seed 0.
 
-Each committed run (``results/imitation_agents/``: behaviour cloning, and PPO at the paper budget
-from it) is evaluated like ``benchmarks/forecast_ablation.py`` does (closed loop with the EKF and
-the season's 14-day forecast, noise seed 0, cost on the oracle's objective against the stored
-oracle) and paired, season by season, with the reproduction's paper-SCMARL agent of seed 0 (the
-K = 0 rows of ``results/forecast_ablation_seed0.json``). Resumable: each season is kept in the
-JSON as it finishes. The held-out seasons only report.
+Each run is evaluated like ``benchmarks/forecast_ablation.py`` does: closed loop with the EKF
+and the season's 14-day forecast, noise seed 0, cost on the oracle's objective against the
+stored oracle. It is paired, season by season, with the reproduction's paper-SCMARL agent of
+seed 0 (the K = 0 rows of ``results/forecast_ablation_seed0.json``). The default runs are the
+oracle-guided agents of ``benchmarks/imitation.py`` committed in ``results/imitation_agents/``
+(behaviour cloning, and PPO at the paper budget from it); ``--run LABEL=RUN_FOLDER ...`` names
+others. Resumable: each season is kept in the JSON as it finishes. The held-out seasons only
+report.
 
-    python benchmarks/imitation_heldout.py
+    python benchmarks/heldout_gaps.py          # the oracle-guided agents
+    python benchmarks/heldout_gaps.py --out benchmarks/results/belief_heldout.json \
+        --run belief=benchmarks/results/belief_agents/scmarl_belief_seed0
 """
 
 from __future__ import annotations
@@ -24,21 +28,31 @@ from scmarl.reproduction.protocol import HELDOUT_SEASONS
 
 HERE = Path(__file__).parent
 AGENTS = HERE / "results" / "imitation_agents"
-#: Label → committed run.
-RUNS = {"bc": "bc_scmarl_w16_d0x2", "bc_ppo": "bc_scmarl_w16_d0x2_ppo9800"}
+#: Label → committed run (the default runs).
+RUNS = {"bc": AGENTS / "bc_scmarl_w16_d0x2", "bc_ppo": AGENTS / "bc_scmarl_w16_d0x2_ppo9800"}
+
+
+def labelled_run(text: str) -> tuple[str, Path]:
+    """``LABEL=RUN_FOLDER`` → (label, folder)."""
+    label, sep, folder = text.partition("=")
+    if not sep or not label or not folder:
+        raise argparse.ArgumentTypeError(f"expected LABEL=RUN_FOLDER, got {text!r}")
+    return label, Path(folder)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", type=Path, default=HERE / "results" / "imitation_heldout.json")
+    p.add_argument("--run", type=labelled_run, nargs="+", default=None, help="LABEL=RUN_FOLDER")
     args = p.parse_args(argv)
+    runs = dict(args.run) if args.run else RUNS
     doc = json.loads(args.out.read_text()) if args.out.exists() else {"results": {}}
-    for label, run in RUNS.items():
+    for label, run in runs.items():
         per = doc["results"].setdefault(label, {})
         for season in HELDOUT_SEASONS:
             key = f"{season[0]}_{season[1]}"
             if key not in per:
-                per[key] = season_result(AGENTS / run, season)
+                per[key] = season_result(run, season)
                 atomic_write_text(args.out, json.dumps(json_safe(doc), indent=1))
     base_doc = json.loads((HERE / "results" / "forecast_ablation_seed0.json").read_text())
     base = base_doc["results"]["0"]
