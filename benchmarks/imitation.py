@@ -31,7 +31,6 @@ import dataclasses
 import json
 import os
 import time
-from datetime import date
 from pathlib import Path
 
 import numpy as np
@@ -49,22 +48,9 @@ ORACLE_MOVES, ORACLE_TIME_S = 40, 45.0
 
 def generated_seasons(n: int) -> dict:
     """``n`` generated seasons (seed :data:`SEASONS_SEED`) dated in the paper's year."""
-    from scmarl.weather.generator import GENERATOR_SEASON_START, WeatherGenerator
-    from scmarl.weather.series import GENERATED_STATION, WeatherSeries
+    from scmarl.reproduction.pipeline import generated_weathers
 
-    g = WeatherGenerator().sample(n, torch.Generator().manual_seed(SEASONS_SEED))
-    start = date(2022, *GENERATOR_SEASON_START)
-    return {
-        f"bench_generated_{k:02d}": WeatherSeries.from_arrays(
-            start,
-            g.tavg_c[k].numpy(),
-            g.precip_mm[k].numpy(),
-            g.et0_mm[k].numpy(),
-            station=GENERATED_STATION,
-            source=f"WeatherGenerator(seed={SEASONS_SEED})[{k}]",
-        )
-        for k in range(n)
-    }
+    return generated_weathers(n, seed=SEASONS_SEED, name="bench_generated_{k:02d}")
 
 
 def season_oracle(name: str, weather, folder: Path) -> dict:

@@ -800,24 +800,27 @@ def season_key(season: tuple[str, int]) -> str:
     return f"{season[0]}_{season[1]}"
 
 
-def generated_weathers(n: int) -> dict[str, Any]:
-    """``n`` seasons of the weather generator (seed :data:`GENERATED_SEASONS_SEED`), as weather
-    series dated in the paper's year."""
+def generated_weathers(
+    n: int, seed: int = GENERATED_SEASONS_SEED, name: str = "generated_{k:03d}"
+) -> dict[str, Any]:
+    """``n`` seasons of the weather generator (seed ``seed``, default
+    :data:`GENERATED_SEASONS_SEED`), as weather series dated in the paper's year, keyed by
+    ``name.format(k=k)``."""
     import torch
 
     from scmarl.weather.generator import GENERATOR_SEASON_START, WeatherGenerator
     from scmarl.weather.series import GENERATED_STATION, WeatherSeries
 
-    g = WeatherGenerator().sample(n, torch.Generator().manual_seed(GENERATED_SEASONS_SEED))
+    g = WeatherGenerator().sample(n, torch.Generator().manual_seed(seed))
     start = date(PAPER_SEASON[1], *GENERATOR_SEASON_START)
     return {
-        f"generated_{k:03d}": WeatherSeries.from_arrays(
+        name.format(k=k): WeatherSeries.from_arrays(
             start,
             g.tavg_c[k].numpy(),
             g.precip_mm[k].numpy(),
             g.et0_mm[k].numpy(),
             station=GENERATED_STATION,
-            source=f"WeatherGenerator(seed={GENERATED_SEASONS_SEED})[{k}]",
+            source=f"WeatherGenerator(seed={seed})[{k}]",
         )
         for k in range(n)
     }
