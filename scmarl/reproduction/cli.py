@@ -35,8 +35,9 @@ def reproduction_cost(args: argparse.Namespace) -> Cost:
     from scmarl.training.config import TrainConfig
 
     config = TrainConfig.from_profile(PROTOCOL_PROFILE, field_csv=args.field_csv)
-    field = config.make_field()
-    run = training_request_cost(config)
+    fields: dict = {}
+    run = training_request_cost(config, fields)
+    (field,) = fields.values()
     runs = args.seeds * len(PROTOCOL_ALGOS)
     at_once = max(1, min(args.workers, runs))
     per_seed = (
