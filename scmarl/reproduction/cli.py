@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from scmarl.cli_support import check_output_dir, positive_int
+from scmarl.cli_support import check_output_dir, non_negative_int, positive_int
 from scmarl.estimates import Cost, check_cost, season_cost
 from scmarl.training.cli import training_request_cost
 
@@ -27,6 +27,7 @@ def reproduction_cost(args: argparse.Namespace) -> Cost:
     """A lower estimate of the reproduction's cost: the training runs (``--workers`` at a time)
     and the closed-loop seasons; the oracle and the MPC's searches come on top."""
     from scmarl.reproduction.protocol import (
+        BEYOND_METHODS,
         HELDOUT_SCHEDULERS,
         HELDOUT_SEASONS,
         PROTOCOL_ALGOS,
@@ -38,7 +39,9 @@ def reproduction_cost(args: argparse.Namespace) -> Cost:
     fields: dict = {}
     run = training_request_cost(config, fields)
     (field,) = fields.values()
-    runs = args.seeds * len(PROTOCOL_ALGOS)
+    beyond = [BEYOND_METHODS[m] for m in args.beyond_methods] if "beyond" in args.parts else []
+    beyond_ppo = sum(m.algo is not None and m.ppo for m in beyond)
+    runs = args.seeds * len(PROTOCOL_ALGOS) + args.beyond_seeds * beyond_ppo
     at_once = max(1, min(args.workers, runs))
     per_seed = (
         args.noise_seeds * len(PROTOCOL_ALGOS)
@@ -46,8 +49,11 @@ def reproduction_cost(args: argparse.Namespace) -> Cost:
         + args.heldout_noise_seeds * len(HELDOUT_SEASONS) * len(HELDOUT_SCHEDULERS)
         + max(args.generated_seasons, 0) * len(HELDOUT_SCHEDULERS)
     )
+    beyond_seasons = (len(beyond) + 2) * (
+        args.beyond_seeds * args.heldout_noise_seeds * len(HELDOUT_SEASONS) + args.beyond_generated
+    )
     seasons = season_cost(
-        seasons=args.seeds * per_seed,
+        seasons=args.seeds * per_seed + (beyond_seasons if beyond else 0),
         days=SEASON_DAYS,
         zones=field.n_zones,
         nodes=field.grid.n_nodes,
@@ -82,6 +88,9 @@ def _run(args: argparse.Namespace) -> int:
         parts=tuple(args.parts),
         progress=not args.no_progress,
         field_csv=args.field_csv,
+        beyond_seeds=args.beyond_seeds,
+        beyond_methods=tuple(args.beyond_methods),
+        beyond_generated=args.beyond_generated,
     )
     results = reproduce(cfg)
     for claim, v in results["verdicts"].items():
@@ -93,7 +102,10 @@ def _run(args: argparse.Namespace) -> int:
 def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``reproduce`` on an ``argparse`` subparsers object (handler in ``func``)."""
     from scmarl.reproduction.protocol import (
+        BEYOND_METHODS,
         DEFAULT_ALIGNMENT_STATES,
+        DEFAULT_BEYOND_GENERATED,
+        DEFAULT_BEYOND_SEEDS,
         DEFAULT_GENERATED_SEASONS,
         DEFAULT_HELDOUT_NOISE_SEEDS,
         DEFAULT_MPC_NOISE_SEEDS,
@@ -136,6 +148,27 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
         help=f"generated seasons, 0 to skip (default {DEFAULT_GENERATED_SEASONS})",
     )
     p.add_argument("--alignment-states", type=positive_int, default=DEFAULT_ALIGNMENT_STATES)
+    p.add_argument(
+        "--beyond-seeds",
+        type=positive_int,
+        default=DEFAULT_BEYOND_SEEDS,
+        help=f"training seeds of each beyond method (default {DEFAULT_BEYOND_SEEDS})",
+    )
+    p.add_argument(
+        "--beyond-methods",
+        nargs="+",
+        choices=list(BEYOND_METHODS),
+        default=list(BEYOND_METHODS),
+        metavar="METHOD",
+        help=f"methods of the beyond part: {', '.join(BEYOND_METHODS)} (default: all)",
+    )
+    p.add_argument(
+        "--beyond-generated",
+        type=non_negative_int,
+        default=DEFAULT_BEYOND_GENERATED,
+        help="generated seasons of the beyond part, each with its own oracle solve; 0: "
+        f"held-out only (default {DEFAULT_BEYOND_GENERATED})",
+    )
     p.add_argument(
         "--parts",
         nargs="+",

@@ -675,6 +675,131 @@ class Reproduction:
         plot_oracle_gaps(oracle_by_season(result), self.out / FIGURES_DIR)
         return result
 
+    # ------------------------------------------------------------------ beyond
+    def beyond_runs(self):
+        from scmarl.reproduction.beyond import BeyondRuns
+
+        return BeyondRuns(self)
+
+    def beyond_inputs(self) -> dict | None:
+        """The beyond methods' finished seeds (trained first when the ``train`` part is asked
+        for), paper SCMARL's (the protocol's seeds below ``beyond_seeds``), the seasons."""
+        from scmarl.reproduction.beyond import BASELINE, RULE
+        from scmarl.reproduction.protocol import BEYOND_METHODS
+
+        learned = [m for m in self.cfg.beyond_methods if BEYOND_METHODS[m].algo is not None]
+        runs = self.beyond_runs()
+        if "train" in self.cfg.parts:
+            runs.train(learned)
+        base = [s for s in self._seeds_for(BASELINE) if s < self.cfg.beyond_seeds]
+        if not base:
+            return None
+        seeds: dict[str, list] = {BASELINE: base, RULE: [None]}
+        for m in self.cfg.beyond_methods:
+            seeds[m] = sorted(runs.finished(m)) if m in learned else [None]
+        return {
+            "seeds": seeds,
+            "seasons": {
+                "heldout": [list(s) for s in self.cfg.heldout_seasons],
+                "generated": self.cfg.beyond_generated,
+            },
+            "generated_seed": GENERATED_SEASONS_SEED,
+            "noise": self.cfg.heldout_noise_seeds,
+            "days": self.cfg.season_days,
+        }
+
+    def _beyond_job_runs(self, label: str) -> dict:
+        from scmarl.reproduction.beyond import BASELINE
+
+        if label == BASELINE:
+            return self.finished(BASELINE)
+        return self.beyond_runs().finished(label)
+
+    def _beyond_jobs(self, label: str, seeds: Sequence, noise: int, key: str) -> list[SeasonJob]:
+        from scmarl.reproduction.protocol import BEYOND_METHODS
+
+        name = BEYOND_METHODS[label].scheduler if label in BEYOND_METHODS else label
+        if seeds == [None]:
+            return [SeasonJob(label, name, None, None, n, key) for n in range(noise)]
+        runs = self._beyond_job_runs(label)
+        return [SeasonJob(label, name, runs[s], s, n, key) for s in seeds for n in range(noise)]
+
+    def compute_beyond(self, inputs: dict) -> dict:
+        """Every beyond method, paper SCMARL and the triggered rule on the held-out seasons
+        (every training seed) and the generated ones (round robin over training seeds), each
+        schedule scored against the oracle of its season (:mod:`scmarl.reproduction.beyond`)."""
+        from scmarl.control.season_model import SeasonZoneModel
+        from scmarl.evaluation.season import SeasonRunner, load_evaluation_weather
+        from scmarl.reproduction import beyond as by
+        from scmarl.reproduction.protocol import BEYOND_METHODS
+        from scmarl.reproduction.report import plot_beyond
+
+        seeds, noise = inputs["seeds"], inputs["noise"]
+        store = self.season_dir("beyond")
+        seasons: dict[str, Any] = {
+            season_key(s): (s, None) for s in map(tuple, inputs["seasons"]["heldout"])
+        }
+        n_gen = inputs["seasons"]["generated"]
+        generated: dict[str, int] = {}  # key → its index k (training seed k mod n)
+        if n_gen:
+            for k, (key, w) in enumerate(generated_weathers(n_gen).items()):
+                seasons[key] = (key, w)
+                generated[key] = k
+        rows: list[dict] = []
+        oracles: dict[str, dict] = {}
+        for key, (season, w) in seasons.items():
+            weather = w if w is not None else load_evaluation_weather(*season)
+            oracles[key] = oracle_season(
+                season,
+                self.season_dir("oracle"),
+                self.season_config(),
+                range(self.cfg.noise_seeds),
+                field=self.field,
+                weather=w,
+            )
+            jobs = []
+            for label, ss in seeds.items():
+                if key in generated and ss != [None]:
+                    ss = [ss[generated[key] % len(ss)]] if ss else []
+                jobs += self._beyond_jobs(label, ss, noise if key not in generated else 1, key)
+            part_rows = self._run(jobs, {key: weather}, "beyond", inputs)
+            if any(r.get(by.COST_KEY) is None for r in part_rows):
+                runner = SeasonRunner(
+                    field=self.field, weather=weather, config=self.season_config()
+                )
+                by.add_costs(part_rows, jobs, store, SeasonZoneModel.from_runner(runner))
+            rows += part_rows
+        held = {k: v for k, v in oracles.items() if k not in generated}
+        gen = {k: v for k, v in oracles.items() if k in generated}
+        learned = [m for m in seeds if BEYOND_METHODS.get(m, None) and BEYOND_METHODS[m].algo]
+        result: dict[str, Any] = {}
+        for name, orc in (("heldout", held), ("generated", gen)):
+            if not orc:
+                continue
+            per = by.per_season([r for r in rows if r["weather"] in orc], orc)
+            summary = by.summarise(per)
+            result[name] = {
+                "schedulers": summary,
+                "target": by.target_check(summary, learned),
+                "seasons": per,
+                "oracle_events_mean": sum(o["summary"]["n_events"] for o in orc.values())
+                / len(orc),
+            }
+        result["training"] = {m: self.beyond_runs().training_minutes(m) for m in learned}
+        result["training"][by.BASELINE] = (
+            (self.load_part("table2") or {}).get("result", {}).get(by.BASELINE)
+        )
+        first = {lb: self._beyond_jobs(lb, ss[:1], 1, "t")[0] for lb, ss in seeds.items() if ss}
+        timed = {lb: (j.scheduler, j.run) for lb, j in first.items() if lb != by.RULE}
+        if self.cfg.heldout_seasons:
+            result["decision_time"] = by.decision_times(
+                self, timed, self.cfg.heldout_seasons[0], rows
+            )
+        result["seeds"] = seeds
+        result["figure"] = plot_beyond(result, self.out / FIGURES_DIR)
+        result["rows"] = rows
+        return result
+
     def schedule_costs(self, season, rows: Sequence[dict]) -> dict[str, tuple[float, int]]:
         """Each scheduler's mean cost on the oracle's objective and model (the applied
         schedules of its stored seasons of this season, noise-free) and the number of stored
@@ -707,23 +832,27 @@ class Reproduction:
 
 
 def oracle_season(
-    season, store_dir: Path, config, noise_seeds: Sequence[int], *, field=None
+    season, store_dir: Path, config, noise_seeds: Sequence[int], *, field=None, weather=None
 ) -> dict:
     """Solve the oracle of one season on ``field`` (default Lethbridge; or read it from
     ``store_dir``), replay its schedule through the closed loop on ``noise_seeds``, and return
-    its summary and mean metrics."""
+    its summary and mean metrics.
+
+    ``season`` is a ``(station, year)`` of the weather data, or, with ``weather`` (a weather
+    series: a generated season), that season's key.
+    """
     import torch
 
     from scmarl.evaluation.oracle import evaluate_oracle, solve_oracle
     from scmarl.evaluation.season import load_evaluation_weather
 
-    key = season_key(season)
+    key = season if weather is not None else season_key(season)
     store = Path(store_dir)
     store.mkdir(parents=True, exist_ok=True)
     path = store / f"{key}.json"
     if path.exists():
         return json.loads(path.read_text())
-    weather = load_evaluation_weather(*season)
+    weather = weather if weather is not None else load_evaluation_weather(*season)
     t0 = time.perf_counter()
     res = solve_oracle(field, weather=weather, config=config)
     solve_s = time.perf_counter() - t0
@@ -1009,6 +1138,7 @@ PARTS = {
         Part("heldout", "heldout_inputs", "compute_heldout"),
         Part("generated", "generated_inputs", "compute_generated"),
         Part("oracle", "oracle_inputs", "compute_oracle"),
+        Part("beyond", "beyond_inputs", "compute_beyond"),
     )
 }
 

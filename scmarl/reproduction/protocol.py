@@ -76,6 +76,55 @@ ALIGNMENT_EXPERIMENTS = {
 PAPER_HOURS = {"scmarl": 9.2, "dmarl": 8.8}
 #: The paper's alignment (Table 3): 1,967 of 2,000.
 PAPER_ALIGNMENT = 1967 / 2000
+#: Training seeds of each method of the ``beyond`` part (and of paper SCMARL it is paired with).
+DEFAULT_BEYOND_SEEDS = 5
+
+
+@dataclass(frozen=True)
+class BeyondMethod:
+    """A scheduler of the ``beyond`` part (:mod:`scmarl.reproduction.beyond`).
+
+    Attributes:
+        scheduler: its registry name (what runs its seasons).
+        algo: the algorithm it trains (``None``: it trains nothing).
+        train: ``TrainConfig`` fields over the paper profile (env options for the PPO run or
+            the BC agents).
+        imitation: ``ImitationConfig`` fields of its behaviour-cloning run (``None``: no BC).
+        ppo: whether it trains with PPO at the paper budget (after BC when ``imitation``).
+    """
+
+    scheduler: str
+    algo: str | None = "scmarl"
+    train: dict = field(default_factory=dict)
+    imitation: dict | None = None
+    ppo: bool = True
+
+    def bc_label(self, label: str) -> str:
+        """The BC method whose runs a BC + PPO method starts from (itself when it has no PPO)."""
+        if self.imitation is None or not self.ppo:
+            return label
+        return next(
+            k
+            for k, m in BEYOND_METHODS.items()
+            if m.imitation == self.imitation and not m.ppo and m.train == self.train
+        )
+
+
+#: The methods of the ``beyond`` part, by label (docs/reproduction.md, "Beyond"): forecast-aware
+#: SCMARL at K = 3, 7 and 14 forecast days, belief-state SCMARL, the oracle-guided agents (BC
+#: alone and BC then PPO) and the receding-horizon forecast MPC (no training; ~2 s a day).
+BEYOND_METHODS = {
+    "scmarl[forecast3]": BeyondMethod("scmarl", train={"env_kwargs": {"forecast_days": 3}}),
+    "scmarl[forecast7]": BeyondMethod("scmarl", train={"env_kwargs": {"forecast_days": 7}}),
+    "scmarl[forecast14]": BeyondMethod("scmarl", train={"env_kwargs": {"forecast_days": 14}}),
+    "scmarl[belief]": BeyondMethod("scmarl", train={"env_kwargs": {"observation": "belief"}}),
+    "scmarl[bc]": BeyondMethod("scmarl", imitation={}, ppo=False),
+    "scmarl[bc+ppo]": BeyondMethod("scmarl", imitation={}),
+    "forecast-mpc": BeyondMethod("forecast-mpc", algo=None, ppo=False),
+}
+#: Generated seasons of the ``beyond`` part (the generated part's first ones; each needs its
+#: own oracle solve, 15–140 s here).
+DEFAULT_BEYOND_GENERATED = DEFAULT_GENERATED_SEASONS
 #: The parts of a reproduction, in the order they run.
 PARTS = (
     "train",
@@ -90,6 +139,7 @@ PARTS = (
     "heldout",
     "generated",
     "oracle",
+    "beyond",
 )
 
 
@@ -120,6 +170,10 @@ class ReproduceConfig:
         field_csv: the field of every run and season, a field CSV file (made absolute;
             ``None``: the field of the runs already in the runs folder when they were trained
             on a field file, else the Lethbridge field).
+        beyond_seeds: training seeds ``0..beyond_seeds−1`` of each ``beyond`` method.
+        beyond_methods: the methods of the ``beyond`` part (labels of
+            :data:`BEYOND_METHODS`).
+        beyond_generated: generated seasons of the ``beyond`` part (0: held-out only).
     """
 
     out_dir: str | Path
@@ -140,17 +194,32 @@ class ReproduceConfig:
     parts: tuple[str, ...] = field(default_factory=lambda: PARTS)
     progress: bool = True
     field_csv: str | None = None
+    beyond_seeds: int = DEFAULT_BEYOND_SEEDS
+    beyond_methods: tuple[str, ...] = tuple(BEYOND_METHODS)
+    beyond_generated: int = DEFAULT_BEYOND_GENERATED
 
     def __post_init__(self) -> None:
         if self.field_csv is not None:  # a run folder must load from any working directory
             self.field_csv = os.path.abspath(os.path.expanduser(str(self.field_csv)))
-        for name in ("seeds", "noise_seeds", "mpc_noise_seeds", "heldout_noise_seeds"):
+        for name in (
+            "seeds",
+            "noise_seeds",
+            "mpc_noise_seeds",
+            "heldout_noise_seeds",
+            "beyond_seeds",
+        ):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.min_training_seeds < 1:
             raise ValueError("min_training_seeds must be >= 1")
         if self.generated_seasons < 0 or self.alignment_states < 1:
             raise ValueError("generated_seasons must be >= 0 and alignment_states >= 1")
+        if self.beyond_generated < 0:
+            raise ValueError(f"beyond_generated must be >= 0, got {self.beyond_generated}")
+        self.beyond_methods = tuple(self.beyond_methods)
+        bad = sorted(set(self.beyond_methods) - set(BEYOND_METHODS))
+        if bad:
+            raise ValueError(f"unknown beyond methods {bad}; known: {', '.join(BEYOND_METHODS)}")
         if self.workers is not None and self.workers < 1:
             raise ValueError("workers must be >= 1")
         unknown = sorted(set(self.parts) - set(PARTS))
@@ -202,6 +271,8 @@ def plan(cfg: ReproduceConfig, algos=None, seeds=None, **kw):
 
 __all__ = [
     "ALIGNMENT_EXPERIMENTS",
+    "BEYOND_METHODS",
+    "BeyondMethod",
     "HELDOUT_SEASONS",
     "ORACLE_SEASONS",
     "PAPER_SEASON",

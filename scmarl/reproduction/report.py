@@ -44,6 +44,16 @@ ORACLE_SUMMARY_GAPS = {
     "gap_zone_days_below_band": ("zone-days below band", "{:+.1f}"),
     "gap_band_violation": ("band violation [θ·day]", "{:+.3f}"),
 }
+#: Figure of the beyond part: every scheduler's relative extra cost over the oracle.
+BEYOND_FIGURE = "beyond_oracle_gap.png"
+#: Columns of the beyond part's oracle-gap table: summary key → (label, format).
+BEYOND_COLUMNS = {
+    "relative_extra_cost": ("extra cost / oracle's", "{:+.2f}"),
+    "gap_irrigation_mm": ("water [mm]", "{:+.1f}"),
+    "gap_irrigation_events": ("events", "{:+.1f}"),
+    "gap_band_violation": ("band violation [θ·day]", "{:+.3f}"),
+    "gap_yield_kg_m2": ("yield [kg/m²]", "{:+.4f}"),
+}
 #: Metrics shown in the report's tables: key → (label, format).
 REPORT_METRICS = {
     "irrigation_total_sum_zones_m": ("irrigation, sum of zones [m]", "{:.3f}"),
@@ -145,6 +155,43 @@ def plot_oracle_gaps(orc: Mapping[str, Any], fig_dir: Path) -> str | None:
     )
     fig.tight_layout()
     return _save_figure(fig, fig_dir / ORACLE_FIGURE)
+
+
+def plot_beyond(result: Mapping[str, Any], fig_dir: Path) -> str | None:
+    """The beyond part's relative extra cost over the oracle: each scheduler's mean with its
+    95 % interval over seasons, held-out and generated seasons side by side. ``None`` without
+    seasons."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [(n, result[n]["schedulers"]) for n in ("heldout", "generated") if result.get(n)]
+    panels = [(n, {k: v for k, v in s.items() if v.get("relative_extra_cost")}) for n, s in panels]
+    panels = [(n, s) for n, s in panels if s]
+    if not panels:
+        return None
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.6), squeeze=False)
+    for ax, (name, summary) in zip(axes[0], panels, strict=True):
+        labels = sorted(summary, key=lambda k: summary[k]["relative_extra_cost"]["mean"])
+        for i, label in enumerate(labels):
+            e = summary[label]["relative_extra_cost"]
+            ax.errorbar(
+                e["mean"],
+                i,
+                xerr=[[e["mean"] - e["low"]], [e["high"] - e["mean"]]],
+                fmt="o",
+                color=f"C{i}",
+                capsize=3,
+            )
+        ax.axvline(0.0, color="0.6", lw=0.8, ls="--")
+        ax.set_yticks(range(len(labels)), labels, fontsize=8)
+        seasons = max(v["relative_extra_cost"]["seasons"] for v in summary.values())
+        ax.set_xlabel("(cost − oracle) / oracle")
+        ax.set_title(f"{name}: {seasons} seasons (mean, 95 % CI over seasons)", fontsize=9)
+    fig.tight_layout()
+    return _save_figure(fig, fig_dir / BEYOND_FIGURE)
 
 
 def _save_figure(fig, path: Path) -> str:
@@ -278,6 +325,7 @@ def collect_results(rep) -> dict[str, Any]:
     orc = res.get("oracle")
     out["oracle"] = None if orc is None else oracle_by_season(orc)
     out["oracle_pooled"] = None if orc is None else oracle_pooled(out["oracle"])
+    out["beyond"] = _strip_rows(res.get("beyond"))
     out["alignment_study"] = res.get("alignment")
     out["surrogate"] = res.get("surrogate")
     out["verdicts"] = verdicts(out)
@@ -518,6 +566,9 @@ def format_report(results: Mapping[str, Any], discussion: str | None = None) -> 
     if orc:
         lines += ["", "## Beyond the paper: gap to a perfect-information oracle", ""]
         lines += _oracle_md(orc, results.get("oracle_pooled"))
+    by = results.get("beyond")
+    if by:
+        lines += _beyond_md(by)
     fig = "figures/" + CURVES_FIGURE
     lines += [
         "",
@@ -611,6 +662,81 @@ def _oracle_md(orc: Mapping[str, Any], pooled: Mapping[str, Any] | None) -> list
     return lines + ["", "</details>"]
 
 
+def _beyond_md(by: Mapping[str, Any]) -> list[str]:
+    """The beyond part: the oracle-gap table (held-out, generated), the target, the times."""
+    lines = [
+        "",
+        "## Beyond the paper: schedulers closer to the optimum",
+        "",
+        "Each scheduler's applied schedules scored on the oracle's objective and noise-free "
+        "model against the oracle of the same season: mean over seasons of the mean over "
+        "training seeds [95 % CI over seasons]; *vs SCMARL* is the paired difference to paper "
+        'SCMARL season by season (docs/reproduction.md, "Beyond").',
+    ]
+    keys = list(BEYOND_COLUMNS)
+    for name in ("heldout", "generated"):
+        part = by.get(name)
+        if not part:
+            continue
+        lines += [
+            "",
+            f"**{name} seasons** (oracle: {part['oracle_events_mean']:.1f} events a season)",
+            "",
+            "| scheduler | seeds | "
+            + " | ".join(BEYOND_COLUMNS[k][0] for k in keys)
+            + " | events / oracle's | vs SCMARL: cost | vs SCMARL: yield [kg/m²] |",
+            "|---|---:|" + "---:|" * (len(keys) + 3),
+        ]
+        seeds = by.get("seeds", {})
+        for label, s in part["schedulers"].items():
+            cells = [_fmt(s.get(k), BEYOND_COLUMNS[k][1]) for k in keys]
+            vs = s.get("minus_scmarl") or {}
+            ratio = s.get("events_ratio")
+            n = seeds.get(label)
+            lines.append(
+                f"| {label} | {'—' if not n or n == [None] else len(n)} | "
+                + " | ".join(cells)
+                + f" | {'—' if ratio is None else f'{ratio:.2f}'} | "
+                + f"{_fmt(vs.get('relative_extra_cost'), '{:+.2f}')} | "
+                + f"{_fmt(vs.get('yield_kg_m2'), '{:+.4f}')} |"
+            )
+        t = part.get("target") or {}
+        if t:
+            ok = {True: "met", False: "missed", None: "—"}
+            lines += [
+                "",
+                f"Best learned scheduler: **{t['best_learned']}**, relative extra cost "
+                f"{t['relative_extra_cost']:+.2f} (target ≤ +0.5: {ok[t['cost_met']]}); "
+                f"yield vs SCMARL {_num(t['yield_minus_scmarl'], '{:+.4f}')} kg/m² "
+                f"(≥ −0.002: {ok[t['yield_met']]}); events {_num(t['events_ratio'], '{:.2f}')}× "
+                f"the oracle's (≤ 2: {ok[t['events_met']]}).",
+            ]
+    tr, dt = by.get("training") or {}, by.get("decision_time") or {}
+    if tr or dt:
+        lines += [
+            "",
+            "Training time per run [min] (BC runs count the teacher's oracle solves) and "
+            "closed-loop time per day [s] (decision: that minus the triggered rule's):",
+            "",
+            "| scheduler | training [min] | runs timed | season [s/day] | decision [s/day] |",
+            "|---|---:|---:|---:|---:|",
+        ]
+        for label in sorted(set(tr) | set(dt)):
+            t, d = tr.get(label) or {}, dt.get(label) or {}
+            lines.append(
+                f"| {label} | {_num(t.get('minutes_per_run'), '{:.1f}')} | "
+                f"{t.get('runs_timed', '—')} | {_num(d.get('season_s_per_day'), '{:.3f}')} | "
+                f"{_num(d.get('decision_s_per_day'), '{:.3f}')} |"
+            )
+    if by.get("figure"):
+        lines += ["", f"![oracle gaps of the beyond part](figures/{BEYOND_FIGURE})"]
+    return lines
+
+
+def _num(v: float | None, fmt: str) -> str:
+    return "—" if v is None else fmt.format(v)
+
+
 def write_results(rep) -> dict[str, Any]:
     """Write ``results.json`` and ``REPORT.md`` of ``rep``'s folder; return the results."""
     results = collect_results(rep)
@@ -626,6 +752,7 @@ __all__ = [
     "format_report",
     "oracle_by_season",
     "oracle_pooled",
+    "plot_beyond",
     "plot_learning_curves",
     "plot_oracle_gaps",
     "verdicts",
