@@ -21,6 +21,8 @@ Usage::
 
     python benchmarks/bench_zones.py                         # B=64, 2 timed updates, fast
     python benchmarks/bench_zones.py --envs 4 --updates 1 --steps-per-day 2 --episode-days 3
+    python benchmarks/bench_zones.py --profile paper --layouts stacked \
+        --env-kwargs '{"coordinator_inputs": "root_zone"}'     # θ_RZ per zone to the coordinator
 """
 
 from __future__ import annotations
@@ -78,6 +80,14 @@ def _optimise(cfg: TrainConfig, batch, losses, optimisers, generator) -> dict:
         max_grad_norm=cfg.max_grad_norm,
         generator=generator,
     )
+
+
+def _coordinator_width(env) -> int | None:
+    """Width of the coordinator's flat observation (``None``: no coordinator group)."""
+    spec = env.observation_spec
+    if "coordinator" not in spec.keys():
+        return None
+    return int(sum(v.shape[-1] for k, v in spec["coordinator"].items(True, True)))
 
 
 def measure(cfg: TrainConfig, updates: int, warmup: int) -> dict:
@@ -152,6 +162,7 @@ def measure(cfg: TrainConfig, updates: int, warmup: int) -> dict:
         "optimise_s_per_update": mean(2),
         "ppo_s_per_update": mean(1) + mean(2),
         "parameters": sum(p.numel() for p in agents.parameters()),
+        "coordinator_observation": _coordinator_width(env),
         "learning_groups": len(losses),
         "timed_updates": len(timed),
     }
@@ -172,6 +183,9 @@ def main() -> None:
     p.add_argument("--episode-days", type=int, default=None, help="default: the profile's (30)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu")
+    p.add_argument(
+        "--env-kwargs", type=json.loads, default={}, help="JSON of env options, e.g. root_zone"
+    )
     args = p.parse_args()
     if args.updates < 1 or args.warmup < 0 or args.envs < 1:
         p.error("--updates and --envs must be >= 1, --warmup >= 0")
@@ -199,6 +213,7 @@ def main() -> None:
                 out_dir=tempfile.mkdtemp(prefix="bench_zones_"),
                 logger="none",
                 progress=False,
+                env_kwargs=args.env_kwargs,
                 **overrides,
             )
             results.append(
@@ -231,6 +246,7 @@ def main() -> None:
         "num_envs": cfg.num_envs,
         "episode_days": cfg.episode_days,
         "steps_per_day": cfg.steps_per_day,
+        "env_kwargs": cfg.env_kwargs,
         "field": f"Field.synthetic(M, seed={args.field_seed})",
         "updates": args.updates,
         "warmup": args.warmup,

@@ -200,3 +200,32 @@ def test_a_bc_run_with_other_settings_is_refused_not_counted(beyond_dir, tmp_pat
     path.write_text(json.dumps(saved))
     with pytest.raises(ValueError, match="bc_epochs: 4 → 3"):
         runs.finished("scmarl[bc]")
+
+
+def test_the_kept_agents_count_as_finished_runs_in_a_new_folder(beyond_dir, tmp_path, methods):
+    """The agents part keeps the methods' agents alone; copied to another folder's
+    ``beyond_runs`` they are the same finished runs, with the same decisions."""
+    import shutil
+
+    import torch
+
+    from scmarl.training import load_trained_agents
+
+    reproduce(_config(beyond_dir, parts=("agents",)), log_fn=lambda _: None)
+    kept = beyond_dir / by.BEYOND_AGENTS_DIR
+    out = tmp_path / "new"
+    shutil.copytree(kept, out / by.BEYOND_RUNS_DIR)
+    shutil.copytree(beyond_dir / "runs", out / "runs")
+    old = Reproduction(_config(beyond_dir)).beyond_runs()
+    new = Reproduction(_config(out)).beyond_runs()
+    for label in METHODS:
+        assert sorted(new.finished(label)) == sorted(old.finished(label)) == [0, 1]
+    a = load_trained_agents(old.finished("scmarl[forecast3]")[1])
+    b = load_trained_agents(new.finished("scmarl[forecast3]")[1])
+    for (ka, va), (kb, vb) in zip(
+        a.agents.state_dict().items(), b.agents.state_dict().items(), strict=True
+    ):
+        assert ka == kb and torch.equal(va, vb)
+    size = sum(f.stat().st_size for f in kept.rglob("*") if f.is_file())
+    full = sum(f.stat().st_size for f in (beyond_dir / by.BEYOND_RUNS_DIR).rglob("*.pt"))
+    assert size < full  # no optimiser state

@@ -28,8 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-#: Sub-folder of the methods' training runs in the reproduction folder.
-BEYOND_RUNS_DIR = "beyond_runs"
+#: Sub-folder of the methods' training runs in the reproduction folder, and of their agents
+#: alone (the ``agents`` part: small enough to keep with the results).
+BEYOND_RUNS_DIR, BEYOND_AGENTS_DIR = "beyond_runs", "beyond_agents"
 #: The paper's scheduler every method is paired with (its protocol runs).
 BASELINE = "scmarl"
 #: The rule every method is also compared with.
@@ -420,6 +421,7 @@ def _mean(values: Sequence[float | None]) -> float | None:
 __all__ = [
     "BASELINE",
     "BEYOND_GAPS",
+    "BEYOND_AGENTS_DIR",
     "BEYOND_RUNS_DIR",
     "BeyondRuns",
     "add_costs",

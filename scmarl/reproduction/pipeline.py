@@ -227,39 +227,23 @@ class Reproduction:
     def compute_agents(self, inputs: dict) -> dict:
         """The finished runs' trained agents alone (no optimiser state or metric history), in
         run folders that :func:`~scmarl.training.load_trained_agents` reads, under
-        ``agents/{algo}/seed_{s}``: small enough to keep with the results."""
-        from scmarl.training.checkpoint import load_checkpoint, save_checkpoint
-        from scmarl.training.trainer import CHECKPOINT_FILE, CONFIG_FILE, FIELD_FILE
-
-        def keep(src: Path, dst: Path) -> None:  # config.json, and the field file's copy
-            atomic_write_text(dst / CONFIG_FILE, (src / CONFIG_FILE).read_text())
-            if (src / FIELD_FILE).is_file():
-                data = (src / FIELD_FILE).read_bytes()
-                atomic_write(dst / FIELD_FILE, lambda p: p.write_bytes(data))
-
+        ``agents/{algo}/seed_{s}``: small enough to keep with the results. The beyond part's
+        runs go the same way to ``beyond_agents/`` (same layout as ``beyond_runs/``)."""
         out: dict[str, Any] = {}
         for algo in self.cfg.algos:
             for seed, run in sorted(self.finished(algo).items()):
                 dest = self.out / AGENTS_DIR / algo / run.name
-                for ckpt_file in sorted(run.rglob(CHECKPOINT_FILE)):
-                    unit = ckpt_file.parent.parent
-                    target = dest / unit.relative_to(run)
-                    if not (target / CHECKPOINT_FILE).exists():
-                        ckpt = load_checkpoint(ckpt_file, map_location="cpu")
-                        (target / CHECKPOINT_FILE).parent.mkdir(parents=True, exist_ok=True)
-                        save_checkpoint(
-                            target / CHECKPOINT_FILE,
-                            update=ckpt["update"],
-                            config=ckpt["config"],
-                            agents=ckpt["agents"],
-                            history=(ckpt.get("history") or [])[-1:],
-                        )
-                    keep(unit, target)
-                if (run / CONFIG_FILE).exists():
-                    dest.mkdir(parents=True, exist_ok=True)
-                    keep(run, dest)
-                size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
-                out.setdefault(algo, {})[seed] = {"path": str(dest), "bytes": size}
+                out.setdefault(algo, {})[seed] = keep_agents(run, dest)
+        from scmarl.reproduction.beyond import BEYOND_AGENTS_DIR
+        from scmarl.reproduction.protocol import BEYOND_METHODS
+
+        runs = self.beyond_runs()
+        for label in self.cfg.beyond_methods:
+            if BEYOND_METHODS[label].algo is None:
+                continue
+            for seed, run in sorted(runs.finished(label).items()):
+                dest = self.out / BEYOND_AGENTS_DIR / run.relative_to(runs.root)
+                out.setdefault("beyond", {}).setdefault(label, {})[seed] = keep_agents(run, dest)
         return out
 
     # ------------------------------------------------------------------ curves and Table 2
@@ -829,6 +813,46 @@ class Reproduction:
                 schedule_cost(model, res.decision, res.irrigation_mm)
             )
         return {label: (sum(v) / len(v), len(v)) for label, v in per.items()}
+
+
+def keep_agents(run: Path, dest: Path) -> dict:
+    """Copy ``run``'s trained agents alone (each checkpoint's agents, settings and final update;
+    no optimiser state or metric history) to ``dest``, a run folder that
+    :func:`~scmarl.training.load_trained_agents` reads, with the run's settings, its field file's
+    copy, the sweep's timing record and a BC run's record (which marks it finished); return its
+    path and size."""
+    from scmarl.training.checkpoint import load_checkpoint, save_checkpoint
+    from scmarl.training.imitation import IMITATION_FILE
+    from scmarl.training.sweep.runs import RUN_RECORD_FILE
+    from scmarl.training.trainer import CHECKPOINT_FILE, CONFIG_FILE, FIELD_FILE
+
+    kept_files = (CONFIG_FILE, FIELD_FILE, RUN_RECORD_FILE, IMITATION_FILE)
+
+    def keep(src: Path, dst: Path) -> None:
+        dst.mkdir(parents=True, exist_ok=True)
+        for name in kept_files:
+            if (src / name).is_file():
+                data = (src / name).read_bytes()
+                atomic_write(dst / name, lambda p, data=data: p.write_bytes(data))
+
+    for ckpt_file in sorted(run.rglob(CHECKPOINT_FILE)):
+        unit = ckpt_file.parent.parent
+        target = dest / unit.relative_to(run)
+        if not (target / CHECKPOINT_FILE).exists():
+            ckpt = load_checkpoint(ckpt_file, map_location="cpu")
+            (target / CHECKPOINT_FILE).parent.mkdir(parents=True, exist_ok=True)
+            save_checkpoint(
+                target / CHECKPOINT_FILE,
+                update=ckpt["update"],
+                config=ckpt["config"],
+                agents=ckpt["agents"],
+                history=(ckpt.get("history") or [])[-1:],
+            )
+        keep(unit, target)
+    if any((run / n).is_file() for n in kept_files):
+        keep(run, dest)
+    size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
+    return {"path": str(dest), "bytes": size}
 
 
 def oracle_season(

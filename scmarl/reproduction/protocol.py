@@ -111,13 +111,17 @@ class BeyondMethod:
 
 
 #: The methods of the ``beyond`` part, by label (docs/reproduction.md, "Beyond"): forecast-aware
-#: SCMARL at K = 3, 7 and 14 forecast days, belief-state SCMARL, the oracle-guided agents (BC
-#: alone and BC then PPO) and the receding-horizon forecast MPC (no training; ~2 s a day).
+#: SCMARL at K = 3, 7 and 14 forecast days, belief-state SCMARL, SCMARL whose coordinator sees
+#: θ_RZ per zone instead of profiles, the oracle-guided agents (BC alone and BC then PPO) and the
+#: receding-horizon forecast MPC (no training; ~2 s a day).
 BEYOND_METHODS = {
     "scmarl[forecast3]": BeyondMethod("scmarl", train={"env_kwargs": {"forecast_days": 3}}),
     "scmarl[forecast7]": BeyondMethod("scmarl", train={"env_kwargs": {"forecast_days": 7}}),
     "scmarl[forecast14]": BeyondMethod("scmarl", train={"env_kwargs": {"forecast_days": 14}}),
     "scmarl[belief]": BeyondMethod("scmarl", train={"env_kwargs": {"observation": "belief"}}),
+    "scmarl[root_zone]": BeyondMethod(
+        "scmarl", train={"env_kwargs": {"coordinator_inputs": "root_zone"}}
+    ),
     "scmarl[bc]": BeyondMethod("scmarl", imitation={}, ppo=False),
     "scmarl[bc+ppo]": BeyondMethod("scmarl", imitation={}),
     "forecast-mpc": BeyondMethod("forecast-mpc", algo=None, ppo=False),
