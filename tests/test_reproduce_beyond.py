@@ -17,6 +17,8 @@ TINY_BC = dict(windows=2, tail_days=2, teacher_max_moves=2, teacher_time_budget_
 METHODS = {
     "scmarl[forecast3]": BeyondMethod("scmarl", train={"env_kwargs": {"forecast_days": 3}}),
     "scmarl[bc]": BeyondMethod("scmarl", imitation=TINY_BC, ppo=False),
+    # a method kept off the generated seasons (as the forecast MPC is)
+    "rule[heldout]": BeyondMethod("triggered", algo=None, ppo=False, generated=False),
 }
 
 
@@ -88,10 +90,13 @@ def test_the_part_reports_every_scheduler_on_heldout_and_generated(beyond_dir):
         "triggered": [None],
         "scmarl[forecast3]": [0, 1],
         "scmarl[bc]": [0, 1],
+        "rule[heldout]": [None],
     }
     for name, seasons in (("heldout", 1), ("generated", 1)):
         summary = res[name]["schedulers"]
-        assert set(summary) == set(res["seeds"])
+        assert set(summary) == set(res["seeds"]) - (
+            {"rule[heldout]"} if name == "generated" else set()
+        )
         for label, s in summary.items():
             e = s["relative_extra_cost"]
             assert e["low"] <= e["mean"] <= e["high"] and e["seasons"] == seasons
@@ -130,7 +135,7 @@ def test_each_cost_is_the_stored_schedule_scored_against_its_oracle(beyond_dir):
     )
     model = SeasonZoneModel.from_runner(runner)
     rows = [r for r in _part(beyond_dir)["result"]["rows"] if r["weather"] == key]
-    assert len(rows) == 2 + 1 + 2 + 2
+    assert len(rows) == 2 + 1 + 2 + 2 + 1
     rel: dict[str, list[float]] = {}
     for r in rows:
         job = SeasonJob(r["label"], "", None, r["training_seed"], r["noise_seed"], key)
@@ -165,7 +170,7 @@ def test_a_restored_folder_grows_without_rerunning_its_seasons(beyond_dir, tmp_p
     reproduce(_config(out, heldout_noise_seeds=2), log_fn=lambda _: None)
     rows = _part(out)["result"]["rows"]
     files = sorted(p.name for p in (out / "seasons" / "beyond_12days").iterdir())
-    assert len(files) == 2 + 1 + 2 + 2 and all("noise1" in f for f in files)
+    assert len(files) == 2 + 1 + 2 + 2 + 1 and all("noise1" in f for f in files)
     assert len(rows) == len(before) + len(files)
     for r in rows:
         assert r[by.COST_KEY] is not None
@@ -218,7 +223,7 @@ def test_the_kept_agents_count_as_finished_runs_in_a_new_folder(beyond_dir, tmp_
     shutil.copytree(beyond_dir / "runs", out / "runs")
     old = Reproduction(_config(beyond_dir)).beyond_runs()
     new = Reproduction(_config(out)).beyond_runs()
-    for label in METHODS:
+    for label in ("scmarl[forecast3]", "scmarl[bc]"):
         assert sorted(new.finished(label)) == sorted(old.finished(label)) == [0, 1]
     a = load_trained_agents(old.finished("scmarl[forecast3]")[1])
     b = load_trained_agents(new.finished("scmarl[forecast3]")[1])

@@ -49,9 +49,9 @@ def reproduction_cost(args: argparse.Namespace) -> Cost:
         + args.heldout_noise_seeds * len(HELDOUT_SEASONS) * len(HELDOUT_SCHEDULERS)
         + max(args.generated_seasons, 0) * len(HELDOUT_SCHEDULERS)
     )
-    beyond_seasons = (len(beyond) + 2) * (
-        args.beyond_seeds * args.heldout_noise_seeds * len(HELDOUT_SEASONS) + args.beyond_generated
-    )
+    beyond_seasons = (len(beyond) + 2) * args.beyond_seeds * args.heldout_noise_seeds * len(
+        HELDOUT_SEASONS
+    ) + (sum(m.generated for m in beyond) + 2) * args.beyond_generated
     seasons = season_cost(
         seasons=args.seeds * per_seed + (beyond_seasons if beyond else 0),
         days=SEASON_DAYS,

@@ -743,6 +743,8 @@ class Reproduction:
             )
             jobs = []
             for label, ss in seeds.items():
+                if key in generated and not _on_generated(label):
+                    continue
                 if key in generated and ss != [None]:
                     ss = [ss[generated[key] % len(ss)]] if ss else []
                 jobs += self._beyond_jobs(label, ss, noise if key not in generated else 1, key)
@@ -813,6 +815,13 @@ class Reproduction:
                 schedule_cost(model, res.decision, res.irrigation_mm)
             )
         return {label: (sum(v) / len(v), len(v)) for label, v in per.items()}
+
+
+def _on_generated(label: str) -> bool:
+    """Whether the beyond part runs ``label`` on its generated seasons."""
+    from scmarl.reproduction.protocol import BEYOND_METHODS
+
+    return label not in BEYOND_METHODS or BEYOND_METHODS[label].generated
 
 
 def keep_agents(run: Path, dest: Path) -> dict:

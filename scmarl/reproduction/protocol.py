@@ -91,6 +91,7 @@ class BeyondMethod:
             the BC agents).
         imitation: ``ImitationConfig`` fields of its behaviour-cloning run (``None``: no BC).
         ppo: whether it trains with PPO at the paper budget (after BC when ``imitation``).
+        generated: whether it also runs on the generated seasons (the held-out ones always).
     """
 
     scheduler: str
@@ -98,6 +99,7 @@ class BeyondMethod:
     train: dict = field(default_factory=dict)
     imitation: dict | None = None
     ppo: bool = True
+    generated: bool = True
 
     def bc_label(self, label: str) -> str:
         """The BC method whose runs a BC + PPO method starts from (itself when it has no PPO)."""
@@ -124,7 +126,8 @@ BEYOND_METHODS = {
     ),
     "scmarl[bc]": BeyondMethod("scmarl", imitation={}, ppo=False),
     "scmarl[bc+ppo]": BeyondMethod("scmarl", imitation={}),
-    "forecast-mpc": BeyondMethod("forecast-mpc", algo=None, ppo=False),
+    # 113 daily searches, ~3 min a season here: on 200 generated seasons that would be 10 h
+    "forecast-mpc": BeyondMethod("forecast-mpc", algo=None, ppo=False, generated=False),
 }
 #: Generated seasons of the ``beyond`` part (the generated part's first ones; each needs its
 #: own oracle solve, 15–140 s here).
