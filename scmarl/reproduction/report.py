@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from scmarl.io import atomic_save_figure, atomic_write_text, json_safe
+from scmarl.reproduction.beyond import BASELINE
 
 #: Files of the reproduction folder.
 RESULTS_JSON, REPORT_MD, DISCUSSION_MD = "results.json", "REPORT.md", "discussion.md"
@@ -54,6 +55,8 @@ BEYOND_COLUMNS = {
     "gap_band_violation": ("band violation [θ·day]", "{:+.3f}"),
     "gap_yield_kg_m2": ("yield [kg/m²]", "{:+.4f}"),
 }
+#: The beyond part's season sets, as the report names them.
+BEYOND_SEASONS = {"heldout": "Held-out station seasons", "generated": "Generated seasons"}
 #: Metrics shown in the report's tables: key → (label, format).
 REPORT_METRICS = {
     "irrigation_total_sum_zones_m": ("irrigation, sum of zones [m]", "{:.3f}"),
@@ -669,9 +672,11 @@ def _beyond_md(by: Mapping[str, Any]) -> list[str]:
         "## Beyond the paper: schedulers closer to the optimum",
         "",
         "Each scheduler's applied schedules scored on the oracle's objective and noise-free "
-        "model against the oracle of the same season: mean over seasons of the mean over "
-        "training seeds [95 % CI over seasons]; *vs SCMARL* is the paired difference to paper "
-        'SCMARL season by season (docs/reproduction.md, "Beyond").',
+        "model against the oracle of the same season: the extra cost relative to the "
+        "oracle's, and water, events, band violation and yield as scheduler − oracle; each the "
+        "mean over seasons of the mean over training seeds [95 % CI over seasons]. *vs "
+        "SCMARL* is the paired difference to paper SCMARL season by season "
+        '(docs/reproduction.md, "Beyond").',
     ]
     keys = list(BEYOND_COLUMNS)
     for name in ("heldout", "generated"):
@@ -680,7 +685,8 @@ def _beyond_md(by: Mapping[str, Any]) -> list[str]:
             continue
         lines += [
             "",
-            f"**{name} seasons** (oracle: {part['oracle_events_mean']:.1f} events a season)",
+            f"**{BEYOND_SEASONS[name]}: {len(part['seasons'].get(BASELINE, {}))} "
+            f"seasons** (the oracle: {part['oracle_events_mean']:.1f} events a season)",
             "",
             "| scheduler | seeds | "
             + " | ".join(BEYOND_COLUMNS[k][0] for k in keys)
