@@ -205,8 +205,8 @@ class BeyondRuns:
         """Mean training time of ``label``'s finished runs [min], the teacher's oracle solves
         included for the oracle-guided methods (a BC + PPO run counts its BC run too); runs
         without a timing record (kept agents) are not counted."""
-        from scmarl.reproduction.pipeline import _wall_s
         from scmarl.reproduction.protocol import BEYOND_METHODS
+        from scmarl.training.sweep.runs import trained_wall_s
         from scmarl.training.sweep.summary import t_interval
 
         m = BEYOND_METHODS[label]
@@ -219,7 +219,7 @@ class BeyondRuns:
                     continue
                 total += bc
             if m.ppo:
-                ppo = _wall_s(run)
+                ppo = trained_wall_s(run)
                 if ppo is None:
                     continue
                 total += ppo

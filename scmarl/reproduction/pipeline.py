@@ -74,16 +74,6 @@ def finished_runs(cfg: ReproduceConfig, algo: str, runs_root: Path | None = None
     return out
 
 
-def _wall_s(run_dir: Path) -> float | None:
-    from scmarl.training.sweep.runs import RUN_RECORD_FILE
-
-    try:
-        rec = json.loads((run_dir / RUN_RECORD_FILE).read_text())
-    except (OSError, ValueError):
-        return None
-    return float(rec["wall_s"]) if rec.get("resumed_from_update") == 0 else None
-
-
 # ----------------------------------------------------------------------------- parts
 class Reproduction:
     """The parts of one reproduction folder (see the module docstring).
@@ -280,12 +270,15 @@ class Reproduction:
 
     def compute_table2(self, inputs: dict) -> dict:
         """Wall time per training run (runs trained in one task from update 0)."""
+        from scmarl.training.sweep.runs import trained_wall_s
         from scmarl.training.sweep.summary import t_interval
 
         out = {}
         kept = (self.load_part("table2") or {}).get("result") or {}
         for algo in self.cfg.algos:
-            walls = [w for p in self.finished(algo).values() if (w := _wall_s(p)) is not None]
+            walls = [
+                w for p in self.finished(algo).values() if (w := trained_wall_s(p)) is not None
+            ]
             if not walls:
                 # runs restored from kept agents have no run record: keep the stored timing
                 if algo in kept:

@@ -87,6 +87,16 @@ def read_checkpoint(path: Path) -> dict | None:
     return load_checkpoint(path, map_location="cpu", required=("update", "config"))
 
 
+def trained_wall_s(run_dir: str | Path) -> float | None:
+    """Wall time [s] of a run the sweep trained in one task from update 0 (its
+    :data:`RUN_RECORD_FILE`); ``None`` for a resumed run or one without a record."""
+    try:
+        rec = json.loads((Path(run_dir) / RUN_RECORD_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return float(rec["wall_s"]) if rec.get("resumed_from_update") == 0 else None
+
+
 def inspect_run(run: SweepRun) -> tuple[bool, int]:
     """Whether ``run``'s folder holds a finished run, and the updates its checkpoints hold.
 
