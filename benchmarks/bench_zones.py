@@ -196,6 +196,7 @@ def main() -> None:
         overrides["episode_days"] = args.episode_days
     results = []
     cfg = None
+    scratch = tempfile.TemporaryDirectory(prefix="bench_zones_")  # nothing is written there
     for layout in args.layouts:
         for m in args.zones:
             cfg = TrainConfig.from_profile(
@@ -210,7 +211,7 @@ def main() -> None:
                 steps_per_day=args.steps_per_day,
                 num_threads=args.threads,
                 device=args.device,
-                out_dir=tempfile.mkdtemp(prefix="bench_zones_"),
+                out_dir=scratch.name,
                 logger="none",
                 progress=False,
                 env_kwargs=args.env_kwargs,
@@ -220,6 +221,7 @@ def main() -> None:
                 {"layout": layout, "zones": m, **measure(cfg, args.updates, args.warmup)}
             )
 
+    scratch.cleanup()
     lo, hi = min(args.zones), max(args.zones)
     ratios = {}
     for layout in args.layouts:
