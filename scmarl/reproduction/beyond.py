@@ -384,7 +384,7 @@ def decision_times(
     from dataclasses import replace
 
     from scmarl.evaluation.season import SeasonRunner, load_evaluation_weather
-    from scmarl.reproduction.seasons import SeasonJob, _build
+    from scmarl.reproduction.seasons import SeasonJob, build_job_scheduler
 
     days = TIMING_DAYS if rep.cfg.season_days is None else min(TIMING_DAYS, rep.cfg.season_days)
     runner = SeasonRunner(
@@ -394,7 +394,7 @@ def decision_times(
     )
     ctx, cache, out = rep.context(), {}, {}
     for label, (name, run) in {RULE: (RULE, None), **labels_runs}.items():
-        sched = _build(SeasonJob(label, name, run, None, 0, "t"), ctx, cache)
+        sched = build_job_scheduler(SeasonJob(label, name, run, None, 0, "t"), ctx, cache)
         if not hasattr(sched, "spawn"):
             walls = [
                 r["season_wall_s"] / r["season_days"]

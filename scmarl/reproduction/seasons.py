@@ -61,7 +61,9 @@ class SeasonJob:
         return _UNSAFE.sub("_", name)
 
 
-def _build(job: SeasonJob, ctx: SchedulerContext, cache: dict) -> Any:
+def build_job_scheduler(job: SeasonJob, ctx: SchedulerContext, cache: dict) -> Any:
+    """The scheduler of ``job`` (its registry name, on its training run and unification rule),
+    built once per such triple and kept in ``cache``."""
     key = (job.scheduler, str(job.run), job.unification)
     if key not in cache:
         sub = ctx if job.unification is None else replace(ctx, unification=job.unification)
@@ -108,7 +110,7 @@ def run_jobs(
         by_weather.setdefault(j.weather_key, []).append(j)
     for key, group in by_weather.items():
         runner = SeasonRunner(field=ctx.field, weather=weathers[key], config=config)
-        built = [(j, _build(j, ctx, cache)) for j in group]
+        built = [(j, build_job_scheduler(j, ctx, cache)) for j in group]
         batch = [(j, s) for j, s in built if hasattr(s, "spawn")]
         for start in range(0, len(batch), MAX_BATCH_SEASONS):
             chunk = batch[start : start + MAX_BATCH_SEASONS]
@@ -181,4 +183,11 @@ def grouped(
     return dict(sorted(out.items(), key=lambda kv: -1 if kv[0] is None else kv[0]))
 
 
-__all__ = ["SeasonJob", "TABLE_METRICS", "grouped", "metric_rows", "run_jobs"]
+__all__ = [
+    "SeasonJob",
+    "TABLE_METRICS",
+    "build_job_scheduler",
+    "grouped",
+    "metric_rows",
+    "run_jobs",
+]
