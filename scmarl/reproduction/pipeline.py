@@ -742,6 +742,12 @@ class Reproduction:
                     ss = [ss[generated[key] % len(ss)]] if ss else []
                 jobs += self._beyond_jobs(label, ss, noise if key not in generated else 1, key)
             part_rows = self._run(jobs, {key: weather}, "beyond", inputs)
+            kept = self.kept_rows("beyond", inputs)  # a row re-read from its file keeps its cost
+            for r in part_rows:
+                old = kept.get(row_key(r), {})
+                if r.get(by.COST_KEY) is None and old.get(by.COST_KEY) is not None:
+                    for k in (by.COST_KEY, "season_wall_s", "season_days"):
+                        r[k] = old.get(k)
             if any(r.get(by.COST_KEY) is None for r in part_rows):
                 runner = SeasonRunner(
                     field=self.field, weather=weather, config=self.season_config()
