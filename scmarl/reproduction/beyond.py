@@ -265,7 +265,8 @@ def add_costs(rows: list[dict], jobs: Sequence, store: Path, model) -> list[dict
     return rows
 
 
-#: The gaps of the beyond table: key → (the row's metric, the oracle's metric).
+#: The gaps of the beyond table: gap key → the metric whose difference it is (scheduler −
+#: oracle).
 BEYOND_GAPS = {
     "gap_irrigation_mm": "irrigation_mean_depth_mm",
     "gap_irrigation_events": "irrigation_events",
