@@ -204,7 +204,7 @@ def test_a_bc_run_with_other_settings_is_refused_not_counted(beyond_dir, tmp_pat
     saved["imitation"]["settings"]["bc_epochs"] += 1
     path.write_text(json.dumps(saved))
     with pytest.raises(ValueError, match="bc_epochs: 4 → 3"):
-        runs.finished("scmarl[bc]")
+        Reproduction(_config(out)).beyond_runs().finished("scmarl[bc]")
 
 
 def test_the_kept_agents_count_as_finished_runs_in_a_new_folder(beyond_dir, tmp_path, methods):
@@ -234,3 +234,23 @@ def test_the_kept_agents_count_as_finished_runs_in_a_new_folder(beyond_dir, tmp_
     size = sum(f.stat().st_size for f in kept.rglob("*") if f.is_file())
     full = sum(f.stat().st_size for f in (beyond_dir / by.BEYOND_RUNS_DIR).rglob("*.pt"))
     assert size < full  # no optimiser state
+
+
+def test_a_grown_part_scores_only_its_new_seasons(beyond_dir, tmp_path, methods, monkeypatch):
+    """With the season files there, the old rows are re-read from them and keep their kept
+    costs: only the new noise seed's schedules are scored."""
+    import shutil
+
+    from scmarl.control import season_search
+
+    out = tmp_path / "copy"
+    shutil.copytree(beyond_dir, out)
+    scored = []
+    real = season_search.schedule_cost
+    monkeypatch.setattr(
+        season_search, "schedule_cost", lambda *a, **k: scored.append(1) or real(*a, **k)
+    )
+    reproduce(_config(out, heldout_noise_seeds=2), log_fn=lambda _: None)
+    new = [r for r in _part(out)["result"]["rows"] if r["noise_seed"] == 1]
+    assert len(new) == 2 + 1 + 2 + 2 + 1
+    assert len(scored) == len(new)

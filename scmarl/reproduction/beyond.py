@@ -1,7 +1,7 @@
 """The reproduction's ``beyond`` part: schedulers that try to close the gap to the oracle.
 
 The paper's conclusion names three ways forward (forecasts, the EKF's belief as the state, and
-root-zone summaries for the coordinator); this part trains the first two and the oracle-guided
+root-zone summaries for the coordinator); this part trains all three and the oracle-guided
 agents (:mod:`scmarl.training.imitation`) as methods (:data:`~scmarl.reproduction.protocol.
 BEYOND_METHODS`), each on ``beyond_seeds`` training seeds, and runs them with paper SCMARL (the
 protocol's own runs), the triggered rule and, when asked for, the forecast MPC on the held-out
@@ -24,7 +24,7 @@ import json
 import re
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +69,7 @@ class BeyondRuns:
     """
 
     rep: Any
+    _finished: dict[str, dict[int, Path]] = field(default_factory=dict, init=False, repr=False)
 
     @property
     def root(self) -> Path:
@@ -95,14 +96,19 @@ class BeyondRuns:
         base = dict(m.train)
         if m.imitation is not None:
             start = self.bc_dir(m.bc_label(label), seed)
-            if not _bc_finished(start):
+            if not _has_bc_record(start):
                 return None
             base["init_from"] = str(start)
         (run,) = plan(self.rep.cfg, [m.algo], [seed], out=self.root / method_tag(label), base=base)
         return run
 
     def finished(self, label: str) -> dict[int, Path]:
-        """``{seed: run folder}`` of ``label``'s finished runs."""
+        """``{seed: run folder}`` of ``label``'s finished runs (cached until :meth:`train`)."""
+        if label not in self._finished:
+            self._finished[label] = self._find_finished(label)
+        return self._finished[label]
+
+    def _find_finished(self, label: str) -> dict[int, Path]:
         from scmarl.reproduction.protocol import BEYOND_METHODS
         from scmarl.training.sweep.runs import inspect_run
 
@@ -138,6 +144,7 @@ class BeyondRuns:
         if todo:
             cfg = self.rep.cfg
             run_sweep(todo, self.root, workers=cfg.workers, progress=cfg.progress)
+        self._finished.clear()
 
     def bc_configs(self, label: str, seed: int):
         """The ``(TrainConfig, ImitationConfig)`` of ``label``'s BC run on ``seed``."""
@@ -173,7 +180,7 @@ class BeyondRuns:
         from scmarl.training.trainer import CONFIG_FILE
 
         run = self.bc_dir(label, seed)
-        if not _bc_finished(run):
+        if not _has_bc_record(run):
             return False
         config, icfg = self.bc_configs(label, seed)
         saved = json.loads((run / CONFIG_FILE).read_text())
@@ -230,7 +237,7 @@ class BeyondRuns:
         return {"minutes_per_run": mean, "ci95_half_width": half, "runs_timed": len(walls)}
 
 
-def _bc_finished(run: Path) -> bool:
+def _has_bc_record(run: Path) -> bool:
     from scmarl.training.imitation import IMITATION_FILE
 
     return (Path(run) / IMITATION_FILE).is_file()

@@ -94,6 +94,7 @@ class Reproduction:
         self._finished: dict[str, dict[int, Path]] = {}
         self._kept: dict[str, dict | None] = {}  # a part's stored JSON, read once per part
         self._field = None
+        self._beyond_runs = None
         (self.out / PARTS_DIR).mkdir(parents=True, exist_ok=True)
 
     @property
@@ -369,7 +370,8 @@ class Reproduction:
 
     def _run(self, jobs, weathers, part: str, inputs: dict, config=None) -> list[dict]:
         """The rows of ``jobs``: a stored season's file first, else the row the part's JSON
-        already holds (:meth:`kept_rows`), else the season is run."""
+        already holds (:meth:`kept_rows`), else the season is run. A row re-read from its file
+        keeps what its kept row adds to the metrics (the beyond part's schedule cost)."""
         store = self.season_dir(part)
         kept = self.kept_rows(part, inputs)
         todo = [j for j in jobs if (store / j.file_name()).exists() or row_key(j) not in kept]
@@ -383,6 +385,8 @@ class Reproduction:
             desc=part,
         )
         fresh = dict(zip(map(row_key, todo), metric_rows(todo, results), strict=True))
+        for key, row in fresh.items():
+            row.update({k: v for k, v in kept.get(key, {}).items() if k not in row})
         return [fresh[row_key(j)] if row_key(j) in fresh else kept[row_key(j)] for j in jobs]
 
     def kept_rows(self, part: str, inputs: dict) -> dict[tuple, dict]:
@@ -654,9 +658,13 @@ class Reproduction:
 
     # ------------------------------------------------------------------ beyond
     def beyond_runs(self):
-        from scmarl.reproduction.beyond import BeyondRuns
+        """The beyond methods' runs (:class:`~scmarl.reproduction.beyond.BeyondRuns`, one per
+        folder: it caches which runs are finished until it trains)."""
+        if self._beyond_runs is None:
+            from scmarl.reproduction.beyond import BeyondRuns
 
-        return BeyondRuns(self)
+            self._beyond_runs = BeyondRuns(self)
+        return self._beyond_runs
 
     def beyond_inputs(self) -> dict | None:
         """The beyond methods' finished seeds (trained first when the ``train`` part is asked
@@ -742,12 +750,6 @@ class Reproduction:
                     ss = [ss[generated[key] % len(ss)]] if ss else []
                 jobs += self._beyond_jobs(label, ss, noise if key not in generated else 1, key)
             part_rows = self._run(jobs, {key: weather}, "beyond", inputs)
-            kept = self.kept_rows("beyond", inputs)  # a row re-read from its file keeps its cost
-            for r in part_rows:
-                old = kept.get(row_key(r), {})
-                if r.get(by.COST_KEY) is None and old.get(by.COST_KEY) is not None:
-                    for k in (by.COST_KEY, "season_wall_s", "season_days"):
-                        r[k] = old.get(k)
             if any(r.get(by.COST_KEY) is None for r in part_rows):
                 runner = SeasonRunner(
                     field=self.field, weather=weather, config=self.season_config()
