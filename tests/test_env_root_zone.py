@@ -7,6 +7,8 @@ trains with it (and with forecast days), and the trained agents evaluate on the 
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 from helpers import LAYOUTS, make_env
@@ -120,3 +122,61 @@ def test_every_algorithm_trains_and_evaluates_with_both_options(tmp_path, algo, 
         ]
     )
     assert zones.shape == (3, N + W0 * 3)
+
+
+def _trained_weights(tmp_path, name, **kw) -> dict[str, torch.Tensor]:
+    """Learning group → its actor's and critic's parameters (one flat vector) after a run."""
+    from scmarl.training.trainer import load_trained_agents
+
+    cfg = TrainConfig(env_kwargs=ROOT_ZONE, out_dir=str(tmp_path), run_name=name, **TINY_TRAIN)
+    # One update, so the zones' batch does not depend on the coordinator's new weights.
+    agents = load_trained_agents(train(dataclasses.replace(cfg, **kw)).run_dir).agents
+    return {
+        g: torch.cat(
+            [
+                p.detach().double().reshape(-1)
+                for net in (agents.actors[g], agents.critics[g])
+                for p in net.parameters()
+            ]
+        )
+        for g in agents.groups
+    }
+
+
+def test_coordinator_lr_scales_only_the_coordinators_first_adam_step(tmp_path):
+    """Adam's first step moves each weight by its learning rate times a direction that does not
+    depend on the rate: the coordinator's weights lie on one line through the rates' runs, and
+    the zones' weights do not move with the coordinator's rate."""
+    base = _trained_weights(tmp_path, "base", lr=1e-4)
+    same = _trained_weights(tmp_path, "same", lr=1e-4, coordinator_lr=1e-4)
+    x10 = _trained_weights(tmp_path, "x10", lr=1e-4, coordinator_lr=1e-3)
+    x20 = _trained_weights(tmp_path, "x20", lr=1e-4, coordinator_lr=2e-3)
+    assert base.keys() == {"coordinator", "zone_1", "zone_2", "zone_3"}
+    for g in base:
+        assert torch.equal(same[g], base[g]), g  # coordinator_lr = lr is the run without it
+        if g != "coordinator":
+            assert torch.equal(x10[g], base[g]) and torch.equal(x20[g], base[g]), g
+    # w(lr) = w0 + lr·d: (w(2e-3) − w(1e-4)) / (w(1e-3) − w(1e-4)) = 19 / 9 per weight.
+    d10, d20 = x10["coordinator"] - base["coordinator"], x20["coordinator"] - base["coordinator"]
+    big = d10.abs() > 1e-6
+    assert int(big.sum()) > 1000  # the coordinator's actor and critic did move
+    assert torch.allclose(d20[big] / d10[big], torch.full_like(d10[big], 19 / 9), rtol=1e-3)
+
+
+def test_coordinator_lr_is_refused_without_a_coordinator_group_and_on_resume(tmp_path):
+    from scmarl.training.config import resume_differences
+
+    with pytest.raises(ValueError, match="no coordinator group of its own"):
+        train(
+            TrainConfig(
+                algo="centralized", coordinator_lr=1e-3, out_dir=str(tmp_path), **TINY_TRAIN
+            )
+        )
+    saved = dataclasses.asdict(TrainConfig(coordinator_lr=2e-4))
+    assert resume_differences(saved, TrainConfig(coordinator_lr=2e-4)) == []
+    assert resume_differences(saved, TrainConfig()) == ["coordinator_lr: 0.0002 → None"]
+    # A run saved before the option existed trained at lr: it resumes without it.
+    del saved["coordinator_lr"]
+    assert resume_differences(saved, TrainConfig()) == []
+    with pytest.raises(ValueError, match="coordinator_lr must be a finite number"):
+        TrainConfig(coordinator_lr=float("nan"))

@@ -76,8 +76,8 @@ def test_check_cost_refuses_beyond_the_machine_unless_forced(capsys):
         (["train", "--episodes", str(10**23)], ["scmarl train would take about", "years"]),
         (["train", "--num-envs", "10000000"], ["memory", "10,000,000 fields"]),
         (["sweep", "--seeds", "0-999", "--workers", "1"], ["scmarl sweep would take", "1000 runs"]),
-        # 100,000 seeds × 4 algorithms, and 5 seeds × the beyond part's 6 PPO methods
-        (["reproduce", "--seeds", "100000"], ["scmarl reproduce would take", "400,030 training"]),
+        # 100,000 seeds × 4 algorithms, and 5 seeds × the beyond part's 7 PPO methods
+        (["reproduce", "--seeds", "100000"], ["scmarl reproduce would take", "400,035 training"]),
     ],
     ids=["episodes-1e23", "num-envs-1e7", "sweep-1000-seeds", "reproduce-100000-seeds"],
 )

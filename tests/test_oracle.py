@@ -160,5 +160,11 @@ def test_bad_inputs_raise_value_errors():
     with pytest.raises(ValueError, match="decisions"):
         ScheduleTable(np.zeros((5, 3)), decisions=[True] * 4)
     model = SeasonZoneModel(f, f.initial_heads(), [0.0] * 3, **good)
+    # The model's solver skips its own input checks: predict refuses bad amounts itself.
+    for bad in (-1.0, float("nan")):
+        u = torch.zeros(3, 3, dtype=torch.float64)
+        u[1, 2] = bad
+        with pytest.raises(ValueError, match="u_mm must be finite and >= 0"):
+            model.predict(u)
     with pytest.raises(ValueError, match="decisions must be"):
         schedule_cost(model, [1, 0], np.zeros((3, 3)))

@@ -136,6 +136,25 @@ def test_season_runs_with_the_rl_scheduler(runs):
     assert sched.last_raw_amounts_mm is None and sched.last_decision is None
 
 
+@pytest.mark.parametrize("algo", ALGOS)
+def test_decision_probability_is_the_coordinators_and_decides_c(runs, algo):
+    sched = RLScheduler.from_run(runs[algo])
+    gen = torch.Generator().manual_seed(0)
+    b = 64
+    theta = 0.08 + 0.35 * torch.rand(b, 3, 21, generator=gen, dtype=torch.float64)
+    et0, kc = 8 * torch.rand(b, generator=gen), 1.2 * torch.rand(b, generator=gen)
+    rain = torch.zeros(b)
+    p = sched.decision_probability(theta, et0, kc, rain)
+    c = sched.act_batch(theta, et0, kc, rain).decision
+    assert p.shape == (b,) and bool(((p > 0) & (p < 1)).all())
+    assert torch.equal(c, (p > 0.5).to(torch.int64))  # the deterministic c is P > 0.5
+    # The coordinator is forced to one decision: P follows it.
+    _force(sched, 1)
+    assert bool((sched.decision_probability(theta, et0, kc, rain) > 0.999).all())
+    _force(sched, 0)
+    assert bool((sched.decision_probability(theta, et0, kc, rain) < 0.001).all())
+
+
 def test_shape_mismatch_is_a_clear_error(runs):
     sched = RLScheduler.from_run(runs["scmarl"])
     with pytest.raises(ValueError, match="3 zones × 21 nodes"):

@@ -15,6 +15,7 @@ from torch import Tensor
 
 from scmarl.dynamics import FieldDynamics
 from scmarl.field import Field
+from scmarl.physics.root_zone import nodal_theta
 from scmarl.physics.solver import DailyForcing
 from scmarl.settings.oracle import DEFAULT_STEPS_PER_DAY
 from scmarl.settings.solver import SolverConfig
@@ -100,9 +101,14 @@ class SeasonZoneModel:
         zr = self.root_depth.unsqueeze(-1).expand(self.horizon, m).contiguous()
         self._weights = field.grid.root_zone_weights(zr).to(h.device)  # [T, M, N]
         backend = CPU_BACKEND if h.device.type == "cpu" else "auto"
-        config = SolverConfig(steps_per_day=int(steps_per_day), backend=backend)
+        # The solver's per-call input checks are off: the weather is checked above, the heads
+        # are the solver's own and predict checks the amounts (finite, >= 0) once per call.
+        config = SolverConfig(steps_per_day=int(steps_per_day), backend=backend, validate=False)
         self.dynamics = FieldDynamics(field, config, device=h.device)
         self.solver = self.dynamics.solver
+        # Per-zone parameters, indexed by each day's columns (no FieldDynamics copy per day).
+        self._soil, self._stress = self.dynamics.soil, self.dynamics.stress
+        self._soil_nodal = self.dynamics.soil_nodal
         self._ref: tuple[Tensor, Tensor, Tensor] | None = None  # (u [M,T], heads, theta)
         #: column-days simulated so far (a cost counter)
         self.column_days = 0
@@ -149,11 +155,13 @@ class SeasonZoneModel:
             root_depth=self.root_depth[day].expand(full),
             canopy_fraction=self.canopy[day].expand(full),
         )
-        return self.dynamics.of_zones(zones).step(heads, forcing).heads
+        soil = type(self._soil)(*[t[zones] for t in self._soil])
+        stress = type(self._stress)(*[t[zones] for t in self._stress])
+        return self.solver.step(heads, soil, stress, forcing).heads
 
     def theta_rz(self, heads: Tensor, zones: Tensor, day: int) -> Tensor:
         """θ_RZ ``[C]`` of columns at the end of ``day``."""
-        th = self.dynamics.of_zones(zones).theta(heads)
+        th = nodal_theta(heads, type(self._soil_nodal)(*[t[zones] for t in self._soil_nodal]))
         return (self._weights[day, zones] * th).sum(-1)
 
     def predict(self, u_mm: Tensor) -> Tensor:
@@ -164,8 +172,8 @@ class SeasonZoneModel:
         if u_mm.shape[0] != m or u_mm.shape[-1] != horizon:
             raise ValueError(f"u_mm must be [M, T] or [M, B, T], M = {m}, T = {horizon}")
         u = u_mm.detach().to(dtype=torch.float64, device=self.device)
-        if not bool(torch.isfinite(u).all()):
-            raise ValueError("u_mm must be finite")
+        if not bool(torch.isfinite(u).all()) or bool((u < 0).any()):
+            raise ValueError("u_mm must be finite and >= 0")
         squeeze = u.dim() == 2
         if squeeze:
             u = u.unsqueeze(1)

@@ -282,12 +282,37 @@ def clip_grad_norm_per_agent(
 
 
 def make_optimisers(
-    losses: Mapping[str, GroupLoss], lr: float = DEFAULT_LR
+    losses: Mapping[str, GroupLoss],
+    lr: float = DEFAULT_LR,
+    group_lr: Mapping[str, float] | None = None,
 ) -> dict[str, torch.optim.Optimizer]:
-    """One Adam optimiser per group over its actor and critic parameters."""
+    """One Adam optimiser per group over its actor and critic parameters.
+
+    Args:
+        losses: the groups' losses (:func:`make_group_losses`).
+        lr: every group's learning rate.
+        group_lr: learning rates of some groups instead of ``lr``.
+
+    Raises:
+        ValueError: ``group_lr`` names a group without a loss.
+
+    Examples:
+        >>> from scmarl.envs import IrrigationEnv, IrrigationEnvConfig
+        >>> from scmarl.algorithms import get_algorithm
+        >>> env = IrrigationEnv(batch_size=2, config=IrrigationEnvConfig(episode_days=2), seed=0)
+        >>> losses = make_group_losses(get_algorithm("scmarl").make_agents(env))
+        >>> opts = make_optimisers(losses, lr=1e-5, group_lr={"coordinator": 2e-4})
+        >>> opts["coordinator"].param_groups[0]["lr"], opts["zone_1"].param_groups[0]["lr"]
+        (0.0002, 1e-05)
+    """
+    group_lr = dict(group_lr or {})
+    unknown = sorted(set(group_lr) - set(losses))
+    if unknown:
+        raise ValueError(f"learning rates of unknown groups {unknown}; groups: {list(losses)}")
     # foreach: one fused update per parameter list instead of a Python loop over tensors.
     return {
-        g: torch.optim.Adam(gl.loss.parameters(), lr=lr, foreach=True) for g, gl in losses.items()
+        g: torch.optim.Adam(gl.loss.parameters(), lr=group_lr.get(g, lr), foreach=True)
+        for g, gl in losses.items()
     }
 
 

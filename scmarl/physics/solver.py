@@ -419,6 +419,12 @@ class RichardsSolver:
                 t = value
             else:
                 t = torch.as_tensor(value, dtype=dtype, device=device)
+            # The common shapes without torch.broadcast_shapes (Python, ~0.1 ms a call: most of
+            # a small batch's day when every input goes through it).
+            if t.shape == batch:
+                return t.reshape(-1)
+            if t.dim() == 0:
+                return t.expand(batch).reshape(-1)
             try:
                 shape = torch.broadcast_shapes(t.shape, batch)
             except RuntimeError:

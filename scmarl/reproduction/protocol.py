@@ -112,6 +112,11 @@ class BeyondMethod:
         )
 
 
+#: Coordinator learning rate of ``scmarl[root_zone+lr]``: the paper's 1e-5 times the N = 21 nodes
+#: of each zone's profile. Adam moves every weight by about its learning rate, so a coordinator
+#: with one θ_RZ input per zone instead of N node inputs moves its decision up to N times slower
+#: along a wetter or drier field at the paper's rate (docs/reproduction.md, "Beyond").
+ROOT_ZONE_COORDINATOR_LR = 21 * 1e-5
 #: The methods of the ``beyond`` part, by label (docs/reproduction.md, "Beyond"): forecast-aware
 #: SCMARL at K = 3, 7 and 14 forecast days, belief-state SCMARL, SCMARL whose coordinator sees
 #: θ_RZ per zone instead of profiles, the oracle-guided agents (BC alone and BC then PPO) and the
@@ -123,6 +128,14 @@ BEYOND_METHODS = {
     "scmarl[belief]": BeyondMethod("scmarl", train={"env_kwargs": {"observation": "belief"}}),
     "scmarl[root_zone]": BeyondMethod(
         "scmarl", train={"env_kwargs": {"coordinator_inputs": "root_zone"}}
+    ),
+    # The same inputs, with the coordinator's Adam steps scaled to its N-times-fewer inputs.
+    "scmarl[root_zone+lr]": BeyondMethod(
+        "scmarl",
+        train={
+            "env_kwargs": {"coordinator_inputs": "root_zone"},
+            "coordinator_lr": ROOT_ZONE_COORDINATOR_LR,
+        },
     ),
     "scmarl[bc]": BeyondMethod("scmarl", imitation={}, ppo=False),
     "scmarl[bc+ppo]": BeyondMethod("scmarl", imitation={}),
@@ -279,6 +292,7 @@ def plan(cfg: ReproduceConfig, algos=None, seeds=None, **kw):
 __all__ = [
     "ALIGNMENT_EXPERIMENTS",
     "BEYOND_METHODS",
+    "ROOT_ZONE_COORDINATOR_LR",
     "BeyondMethod",
     "HELDOUT_SEASONS",
     "ORACLE_SEASONS",

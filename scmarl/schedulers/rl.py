@@ -385,6 +385,49 @@ class RLScheduler:
         obs = self._build(theta, et0_mm, kc, rain_mm, forecast=forecast, theta_rz=theta_rz)
         return self.act(obs)[1]
 
+    def decision_probability(
+        self,
+        theta: Tensor,
+        et0_mm: Tensor,
+        kc: Tensor,
+        rain_mm: Tensor,
+        *,
+        forecast: dict[str, Tensor] | None = None,
+        theta_rz: Tensor | None = None,
+    ) -> Tensor:
+        """The coordinator's probability of irrigating (c = 1) on ``B`` states, ``[B]``
+        (arguments as :meth:`act_batch`); the deterministic c is 1 where it exceeds 0.5.
+
+        For the centralized hybrid agent it is the probability of its c (the two-way part of its
+        joint action, which it stores in the coordinator's group).
+
+        Raises:
+            ValueError: agents without two-way decision logits in the coordinator's group.
+
+        Examples:
+            >>> import tempfile
+            >>> from scmarl.training import TrainConfig, train
+            >>> run = train(TrainConfig(episodes=2, num_envs=2, episode_days=2, steps_per_day=4,
+            ...     optimization_steps=1, logger="none", progress=False,
+            ...     out_dir=tempfile.mkdtemp())).run_dir
+            >>> sched = RLScheduler.from_run(run)
+            >>> th = torch.full((4, 3, 21), 0.25, dtype=torch.float64)
+            >>> p = sched.decision_probability(th, torch.full((4,), 5.0), torch.ones(4),
+            ...                                torch.zeros(4))
+            >>> p.shape, bool(((p > 0) & (p < 1)).all())
+            (torch.Size([4]), True)
+        """
+        self._check_shape(theta.shape[1:])
+        obs = self._build(theta, et0_mm, kc, rain_mm, forecast=forecast, theta_rz=theta_rz)
+        td, _ = self.act(obs)
+        logits = td.get((self.coordinator_group, "logits"), None)
+        if logits is None or logits.shape[-1] != 2:
+            raise ValueError(
+                f"the {self.algo} agents' coordinator has no two-way decision logits: "
+                "decision_probability needs the coordinator's logits of c = 0 and c = 1"
+            )
+        return torch.softmax(logits.reshape(theta.shape[0], 2).double(), -1)[:, 1]
+
     # ------------------------------------------------------------------ batches of seasons
     def spawn(self) -> RLScheduler:
         """A scheduler for another season of a batch: the same agents, its own ``last_*``."""

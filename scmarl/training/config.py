@@ -114,6 +114,7 @@ RESUME_FIELD_DEFAULTS = {
     "field_seed": DEFAULT_FIELD_SEED,
     "field_csv": None,
     "init_from": None,
+    "coordinator_lr": None,
 }
 #: Keys a run's ``config.json`` holds besides the ``TrainConfig`` fields: records of what the run
 #: was trained on, written by the trainer, never settings (:meth:`TrainConfig.from_dict` drops
@@ -169,6 +170,7 @@ TRAIN_CHOICES: dict[str, tuple[str, ...]] = {
 #: Allowed ranges of the float settings: name → (low, high, low excluded).
 FLOAT_RANGES = {
     "lr": (0.0, 1.0, True),
+    "coordinator_lr": (0.0, 1.0, True),
     "subsampling_fraction": (0.0, 1.0, True),
     "gamma": (0.0, 1.0, False),
     "lmbda": (0.0, 1.0, False),
@@ -180,7 +182,7 @@ FLOAT_RANGES = {
     "init_scale": (0.0, math.inf, True),
 }
 #: Float settings that may be ``None`` (off).
-OPTIONAL_FLOATS = ("max_grad_norm",)
+OPTIONAL_FLOATS = ("max_grad_norm", "coordinator_lr")
 #: Most zones of a synthetic training field (each zone is a column of the batched solver).
 MAX_FIELD_ZONES = 4096
 #: Most seeds of one ``seeds`` list (one run each).
@@ -212,6 +214,12 @@ class TrainConfig:
     """Device of the env and the networks."""
     lr: float = _DEFAULTS["lr"]
     """Adam learning rate of every actor and critic (paper: 1e-5)."""
+    coordinator_lr: float | None = None
+    """Adam learning rate of the coordinator group's actor and critic instead of ``lr``
+    (``None``: ``lr``, the paper's). Only for algorithms with a coordinator group (``"scmarl"``,
+    ``"dmarl"``). Adam moves each weight by about the learning rate, so a coordinator that sees
+    one θ_RZ per zone (``coordinator_inputs="root_zone"``) moves its logit about N times slower
+    along a wetter or drier field than one that sees N nodes per zone (docs/training.md)."""
     schedule: str = _DEFAULTS["schedule"]
     """PPO optimisation schedule, one of :data:`SCHEDULES`: ``"tensorforce"`` (the paper's)
     or ``"minibatch-epochs"`` (SB3 / CleanRL style)."""

@@ -461,7 +461,16 @@ def _train_run(config: TrainConfig, run_dir: Path) -> RunResult:
         critic_loss=config.critic_loss,
         normalize_advantage=config.normalize_advantage,
     )
-    optimisers = ppo_lib.make_optimisers(losses, lr=config.lr)
+    group_lr = {}
+    if config.coordinator_lr is not None:
+        if agents.coordinator_group not in losses:
+            env.close(raise_if_closed=False)
+            raise ValueError(
+                f"coordinator_lr: the {config.algo!r} algorithm has no coordinator group of its "
+                f"own (its groups: {list(losses)}); leave coordinator_lr unset"
+            )
+        group_lr[agents.coordinator_group] = config.coordinator_lr
+    optimisers = ppo_lib.make_optimisers(losses, lr=config.lr, group_lr=group_lr)
     mb_gen = torch.Generator().manual_seed(config.seed + 1)
 
     n_updates, b, t = config.num_updates, config.num_envs, config.episode_days
