@@ -300,3 +300,60 @@ def test_roots_may_dry_the_surface_below_h_crit_without_negative_evaporation(ste
         # two implementations' hydraulic forms shows at ~1e-9 relative.
         for a, b in zip(out["torch"], out["numba"], strict=True):
             torch.testing.assert_close(b.heads, a.heads, rtol=1e-8, atol=1e-9)
+
+
+def _per_day_reference(solver, heads, soil, stress, days, start):
+    """step_days by hand: one step per day on the columns running that day."""
+    out = torch.full((len(days), *heads.shape), math.nan, dtype=F64)
+    h = heads.clone()
+    for d, forcing in enumerate(days):
+        run = (start <= d).nonzero().squeeze(1)
+        if run.numel():
+            day = DailyForcing(*[torch.as_tensor(v, dtype=F64).expand(len(start))[run]
+                                 for v in forcing])  # fmt: skip
+            h[run] = solver.step(h[run], soil.index(run), stress.index(run), day).heads
+            out[d, run] = h[run]
+    return out
+
+
+@pytest.mark.parametrize("backend", [pytest.param("numba", marks=needs_numba), "torch"])
+@pytest.mark.parametrize("stepping", ["fixed", "adaptive"])
+def test_step_days_is_one_step_per_day_from_each_columns_start(backend, stepping):
+    """Columns with their own first days and daily amounts (a storm that ponds, dry hot days):
+    the multi-day call equals a step per day bit for bit, on either backend."""
+    f, soil, stress = _field_batch(2)  # 6 columns, the three soils twice
+    heads = torch.cat([f.initial_heads(), torch.full((3, 21), -30.0, dtype=F64)])
+    start = torch.tensor([0, 2, 5, 1, 6, 3])  # 6: the column runs no day
+    irr = torch.zeros(6, 6, dtype=F64)  # [D, C]
+    irr[1, 0], irr[3, 1], irr[5, 2], irr[4, 3] = 25.0, 18.0, 31.0, 4.0
+    days = [d._replace(irrigation_mm=irr[k]) for k, d in enumerate(_stress_days())]
+    # The same days as [D, C] (or [D, 1]) fields.
+    stacked = DailyForcing(
+        *[torch.stack([torch.as_tensor(d[i], dtype=F64).expand(6) for d in days])
+          for i in range(len(DailyForcing._fields))]
+    )  # fmt: skip
+    solver = RichardsSolver(
+        f.grid, SolverConfig(time_stepping=stepping, backend=backend, h_crit=-40.0)
+    )
+    got = solver.step_days(heads, soil, stress, stacked, start)
+    want = _per_day_reference(solver, heads, soil, stress, days, start)
+    assert got.shape == (6, 6, 21)
+    assert torch.equal(got.isnan(), want.isnan())
+    assert torch.equal(got.nan_to_num(), want.nan_to_num())
+    assert bool(got[:, 4].isnan().all()) and not bool(got[start[5] :, 5].isnan().any())
+
+
+def test_step_days_refuses_bad_starts_and_forcing():
+    f, soil, stress = _field_batch()
+    solver = RichardsSolver(f.grid, SolverConfig(steps_per_day=4))
+    h = f.initial_heads()
+    rain = torch.zeros(4, 1, dtype=F64)
+    good = DailyForcing(rain, 0.0, 5.0, 1.0)
+    with pytest.raises(ValueError, match=r"start must lie in \[0, D\] = \[0, 4\]"):
+        solver.step_days(h, soil, stress, good, torch.tensor([0, 5, 1]))
+    with pytest.raises(ValueError, match="start must be an integer tensor"):
+        solver.step_days(h, soil, stress, good, torch.tensor([0.0, 1.0, 1.0]))
+    with pytest.raises(ValueError, match="do not broadcast to"):
+        solver.step_days(h, soil, stress, DailyForcing(torch.zeros(4, 2), 0.0, 5.0, 1.0))
+    with pytest.raises(ValueError, match="must be >= 0"):
+        solver.step_days(h, soil, stress, DailyForcing(rain - 1.0, 0.0, 5.0, 1.0))

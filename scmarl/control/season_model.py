@@ -194,31 +194,48 @@ class SeasonZoneModel:
         else:
             ref_u, ref_h, ref_th = self._ref
             d0 = _first_difference(u[:, 0], ref_u)
-        start = torch.cat([d0[:, None], _first_difference(u[:, 1:], u[:, :1])], 1)  # [M, B]
-        new_h, new_th = ref_h.clone(), ref_th.clone()
-        out = torch.empty(m, b, horizon, dtype=torch.float64, device=dev)
-        k0 = int(start.min())
-        out[:, :, :k0] = ref_th[:, None, :k0]
-        heads = torch.empty(m, b, n, dtype=torch.float64, device=dev)
-        zone_of = torch.arange(m, device=dev)[:, None].expand(m, b)
-        for k in range(k0, horizon):
-            base_now = new_h[k]  # the first candidate's heads at the start of day k
-            newly = start == k
-            if bool(newly.any()):
-                heads[newly] = base_now[zone_of[newly]]
-            active = start <= k
-            zi, bi = active.nonzero(as_tuple=True)
-            h = self.step(heads[zi, bi], zi, k, u[zi, bi, k])
-            heads[zi, bi] = h
-            day_th = torch.zeros(m, b, dtype=torch.float64, device=dev)
-            day_th[zi, bi] = self.theta_rz(h, zi, k)
-            base_active = active[:, 0]
-            base_th = torch.where(base_active, day_th[:, 0], ref_th[:, k])
-            out[:, :, k] = torch.where(active, day_th, base_th[:, None])
-            new_th[:, k] = base_th
-            new_h[k + 1] = torch.where(base_active[:, None], heads[:, 0], ref_h[k + 1])
+        zones = torch.arange(m, device=dev)
+        days = torch.arange(horizon, device=dev)
+        # 1. Each zone's first candidate, from the cached trajectory at its first difference.
+        h_base, th_base = self._run(ref_h[d0, zones], zones, u[:, 0], d0)  # [T, M, N], [T, M]
+        ran = days[:, None] >= d0[None, :]  # [T, M]
+        new_h = ref_h.clone()
+        new_h[1:] = torch.where(ran[..., None], h_base, ref_h[1:])
+        new_th = torch.where(ran, th_base, ref_th.T).T.contiguous()  # [M, T]
+        out = new_th[:, None, :].expand(m, b, horizon).clone()
+        # 2. The other candidates, from the first one's state at their first difference.
+        if b > 1:
+            start = _first_difference(u[:, 1:], u[:, :1])  # [M, B − 1]
+            zi, bi = (start < horizon).nonzero(as_tuple=True)
+            if zi.numel():
+                s0 = start[zi, bi]
+                _, th = self._run(new_h[s0, zi], zi, u[zi, bi + 1], s0)  # [T, C]
+                late = days[:, None] >= s0[None, :]
+                out[zi, bi + 1] = torch.where(late, th, new_th[zi].T).T
         self._ref = (u[:, 0].clone(), new_h, new_th)
         return out
+
+    def _run(self, heads: Tensor, zones: Tensor, u_mm: Tensor, start: Tensor):
+        """Columns ``heads [C, N]`` of ``zones [C]`` from day ``start[c]`` to the season's end
+        with amounts ``u_mm [C, T]``: heads ``[T, C, N]`` and θ_RZ ``[T, C]`` at the end of each
+        day (NaN before the column's start)."""
+        c = heads.shape[0]
+        self.column_days += int((self.horizon - start).sum())
+        day = lambda x: x[:, None].expand(self.horizon, c)  # noqa: E731
+        forcing = DailyForcing(
+            rain_mm=day(self.rain_mm),
+            irrigation_mm=u_mm.T,
+            et0_mm=day(self.et0_mm),
+            kc=day(self.kc),
+            root_depth=day(self.root_depth),
+            canopy_fraction=day(self.canopy),
+        )
+        soil = type(self._soil)(*[t[zones] for t in self._soil])
+        stress = type(self._stress)(*[t[zones] for t in self._stress])
+        h = self.solver.step_days(heads, soil, stress, forcing, start)
+        nodal = type(self._soil_nodal)(*[t[zones] for t in self._soil_nodal])
+        th = (self._weights[:, zones] * nodal_theta(h, nodal)).sum(-1)
+        return h, th
 
 
 def _first_difference(a: Tensor, b: Tensor) -> Tensor:

@@ -783,6 +783,68 @@ def integrate_day(
     )  # fmt: skip
 
 
+@numba.njit(**_JIT)
+def integrate_days(
+    h0, start, soil_all, stress_all, weights_days, tp_days, ep_days, supply_days, band_all,
+    vols, dz, cfg, icfg, acfg,
+):  # fmt: skip
+    """Advance column c of ``h0`` [C, N] over days ``start[c]`` … D − 1, one
+    :func:`integrate_day` per day on the columns running that day (no Dirichlet heads, no
+    records, no Jacobians): the same arithmetic as one call per day, without leaving compiled
+    code between days.
+
+    Args:
+        h0: [C, N] heads at the start of each column's first day; start: [C] int first days.
+        soil_all, stress_all, band_all, vols, dz, cfg, icfg, acfg: as :func:`integrate_day`.
+        weights_days: [D, C, N] root-uptake fractions; tp_days, ep_days, supply_days: [D, C]
+            [m/day].
+
+    Returns:
+        (heads [D, C, N] at the end of each day (NaN before the column's first day and after a
+        failure), status [C], failed_day [C] (−1: none))
+    """
+    c_n, nn = h0.shape
+    d_n = supply_days.shape[0]
+    out = np.full((d_n, c_n, nn), np.nan)
+    status = np.zeros(c_n, dtype=np.int64)
+    failed_day = np.full(c_n, -1, dtype=np.int64)
+    h = h0.copy()
+    first = d_n
+    for c in range(c_n):
+        if start[c] < first:
+            first = start[c]
+    for d in range(first, d_n):
+        k = 0
+        for c in range(c_n):
+            if start[c] <= d and status[c] == 0:
+                k += 1
+        if k == 0:
+            continue
+        idx = np.empty(k, dtype=np.int64)
+        k = 0
+        for c in range(c_n):
+            if start[c] <= d and status[c] == 0:
+                idx[k] = c
+                k += 1
+        nan = np.full(k, np.nan)
+        res = integrate_day(
+            h[idx], soil_all[idx], stress_all[idx], weights_days[d][idx], tp_days[d][idx],
+            ep_days[d][idx], supply_days[d][idx], nan, nan, band_all[idx], vols, dz, cfg, icfg,
+            acfg, 0, np.zeros(k, dtype=np.int64),
+        )  # fmt: skip
+        h_end, st = res[0], res[4]
+        for i in range(k):
+            c = idx[i]
+            if st[i] != STATUS_OK:
+                status[c] = st[i]
+                failed_day[c] = d
+                continue
+            for j in range(nn):
+                h[c, j] = h_end[i, j]
+                out[d, c, j] = h_end[i, j]
+    return out, status, failed_day
+
+
 def band_values(ks: np.ndarray, n: np.ndarray, l: np.ndarray, xb: float) -> np.ndarray:
     """[C, 2] K and dK/dx at the saturation-band edge for every column."""
     out = np.empty((ks.shape[0], 2))

@@ -333,6 +333,127 @@ class RichardsSolver:
         bal = WaterBalance(*[(s * MM_PER_M).reshape(batch) for s in sums])
         return DayResult(heads_out, bal, substeps.reshape(batch), solves.reshape(batch), jac)
 
+    def step_days(
+        self,
+        heads: Tensor,
+        soil: SoilParameters,
+        stress: StressParameters,
+        forcing: DailyForcing,
+        start: Tensor | None = None,
+    ) -> Tensor:
+        """Advance every column over several days, each from its own first day.
+
+        Column c starts from ``heads[c]`` at the start of day ``start[c]`` and runs days
+        ``start[c]`` … D − 1 with each day's forcing. The result equals one :meth:`step` per
+        day on the columns running that day; on the compiled CPU integrator the days run in one
+        call (no Python between days: the oracle's season model, docs/oracle.md). Flux
+        boundaries only (no Dirichlet heads); not differentiable.
+
+        Args:
+            heads: ``[C, N]`` heads at the start of each column's first day [m].
+            soil: per-column soil parameters, each broadcastable to ``[C]``.
+            stress: per-column ρ(θ) parameters, each broadcastable to ``[C]``.
+            forcing: :class:`DailyForcing` whose fields broadcast to ``[D, C]`` (day first).
+            start: ``[C]`` first day of each column (default 0), in ``[0, D]`` (D: it runs none).
+
+        Returns:
+            Heads ``[D, C, N]`` at the end of each day; NaN on the days before a column's start.
+
+        Raises:
+            ValueError: bad shapes or inputs (as :meth:`step`), or ``start`` outside [0, D].
+            RuntimeError: a column fails to converge on some day.
+
+        Examples:
+            >>> from scmarl.field import Field
+            >>> f = Field.lethbridge()
+            >>> solver = RichardsSolver(f.grid, SolverConfig(steps_per_day=12))
+            >>> rain = torch.tensor([[0.0], [20.0], [0.0]], dtype=torch.float64)  # [D, 1]
+            >>> forcing = DailyForcing(rain, 0.0, 5.0, 1.0, 0.5, 1.0)
+            >>> soil, stress = f.soil_parameters(), f.stress_parameters()
+            >>> h = solver.step_days(f.initial_heads(), soil, stress, forcing,
+            ...                      start=torch.tensor([0, 1, 3]))
+            >>> h.shape, bool(h[0, 1].isnan().all()), bool(h[:, 2].isnan().all())
+            (torch.Size([3, 3, 21]), True, True)
+            >>> one = solver.step(f.initial_heads()[:1], soil.index(torch.tensor([0])),
+            ...                   stress.index(torch.tensor([0])),
+            ...                   DailyForcing(0.0, 0.0, 5.0, 1.0, 0.5, 1.0)).heads
+            >>> bool(torch.equal(h[0, :1], one))
+            True
+        """
+        if not isinstance(heads, Tensor) or heads.dim() != 2:
+            raise ValueError("heads must be a torch.Tensor [C, n_nodes]")
+        c = heads.shape[0]
+        dtype, device = heads.dtype, heads.device
+        given = [torch.as_tensor(v, dtype=dtype, device=device) for v in forcing]
+        d_n = max([int(t.shape[0]) for t in given if t.dim() == 2] or [1])
+        try:
+            f = DailyForcing(*[t.expand(d_n, c) for t in given])
+        except RuntimeError:
+            shapes = [tuple(t.shape) for t in given]
+            raise ValueError(
+                f"forcing fields {shapes} do not broadcast to [D, C] = [{d_n}, {c}]"
+            ) from None
+        if start is None:
+            start = torch.zeros(c, dtype=torch.int64, device=device)
+        start = torch.as_tensor(start, device=device)
+        if start.shape != (c,) or start.is_floating_point():
+            raise ValueError(f"start must be an integer tensor [C] = [{c}]")
+        if c and (int(start.min()) < 0 or int(start.max()) > d_n):
+            raise ValueError(f"start must lie in [0, D] = [0, {d_n}]")
+        out = torch.full((d_n, c, self.grid.n_nodes), math.nan, dtype=dtype, device=device)
+        # Every day's inputs are checked (and shaped) as one step of all C·D column-days.
+        day0 = DailyForcing(*[t.reshape(-1) for t in f])
+        flat = heads.unsqueeze(0).expand(d_n, *heads.shape).reshape(-1, heads.shape[-1])
+
+        def rep(t) -> Tensor:  # per column, repeated for every day: [D·C], day-major
+            return torch.as_tensor(t, dtype=dtype, device=device).expand(c).repeat(d_n)
+
+        soil_dc = SoilParameters(*[rep(t) for t in soil])
+        stress_dc = StressParameters(*[rep(t) for t in stress])
+        _, cols, _, _ = self._prepare(flat, soil_dc, stress_dc, day0, None, None)
+        if not uses_numba(self.config, device):  # one step per day (the reference)
+            soil_c, stress_c = soil_dc.index(slice(0, c)), stress_dc.index(slice(0, c))
+            with torch.no_grad():
+                h = heads.clone()
+                for d in range(int(start.min()) if c else d_n, d_n):
+                    run = (start <= d).nonzero().squeeze(1)
+                    day = DailyForcing(*[t[d, run] for t in f])
+                    h[run] = self.step(h[run], soil_c.index(run), stress_c.index(run), day).heads
+                    out[d, run] = h[run]
+            return out
+        from scmarl.physics import column_integrator as ci
+
+        soil_a, stress_a, band, vols, fcfg, icfg, acfg = self._numba_inputs(cols, dtype, c * d_n)
+
+        def f64(t: Tensor) -> np.ndarray:  # [D·C] day-major → [D, C]
+            return np.ascontiguousarray(t.detach().to(torch.float64).reshape(d_n, c).numpy())
+
+        weights = cols.weights.to(torch.float64).T.reshape(d_n, c, -1).numpy()
+        h_days, status, failed = ci.integrate_days(
+            np.ascontiguousarray(heads.detach().to(torch.float64).numpy()),
+            start.cpu().numpy().astype(np.int64),
+            soil_a[:c],
+            stress_a[:c],
+            np.ascontiguousarray(weights),
+            f64(cols.tp),
+            f64(cols.ep),
+            f64(cols.supply),
+            band[:c],
+            vols,
+            self.grid.dz,
+            fcfg,
+            icfg,
+            acfg,
+        )
+        bad = np.flatnonzero(status != ci.STATUS_OK)
+        if bad.size:
+            raise RuntimeError(
+                f"Richards solver: column(s) {bad[:5].tolist()} did not converge on day(s) "
+                f"{failed[bad[:5]].tolist()} after {self.config.max_halvings} step halvings; "
+                "check the soil parameters and the forcing"
+            )
+        return torch.from_numpy(h_days).to(dtype=dtype, device=device)
+
     @staticmethod
     def _jacobian_mask(jacobian: bool | Tensor, batch: torch.Size, device) -> Tensor | None:
         """The flat ``[C]`` boolean mask of the columns whose Jacobian is wanted (or None)."""
@@ -688,20 +809,12 @@ class RichardsSolver:
         rate[-1] = torch.where(torch.isnan(bot_h), rate[-1], 0.0)
         return rate
 
-    def _integrate_numba(
-        self, h0: Tensor, cols: _Columns, dtype, keep: bool, jac_mask: Tensor | None = None
-    ):
-        """The compiled CPU integrator (:mod:`scmarl.physics.column_integrator`)."""
-        from scmarl.physics import column_integrator as ci
+    def _numba_inputs(self, cols: _Columns, dtype, c: int) -> tuple[np.ndarray, ...]:
+        """The compiled integrator's per-column parameters and settings arrays: soil [C, 7],
+        stress [C, 4], band [C, 2], volumes [2, N] and the float, int and adaptive settings."""
         from scmarl.physics.hydraulics import K_SATURATION_BAND
 
         cfg = self.config
-        n, c = h0.shape
-
-        def arr(t: Tensor | None, fill: float = math.nan):
-            if t is None:
-                return np.full(c, fill)
-            return t.detach().to(torch.float64).reshape(-1).expand(c).numpy()
 
         def flat(t: Tensor) -> np.ndarray:
             return t.detach().to(torch.float64).reshape(-1).expand(c).numpy()
@@ -709,8 +822,6 @@ class RichardsSolver:
         soil = np.ascontiguousarray(np.stack([flat(t) for t in cols.soil], 1))
         stress = np.ascontiguousarray(np.stack([flat(t) for t in cols.stress], 1))
         band = np.ascontiguousarray(np.stack([flat(t) for t in cols.band], 1))
-        weights = np.ascontiguousarray(cols.weights.to(torch.float64).T.numpy())
-        h_in = np.ascontiguousarray(h0.to(torch.float64).T.numpy())
         vol = self.grid.volumes_tensor(torch.float64).numpy()
         vols = np.ascontiguousarray(np.stack([vol, 1.0 / vol]))
         tol = cfg.newton_tol or (
@@ -747,6 +858,25 @@ class RichardsSolver:
         acfg = np.array(
             [cfg.error_tol, ADAPTIVE_GROW_BELOW, ADAPTIVE_SHRINK_ABOVE, ADAPTIVE_FEEDBACK_LIMIT]
         )
+        return soil, stress, band, vols, fcfg, icfg, acfg
+
+    def _integrate_numba(
+        self, h0: Tensor, cols: _Columns, dtype, keep: bool, jac_mask: Tensor | None = None
+    ):
+        """The compiled CPU integrator (:mod:`scmarl.physics.column_integrator`)."""
+        from scmarl.physics import column_integrator as ci
+
+        cfg = self.config
+        n, c = h0.shape
+
+        def arr(t: Tensor | None, fill: float = math.nan):
+            if t is None:
+                return np.full(c, fill)
+            return t.detach().to(torch.float64).reshape(-1).expand(c).numpy()
+
+        soil, stress, band, vols, fcfg, icfg, acfg = self._numba_inputs(cols, dtype, c)
+        weights = np.ascontiguousarray(cols.weights.to(torch.float64).T.numpy())
+        h_in = np.ascontiguousarray(h0.to(torch.float64).T.numpy())
         cap = RECORD_CAPACITY if keep else 0
         flags = (
             np.zeros(c, dtype=np.int64)
