@@ -221,7 +221,10 @@ class SeasonZoneModel:
         day (NaN before the column's start)."""
         c = heads.shape[0]
         self.column_days += int((self.horizon - start).sum())
-        day = lambda x: x[:, None].expand(self.horizon, c)  # noqa: E731
+
+        def day(x: Tensor) -> Tensor:  # a field-wide series [T] for every column: [T, C]
+            return x[:, None].expand(self.horizon, c)
+
         forcing = DailyForcing(
             rain_mm=day(self.rain_mm),
             irrigation_mm=u_mm.T,

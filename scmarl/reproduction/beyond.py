@@ -143,7 +143,9 @@ class BeyondRuns:
                     todo.append(run)
         if todo:
             cfg = self.rep.cfg
-            run_sweep(todo, self.root, workers=cfg.workers, progress=cfg.progress)
+            run_sweep(
+                todo, self.root, workers=cfg.workers, address=cfg.address, progress=cfg.progress
+            )
         self._finished.clear()
 
     def bc_configs(self, label: str, seed: int):

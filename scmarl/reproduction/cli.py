@@ -80,6 +80,8 @@ def _run(args: argparse.Namespace) -> int:
         runs_dir=args.runs,
         seeds=args.seeds,
         workers=args.workers,
+        season_workers=args.workers,
+        address=args.address,
         noise_seeds=args.noise_seeds,
         mpc_noise_seeds=args.mpc_noise_seeds,
         heldout_noise_seeds=args.heldout_noise_seeds,
@@ -136,7 +138,14 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
         "--workers",
         type=positive_int,
         default=DEFAULT_WORKERS,
-        help=f"Ray workers of the training (default {DEFAULT_WORKERS})",
+        help=f"Ray workers of the training and of the season parts, one weather's seasons "
+        f"per task (default {DEFAULT_WORKERS}; 1: the seasons run in this process)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="a running Ray cluster ('auto' or HOST:PORT) for the training and the seasons "
+        "(default: a local instance on this machine)",
     )
     p.add_argument("--noise-seeds", type=positive_int, default=DEFAULT_NOISE_SEEDS)
     p.add_argument("--mpc-noise-seeds", type=positive_int, default=DEFAULT_MPC_NOISE_SEEDS)

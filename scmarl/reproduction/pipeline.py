@@ -33,7 +33,14 @@ from scmarl.reproduction.protocol import (
     ReproduceConfig,
     plan,
 )
-from scmarl.reproduction.seasons import TABLE_METRICS, SeasonJob, grouped, metric_rows, run_jobs
+from scmarl.reproduction.seasons import (
+    TABLE_METRICS,
+    SeasonJob,
+    grouped,
+    metric_rows,
+    run_jobs,
+    use_ray,
+)
 from scmarl.reproduction.stats import (
     nested_bootstrap,
     paired_difference,
@@ -193,7 +200,11 @@ class Reproduction:
         runs = plan(self.cfg)
         t0 = time.perf_counter()
         result = run_sweep(
-            runs, self.cfg.runs_path, workers=self.cfg.workers, progress=self.cfg.progress
+            runs,
+            self.cfg.runs_path,
+            workers=self.cfg.workers,
+            address=self.cfg.address,
+            progress=self.cfg.progress,
         )
         self._finished.clear()
         failed = [f"{o.run.name}: {o.error}" for o in result.failed]
@@ -383,6 +394,8 @@ class Reproduction:
             config=config or self.season_config(),
             progress=self.cfg.progress,
             desc=part,
+            workers=self.cfg.season_workers,
+            address=self.cfg.address,
         )
         fresh = dict(zip(map(row_key, todo), metric_rows(todo, results), strict=True))
         for key, row in fresh.items():
@@ -499,7 +512,13 @@ class Reproduction:
 
             todo = [r for runs in self._alignment_plans().values() for r in runs]
             root = self.out / ALIGNMENT_RUNS_DIR
-            run_sweep(todo, root, workers=self.cfg.workers, progress=self.cfg.progress)
+            run_sweep(
+                todo,
+                root,
+                workers=self.cfg.workers,
+                address=self.cfg.address,
+                progress=self.cfg.progress,
+            )
         trained, kept, old_seeds = self._alignment_runs()
         return {
             "experiments": {
@@ -630,6 +649,15 @@ class Reproduction:
         table1, heldout = self.load_part("table1"), self.load_part("heldout")
         rows = table1["result"]["rows"] + heldout["result"]["rows"]
         result = {}
+        solve_oracles(
+            [(s, None) for s in self.cfg.oracle_seasons],
+            self.season_dir("oracle"),
+            self.season_config(),
+            range(self.cfg.noise_seeds),
+            field=self.field,
+            workers=self.cfg.season_workers,
+            address=self.cfg.address,
+        )
         for season in self.cfg.oracle_seasons:
             key = season_key(season)
             solved = oracle_season(
@@ -732,6 +760,15 @@ class Reproduction:
                 generated[key] = k
         rows: list[dict] = []
         oracles: dict[str, dict] = {}
+        solve_oracles(
+            list(seasons.values()),
+            self.season_dir("oracle"),
+            self.season_config(),
+            range(self.cfg.noise_seeds),
+            field=self.field,
+            workers=self.cfg.season_workers,
+            address=self.cfg.address,
+        )
         for key, (season, w) in seasons.items():
             weather = w if w is not None else load_evaluation_weather(*season)
             oracles[key] = oracle_season(
@@ -913,6 +950,66 @@ def oracle_season(
     }
     atomic_write_text(path, json.dumps(json_safe(doc, str)))
     return doc
+
+
+def _oracle_task(season, store_dir, config, noise_seeds, field, weather) -> str:
+    """One season's oracle in a Ray worker (one CPU: one torch thread)."""
+    import torch
+
+    torch.set_num_threads(1)
+    oracle_season(season, store_dir, config, noise_seeds, field=field, weather=weather)
+    return str(season)
+
+
+def solve_oracles(
+    seasons: Sequence[tuple[Any, Any]],
+    store_dir: Path,
+    config,
+    noise_seeds: Sequence[int],
+    *,
+    field=None,
+    workers: int = 1,
+    address: str | None = None,
+) -> int:
+    """Solve the unsolved oracles of ``seasons`` (``(season, weather)`` pairs as
+    :func:`oracle_season` takes them) as Ray tasks, ``workers`` at a time; with one worker, or
+    one season to solve, nothing is done here (:func:`oracle_season` solves them as they are
+    read). Each task writes its season's file as it ends; a failure is raised after the
+    others have ended. Returns the number of seasons solved."""
+    store = Path(store_dir).resolve()
+    todo = [
+        (s, w)
+        for s, w in seasons
+        if not (store / f"{s if w is not None else season_key(s)}.json").exists()
+    ]
+    if len(todo) < 2 or not use_ray(workers, address):
+        return 0
+    import ray
+
+    from scmarl.training.sweep.ray import init_ray
+
+    owned = not ray.is_initialized()
+    if owned:
+        init_ray(workers=workers, address=address)
+    task = ray.remote(num_cpus=1, max_retries=0)(_oracle_task)
+    noise = [int(n) for n in noise_seeds]
+    pending = [task.remote(s, store, config, noise, field, w) for s, w in todo]
+    errors = []
+    try:
+        for ref in pending:
+            try:
+                ray.get(ref)
+            except ray.exceptions.RayError as err:
+                errors.append(str(err).strip().splitlines()[-1])
+    finally:
+        if owned:
+            ray.shutdown()
+    if errors:
+        raise RuntimeError(
+            f"{len(errors)} of {len(todo)} oracle solves failed (the others are stored): "
+            + "; ".join(errors[:3])
+        )
+    return len(todo)
 
 
 #: How a gap to the oracle is named: gap key → the reproduction's metric (scheduler − oracle).

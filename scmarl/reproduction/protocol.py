@@ -172,6 +172,10 @@ class ReproduceConfig:
         runs_dir: the training runs and surrogate (default ``out_dir/runs``).
         seeds: training seeds ``0..seeds−1`` of every algorithm.
         workers: Ray workers of the training sweeps.
+        season_workers: Ray tasks at a time of the season parts, one weather's seasons per
+            task (1: in this process, without Ray; the stored seasons are the same either way).
+        address: ``"auto"`` or ``"HOST:PORT"`` of a Ray cluster for the training sweeps and
+            the season tasks (``None``: a local Ray instance when one is needed).
         algos: algorithms to train.
         noise_seeds: noise seeds per training seed on the paper's season.
         mpc_noise_seeds: the same for the MPC schedulers (Table 4).
@@ -200,6 +204,8 @@ class ReproduceConfig:
     runs_dir: str | Path | None = None
     seeds: int = DEFAULT_TRAINING_SEEDS
     workers: int | None = DEFAULT_WORKERS
+    season_workers: int = 1
+    address: str | None = None
     algos: tuple[str, ...] = PROTOCOL_ALGOS
     noise_seeds: int = DEFAULT_NOISE_SEEDS
     mpc_noise_seeds: int = DEFAULT_MPC_NOISE_SEEDS
@@ -242,6 +248,8 @@ class ReproduceConfig:
             raise ValueError(f"unknown beyond methods {bad}; known: {', '.join(BEYOND_METHODS)}")
         if self.workers is not None and self.workers < 1:
             raise ValueError("workers must be >= 1")
+        if int(self.season_workers) != self.season_workers or self.season_workers < 1:
+            raise ValueError(f"season_workers must be an integer >= 1, got {self.season_workers!r}")
         unknown = sorted(set(self.parts) - set(PARTS))
         if unknown:
             raise ValueError(f"unknown parts {unknown}; known: {', '.join(PARTS)}")
