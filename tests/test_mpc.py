@@ -247,6 +247,26 @@ def test_physics_optimum_matches_grid_search(field, physics3, method):
     assert float(u0[1]) == pytest.approx(float(mpc.u_min[1]))
 
 
+def test_physics_model_without_gradients_is_the_per_day_model(field):
+    """predict without a gradient runs every day in one solver call (step_days); with one it
+    steps day by day for autograd: the same θ_RZ, on per-zone weather and several candidates."""
+    heads = torch.tensor([-5.0, -0.3, -3.0], dtype=F64)[:, None].expand(3, field.grid.n_nodes)
+    rain = t64([[0.0, 30.0, 0.0, 2.0], [0.0, 0.0, 12.0, 0.0], [5.0, 0.0, 0.0, 0.0]])
+    model = PhysicsZoneModel(field, heads, rain, [6.0, 4.0, 7.0, 5.0], [1.1, 1.0, 0.9, 1.0],
+                             [0.3, 0.35, 0.4, 0.4], steps_per_day=6)  # fmt: skip
+    g = torch.Generator().manual_seed(0)
+    u = (
+        30.0
+        * torch.rand(3, 4, 4, generator=g, dtype=F64)
+        * (torch.rand(3, 4, 4, generator=g) > 0.6)
+    )
+    fast = model.predict(u)
+    slow = model.predict(u.clone().requires_grad_(True)).detach()
+    assert fast.shape == (3, 4, 4)
+    assert torch.allclose(fast, slow, rtol=0, atol=1e-12)
+    assert float((fast[:, :, -1].amax(1) - fast[:, :, -1].amin(1)).min()) > 1e-3  # u matters
+
+
 def test_physics_gradient_matches_finite_differences(field):
     heads = torch.tensor([-5.0, -0.3, -3.0], dtype=F64)[:, None].expand(3, field.grid.n_nodes)
     model = PhysicsZoneModel(field, heads, [0.0, 2.0], [6.0, 4.0], [1.1, 1.0], [0.3, 0.35],

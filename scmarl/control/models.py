@@ -26,7 +26,7 @@ from torch import Tensor
 
 from scmarl.dynamics import FieldDynamics
 from scmarl.field import Field
-from scmarl.physics.root_zone import layer_mean
+from scmarl.physics.root_zone import layer_mean, nodal_theta
 from scmarl.physics.solver import DailyForcing
 from scmarl.physics.units import MM_PER_M
 from scmarl.settings.control import DEFAULT_MPC_STEPS_PER_DAY
@@ -217,6 +217,10 @@ class PhysicsZoneModel:
         if squeeze:
             u = u.unsqueeze(1)
         m, b, _ = u.shape
+        series = (u, self.heads, self.rain_mm, self.et0_mm, self.kc, self.root_depth, self.canopy)
+        if not (torch.is_grad_enabled() and any(t.requires_grad for t in series)):
+            th = self._predict_days(u)  # no gradient wanted: every day in one solver call
+            return th.squeeze(1) if squeeze else th
         heads = self.heads.unsqueeze(1).expand(m, b, -1)
         out = []
         for k in range(self.horizon):
@@ -237,6 +241,33 @@ class PhysicsZoneModel:
             out.append(layer_mean(theta, self._weights[k].unsqueeze(1)))  # [M, B]
         th = torch.stack(out, -1)
         return th.squeeze(1) if squeeze else th
+
+    def _predict_days(self, u: Tensor) -> Tensor:
+        """:meth:`predict`'s ``[M, B, H]`` from one :meth:`RichardsSolver.step_days` call on
+        the M·B columns (zone-major), the same numbers as one solver call per day."""
+        m, b, h = u.shape
+        c = m * b
+
+        def per_column(x: Tensor) -> Tensor:  # a zone's series [M, H] → [H, M·B]
+            return x.unsqueeze(1).expand(m, b, h).reshape(c, h).T
+
+        forcing = DailyForcing(
+            rain_mm=per_column(self.rain_mm),
+            irrigation_mm=u.reshape(c, h).T,
+            et0_mm=per_column(self.et0_mm),
+            kc=per_column(self.kc),
+            root_depth=per_column(self.root_depth),
+            canopy_fraction=per_column(self.canopy),
+        )
+        zones = torch.arange(m, device=u.device).repeat_interleave(b)
+        soil, stress = self.dynamics.soil, self.dynamics.stress  # [M, 1] (batched dynamics)
+        soil_c = type(soil)(*[t.reshape(m)[zones] for t in soil])
+        stress_c = type(stress)(*[t.reshape(m)[zones] for t in stress])
+        heads = self.heads[zones]
+        days = self.solver.step_days(heads, soil_c, stress_c, forcing)  # [H, M·B, N]
+        theta = nodal_theta(days, soil_c.nodal())
+        th = layer_mean(theta, self._weights[:, zones])  # [H, M·B]
+        return th.T.reshape(m, b, h)
 
 
 class SurrogateZoneModel:
