@@ -643,14 +643,11 @@ class Reproduction:
             "noise": self.cfg.noise_seeds,
         }
 
-    def compute_oracle(self, inputs: dict) -> dict:
-        """The perfect-information oracle on ``config.oracle_seasons``, and every scheduler's
-        gap to it (the schedulers' seasons from Table 1 and the held-out part)."""
-        table1, heldout = self.load_part("table1"), self.load_part("heldout")
-        rows = table1["result"]["rows"] + heldout["result"]["rows"]
-        result = {}
-        solve_oracles(
-            [(s, None) for s in self.cfg.oracle_seasons],
+    def solve_oracles(self, seasons: Sequence[tuple[Any, Any]]) -> int:
+        """:func:`solve_oracles` of ``(season, weather)`` pairs into ``seasons/oracle`` with
+        this reproduction's settings and season workers."""
+        return solve_oracles(
+            seasons,
             self.season_dir("oracle"),
             self.season_config(),
             range(self.cfg.noise_seeds),
@@ -658,6 +655,14 @@ class Reproduction:
             workers=self.cfg.season_workers,
             address=self.cfg.address,
         )
+
+    def compute_oracle(self, inputs: dict) -> dict:
+        """The perfect-information oracle on ``config.oracle_seasons``, and every scheduler's
+        gap to it (the schedulers' seasons from Table 1 and the held-out part)."""
+        table1, heldout = self.load_part("table1"), self.load_part("heldout")
+        rows = table1["result"]["rows"] + heldout["result"]["rows"]
+        result = {}
+        self.solve_oracles([(s, None) for s in self.cfg.oracle_seasons])
         for season in self.cfg.oracle_seasons:
             key = season_key(season)
             solved = oracle_season(
@@ -760,15 +765,7 @@ class Reproduction:
                 generated[key] = k
         rows: list[dict] = []
         oracles: dict[str, dict] = {}
-        solve_oracles(
-            list(seasons.values()),
-            self.season_dir("oracle"),
-            self.season_config(),
-            range(self.cfg.noise_seeds),
-            field=self.field,
-            workers=self.cfg.season_workers,
-            address=self.cfg.address,
-        )
+        self.solve_oracles(list(seasons.values()))
         for key, (season, w) in seasons.items():
             weather = w if w is not None else load_evaluation_weather(*season)
             oracles[key] = oracle_season(
@@ -986,24 +983,23 @@ def solve_oracles(
         return 0
     import ray
 
-    from scmarl.training.sweep.ray import init_ray
+    from scmarl.training.sweep.ray import init_ray, tasks_guard
 
     owned = not ray.is_initialized()
     if owned:
         init_ray(workers=workers, address=address)
     task = ray.remote(num_cpus=1, max_retries=0)(_oracle_task)
     noise = [int(n) for n in noise_seeds]
-    pending = [task.remote(s, store, config, noise, field, w) for s, w in todo]
+    pending = {task.remote(s, store, config, noise, field, w) for s, w in todo}
     errors = []
-    try:
-        for ref in pending:
+    with tasks_guard(ray, pending, owned):
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            pending.discard(ready[0])
             try:
-                ray.get(ref)
+                ray.get(ready[0])
             except ray.exceptions.RayError as err:
                 errors.append(str(err).strip().splitlines()[-1])
-    finally:
-        if owned:
-            ray.shutdown()
     if errors:
         raise RuntimeError(
             f"{len(errors)} of {len(todo)} oracle solves failed (the others are stored): "

@@ -229,7 +229,7 @@ def _run_on_ray(tasks, weathers, ctx, store, config, workers, address, bar) -> N
     """Every task's jobs in one Ray task; raise the first failure once all have ended."""
     import ray
 
-    from scmarl.training.sweep.ray import init_ray
+    from scmarl.training.sweep.ray import init_ray, tasks_guard
 
     owned = not ray.is_initialized()
     if owned:
@@ -238,7 +238,7 @@ def _run_on_ray(tasks, weathers, ctx, store, config, workers, address, bar) -> N
     task = ray.remote(num_cpus=1, max_retries=0)(_weather_task)
     pending = {task.remote(jobs, weathers[key], ctx, store, config): key for key, jobs in tasks}
     errors: list[str] = []
-    try:
+    with tasks_guard(ray, pending, owned):
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             key = pending.pop(ready[0])
@@ -247,13 +247,6 @@ def _run_on_ray(tasks, weathers, ctx, store, config, workers, address, bar) -> N
             except ray.exceptions.RayError as err:
                 errors.append(f"{key}: {str(err).strip().splitlines()[-1]}")
                 bar.write(f"FAILED the seasons of {key}: {errors[-1]}")
-    except BaseException:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        raise
-    finally:
-        if owned:
-            ray.shutdown()
     if errors:
         raise RuntimeError(
             f"{len(errors)} of {len(tasks)} season tasks failed (the others' seasons are "

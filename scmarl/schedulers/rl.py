@@ -375,15 +375,18 @@ class RLScheduler:
         *,
         forecast: dict[str, Tensor] | None = None,
         theta_rz: Tensor | None = None,
-    ) -> PolicyOutput:
+        full: bool = False,
+    ) -> PolicyOutput | TensorDict:
         """Deterministic c and raw a_i [mm/day] on ``B`` states (``theta`` ``[B, M, N]``).
 
         ``forecast`` (feature → ``[B, K]``) is needed by agents with ``forecast_days`` K > 0
         and ``theta_rz`` ``[B, M]`` by a ``"root_zone"`` coordinator (``ValueError`` else).
+        With ``full`` the policy's whole output tensordict instead (logits included).
         """
         self._check_shape(theta.shape[1:])
         obs = self._build(theta, et0_mm, kc, rain_mm, forecast=forecast, theta_rz=theta_rz)
-        return self.act(obs)[1]
+        td, out = self.act(obs)
+        return td if full else out
 
     def decision_probability(
         self,
@@ -417,9 +420,9 @@ class RLScheduler:
             >>> p.shape, bool(((p > 0) & (p < 1)).all())
             (torch.Size([4]), True)
         """
-        self._check_shape(theta.shape[1:])
-        obs = self._build(theta, et0_mm, kc, rain_mm, forecast=forecast, theta_rz=theta_rz)
-        td, _ = self.act(obs)
+        td = self.act_batch(
+            theta, et0_mm, kc, rain_mm, forecast=forecast, theta_rz=theta_rz, full=True
+        )
         logits = td.get((self.coordinator_group, "logits"), None)
         if logits is None or logits.shape[-1] != 2:
             raise ValueError(

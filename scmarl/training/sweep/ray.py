@@ -138,6 +138,22 @@ def init_ray(workers: int | None = None, address: str | None = None):
     return ray
 
 
+@contextlib.contextmanager
+def tasks_guard(ray, pending, owned: bool):
+    """Around waiting for Ray tasks: an error or an interrupt cancels the tasks still in
+    ``pending`` (a collection of object refs, read when it happens), and a Ray instance this
+    process started (``owned``) is shut down at the end either way."""
+    try:
+        yield
+    except BaseException:
+        for ref in list(pending):
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if owned:
+            ray.shutdown()
+
+
 #: The watchdog of each local Ray instance this process started (finished ones are reaped
 #: when the next one starts).
 _WATCHDOGS: list[subprocess.Popen] = []
@@ -405,7 +421,7 @@ def _wait_for_tasks(ray, runs, todo, bar, owned: bool, info: dict) -> dict[int, 
     done_updates = sum(runs[i].num_updates for i in range(len(runs)) if i not in metrics)
     pending = {task.remote(asdict(runs[i].config)): i for i in todo}
     outcomes: dict[int, RunOutcome] = {}
-    try:
+    with tasks_guard(ray, pending, owned):
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=POLL_INTERVAL_S)
             for ref in ready:
@@ -434,11 +450,4 @@ def _wait_for_tasks(ray, runs, todo, bar, owned: bool, info: dict) -> dict[int, 
                 for i, paths in metrics.items()
             )
             bar.update(min(done_updates + running, bar.total) - bar.n)
-    except BaseException:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        raise
-    finally:
-        if owned:
-            ray.shutdown()
     return outcomes
