@@ -766,8 +766,10 @@ class Reproduction:
         rows: list[dict] = []
         oracles: dict[str, dict] = {}
         self.solve_oracles(list(seasons.values()))
+        weathers: dict[str, Any] = {}
+        jobs: dict[str, list[SeasonJob]] = {}
         for key, (season, w) in seasons.items():
-            weather = w if w is not None else load_evaluation_weather(*season)
+            weathers[key] = w if w is not None else load_evaluation_weather(*season)
             oracles[key] = oracle_season(
                 season,
                 self.season_dir("oracle"),
@@ -776,19 +778,26 @@ class Reproduction:
                 field=self.field,
                 weather=w,
             )
-            jobs = []
+            jobs[key] = []
             for label, ss in seeds.items():
                 if key in generated and not _on_generated(label):
                     continue
                 if key in generated and ss != [None]:
                     ss = [ss[generated[key] % len(ss)]] if ss else []
-                jobs += self._beyond_jobs(label, ss, noise if key not in generated else 1, key)
-            part_rows = self._run(jobs, {key: weather}, "beyond", inputs)
+                n = noise if key not in generated else 1
+                jobs[key] += self._beyond_jobs(label, ss, n, key)
+        # Every season's jobs in one call, so that season workers share them out.
+        every = [j for js in jobs.values() for j in js]
+        all_rows = self._run(every, weathers, "beyond", inputs)
+        at = 0
+        for key, season_jobs in jobs.items():
+            part_rows = all_rows[at : at + len(season_jobs)]
+            at += len(season_jobs)
             if any(r.get(by.COST_KEY) is None for r in part_rows):
                 runner = SeasonRunner(
-                    field=self.field, weather=weather, config=self.season_config()
+                    field=self.field, weather=weathers[key], config=self.season_config()
                 )
-                by.add_costs(part_rows, jobs, store, SeasonZoneModel.from_runner(runner))
+                by.add_costs(part_rows, season_jobs, store, SeasonZoneModel.from_runner(runner))
             rows += part_rows
         held = {k: v for k, v in oracles.items() if k not in generated}
         gen = {k: v for k, v in oracles.items() if k in generated}
