@@ -139,9 +139,9 @@ BEYOND_METHODS = {
     ),
     "scmarl[bc]": BeyondMethod("scmarl", imitation={}, ppo=False),
     "scmarl[bc+ppo]": BeyondMethod("scmarl", imitation={}),
-    # 113 daily searches, ~1 min a season here (0.5 s a day): ~3 h on 200 generated seasons,
-    # as long as their oracles
-    "forecast-mpc": BeyondMethod("forecast-mpc", algo=None, ppo=False),
+    # 113 daily searches, ~1 min a season alone here (0.5 s a day), ~2.5 min next to other
+    # work: 200 generated seasons would take 3–8 h, so held-out only
+    "forecast-mpc": BeyondMethod("forecast-mpc", algo=None, ppo=False, generated=False),
 }
 #: Generated seasons of the ``beyond`` part (the generated part's first ones; each needs its
 #: own oracle solve, 15–140 s here).
