@@ -155,13 +155,13 @@ class SeasonZoneModel:
             root_depth=self.root_depth[day].expand(full),
             canopy_fraction=self.canopy[day].expand(full),
         )
-        soil = type(self._soil)(*[t[zones] for t in self._soil])
-        stress = type(self._stress)(*[t[zones] for t in self._stress])
-        return self.solver.step(heads, soil, stress, forcing).heads
+        return self.solver.step(
+            heads, self._soil.index(zones), self._stress.index(zones), forcing
+        ).heads
 
     def theta_rz(self, heads: Tensor, zones: Tensor, day: int) -> Tensor:
         """θ_RZ ``[C]`` of columns at the end of ``day``."""
-        th = nodal_theta(heads, type(self._soil_nodal)(*[t[zones] for t in self._soil_nodal]))
+        th = nodal_theta(heads, self._soil_nodal.index(zones))
         return (self._weights[day, zones] * th).sum(-1)
 
     def predict(self, u_mm: Tensor) -> Tensor:
@@ -233,11 +233,10 @@ class SeasonZoneModel:
             root_depth=day(self.root_depth),
             canopy_fraction=day(self.canopy),
         )
-        soil = type(self._soil)(*[t[zones] for t in self._soil])
-        stress = type(self._stress)(*[t[zones] for t in self._stress])
-        h = self.solver.step_days(heads, soil, stress, forcing, start)
-        nodal = type(self._soil_nodal)(*[t[zones] for t in self._soil_nodal])
-        th = (self._weights[:, zones] * nodal_theta(h, nodal)).sum(-1)
+        h = self.solver.step_days(
+            heads, self._soil.index(zones), self._stress.index(zones), forcing, start
+        )
+        th = (self._weights[:, zones] * nodal_theta(h, self._soil_nodal.index(zones))).sum(-1)
         return h, th
 
 

@@ -400,7 +400,6 @@ class RichardsSolver:
             raise ValueError(f"start must be an integer tensor [C] = [{c}]")
         if c and (int(start.min()) < 0 or int(start.max()) > d_n):
             raise ValueError(f"start must lie in [0, D] = [0, {d_n}]")
-        out = torch.full((d_n, c, self.grid.n_nodes), math.nan, dtype=dtype, device=device)
         # Every day's inputs are checked (and shaped) as one step of all C·D column-days.
         day0 = DailyForcing(*[t.reshape(-1) for t in f])
         flat = heads.unsqueeze(0).expand(d_n, *heads.shape).reshape(-1, heads.shape[-1])
@@ -413,6 +412,7 @@ class RichardsSolver:
         _, cols, _, _ = self._prepare(flat, soil_dc, stress_dc, day0, None, None)
         if not uses_numba(self.config, device):  # one step per day (the reference)
             soil_c, stress_c = soil_dc.index(slice(0, c)), stress_dc.index(slice(0, c))
+            out = torch.full((d_n, c, self.grid.n_nodes), math.nan, dtype=dtype, device=device)
             with torch.no_grad():
                 h = heads.clone()
                 for d in range(int(start.min()) if c else d_n, d_n):
