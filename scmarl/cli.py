@@ -132,6 +132,7 @@ def _bench_solver(args: argparse.Namespace) -> int:
         progress=not args.json,
         time_stepping=args.time_stepping,
         backend=args.backend,
+        hydraulics=args.hydraulics,
     )
     if args.json:
         print(json.dumps({"solver_benchmark": rows}, indent=2))
@@ -262,7 +263,12 @@ def build_parser() -> argparse.ArgumentParser:
         SOLVER_BENCH_DAYS,
         SOLVER_BENCH_DTYPES,
     )
-    from scmarl.settings.solver import BACKEND_CHOICES, DEFAULT_BACKEND, TIME_STEPPING_CHOICES
+    from scmarl.settings.solver import (
+        BACKEND_CHOICES,
+        DEFAULT_BACKEND,
+        HYDRAULICS_CHOICES,
+        TIME_STEPPING_CHOICES,
+    )
 
     solver.add_argument(
         "--batch", type=positive_int, nargs="+", default=list(BENCHMARK_BATCH_SIZES)
@@ -304,6 +310,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_BACKEND,
         choices=BACKEND_CHOICES,
         help="auto: the compiled integrator on the CPU, torch elsewhere",
+    )
+    solver.add_argument(
+        "--hydraulics",
+        nargs="+",
+        default=["closed_form"],
+        choices=HYDRAULICS_CHOICES,
+        help="how the compiled integrator evaluates Se and K (tabulated: per-soil tables)",
     )
     solver.add_argument("--json", action="store_true", help="print one JSON object")
     solver.set_defaults(func=_bench_solver)

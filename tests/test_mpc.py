@@ -249,7 +249,8 @@ def test_physics_optimum_matches_grid_search(field, physics3, method):
 
 def test_physics_model_without_gradients_is_the_per_day_model(field):
     """predict without a gradient runs every day in one solver call (step_days); with one it
-    steps day by day for autograd: the same θ_RZ, on per-zone weather and several candidates."""
+    steps day by day for autograd: the same θ_RZ, on per-zone weather and several candidates
+    (to the hydraulic tables' error: the autograd path evaluates the closed forms)."""
     heads = torch.tensor([-5.0, -0.3, -3.0], dtype=F64)[:, None].expand(3, field.grid.n_nodes)
     rain = t64([[0.0, 30.0, 0.0, 2.0], [0.0, 0.0, 12.0, 0.0], [5.0, 0.0, 0.0, 0.0]])
     model = PhysicsZoneModel(field, heads, rain, [6.0, 4.0, 7.0, 5.0], [1.1, 1.0, 0.9, 1.0],
@@ -263,7 +264,7 @@ def test_physics_model_without_gradients_is_the_per_day_model(field):
     fast = model.predict(u)
     slow = model.predict(u.clone().requires_grad_(True)).detach()
     assert fast.shape == (3, 4, 4)
-    assert torch.allclose(fast, slow, rtol=0, atol=1e-12)
+    assert torch.allclose(fast, slow, rtol=0, atol=1e-9)
     assert float((fast[:, :, -1].amax(1) - fast[:, :, -1].amin(1)).min()) > 1e-3  # u matters
 
 

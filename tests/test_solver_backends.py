@@ -72,7 +72,9 @@ def test_numba_matches_torch(stepping, dtype):
     days = [DailyForcing(*[torch.as_tensor(v, dtype=dtype) for v in d]) for d in _stress_days()]
     res = {}
     for backend in ("torch", "numba"):
-        cfg = SolverConfig(time_stepping=stepping, backend=backend, h_crit=-40.0)
+        cfg = SolverConfig(
+            time_stepping=stepping, backend=backend, h_crit=-40.0, hydraulics="closed_form"
+        )
         res[backend] = _run_days(cfg, heads, soil, stress, days)
     # float32: the compiled integrator computes in float64 (with the float32 Newton
     # tolerance), the torch code in float32.
@@ -103,7 +105,12 @@ def test_numba_matches_torch_with_input_window_and_dirichlet(input_hours):
     for stepping in ("fixed", "adaptive"):
         outs = []
         for backend in ("torch", "numba"):
-            cfg = SolverConfig(time_stepping=stepping, backend=backend, input_hours=input_hours)
+            cfg = SolverConfig(
+                time_stepping=stepping,
+                backend=backend,
+                input_hours=input_hours,
+                hydraulics="closed_form",
+            )
             outs.append(
                 _run_days(cfg, heads, soil, stress, [day] * 3, top_head=top, bottom_head=bottom)
             )
@@ -238,7 +245,7 @@ def test_numba_and_torch_jacobians_agree():
     day = DailyForcing(0.0, 20.0, 6.0, 1.1)
     jac = []
     for backend in ("torch", "numba"):
-        solver = RichardsSolver(f.grid, SolverConfig(backend=backend))
+        solver = RichardsSolver(f.grid, SolverConfig(backend=backend, hydraulics="closed_form"))
         jac.append(
             torch.autograd.functional.jacobian(
                 lambda h, s=solver: s.step(h, soil, stress, day).heads, f.initial_heads()
@@ -255,9 +262,15 @@ def test_bench_solver_cli_json(capsys):
 
     argv = ["bench", "solver", "--batch", "2", "--dtype", "float64", "--days", "1"]
     argv += ["--baseline-columns", "1", "--time-stepping", "adaptive", "fixed", "--json"]
+    argv += ["--hydraulics", "closed_form", "tabulated"]
     assert main(argv) == 0
     rows = json.loads(capsys.readouterr().out)["solver_benchmark"]
-    assert [r["time_stepping"] for r in rows] == ["adaptive", "fixed"]
+    assert [(r["time_stepping"], r["hydraulics"]) for r in rows] == [
+        ("adaptive", "closed_form"),
+        ("adaptive", "tabulated"),
+        ("fixed", "closed_form"),
+        ("fixed", "tabulated"),
+    ]
     for r in rows:
         assert {"batch", "dtype", "device", "zone_days_per_s", "ratio", "backend"} <= set(r)
         assert r["batch"] == 2 and r["zone_days_per_s"] > 0 and r["ratio"] > 0
@@ -282,7 +295,9 @@ def test_roots_may_dry_the_surface_below_h_crit_without_negative_evaporation(ste
     ep_mm = 8.0 * 1.1 * 0.05
     out = {}
     for backend in ("torch", "numba") if numba_available() else ("torch",):
-        solver = RichardsSolver(f.grid, SolverConfig(time_stepping=stepping, backend=backend))
+        solver = RichardsSolver(
+            f.grid, SolverConfig(time_stepping=stepping, backend=backend, hydraulics="closed_form")
+        )
         h, days = heads, []
         for _ in range(12):
             o = solver.step(h, soil, stress, day)

@@ -21,7 +21,11 @@ def test_compiled_solver_matches_eager_and_closes_the_balance():
     days = [DailyForcing(0.0, 20.0, 6.0, 1.0), DailyForcing(40.0, 0.0, 2.0, 1.0)]
     finals = []
     for compile_ in (False, True):
-        solver = RichardsSolver(field.grid, SolverConfig(compile=compile_))
+        # Eager on the CPU is the compiled integrator: with the closed forms, as the torch code.
+        solver = RichardsSolver(
+            field.grid,
+            SolverConfig(compile=True) if compile_ else SolverConfig(hydraulics="closed_form"),
+        )
         h = heads
         for day in days:
             out = solver.step(h, soil, stress, day)

@@ -181,9 +181,9 @@ def test_feedback_limit_same_on_both_backends():
     day = DailyForcing(0.0, 0.0, 12.0, 1.15)
     out = {}
     for backend in ("torch", "numba"):
-        out[backend] = RichardsSolver(GRID, SolverConfig(backend=backend)).step(
-            h0, soil, stress, day
-        )
+        out[backend] = RichardsSolver(
+            GRID, SolverConfig(backend=backend, hydraulics="closed_form")
+        ).step(h0, soil, stress, day)
     torch.testing.assert_close(out["numba"].heads, out["torch"].heads, rtol=0, atol=1e-9)
     assert torch.equal(out["numba"].substeps, out["torch"].substeps)
     assert torch.equal(out["numba"].newton_solves, out["torch"].newton_solves)

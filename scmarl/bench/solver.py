@@ -10,8 +10,8 @@ Examples:
     >>> rows = run_solver_benchmark(batch_sizes=(2,), dtypes=("float64",), n_days=1,
     ...                             baseline_columns=1, devices=("cpu",), progress=False)
     >>> sorted(rows[0])  # doctest: +NORMALIZE_WHITESPACE
-    ['backend', 'baseline_zone_days_per_s', 'batch', 'device', 'dtype', 'ratio', 'seconds',
-     'time_stepping', 'zone_days_per_s']
+    ['backend', 'baseline_zone_days_per_s', 'batch', 'device', 'dtype', 'hydraulics', 'ratio',
+     'seconds', 'time_stepping', 'zone_days_per_s']
 """
 
 from __future__ import annotations
@@ -29,7 +29,12 @@ from scmarl.physics.hydraulics import SoilParameters
 from scmarl.physics.reference import simulate_column_lsoda
 from scmarl.physics.solver import DailyForcing, RichardsSolver, uses_numba
 from scmarl.physics.uptake import StressParameters
-from scmarl.settings.solver import DEFAULT_BACKEND, DEFAULT_TIME_STEPPING, SolverConfig
+from scmarl.settings.solver import (
+    DEFAULT_BACKEND,
+    DEFAULT_HYDRAULICS,
+    DEFAULT_TIME_STEPPING,
+    SolverConfig,
+)
 
 #: (rain mm, irrigation mm, ET0 mm, Kc) of the benchmark days, repeated as needed.
 BENCHMARK_DAYS = (
@@ -123,31 +128,36 @@ def run_solver_benchmark(
     progress: bool = True,
     time_stepping: Sequence[str] = (DEFAULT_TIME_STEPPING,),
     backend: str = DEFAULT_BACKEND,
+    hydraulics: Sequence[str] = (DEFAULT_HYDRAULICS,),
 ) -> list[dict]:
     """Measure zone-days per second for every (device, dtype, batch) and the LSODA baseline.
 
     Args:
         time_stepping: the solver's time controls to time (``"adaptive"``, ``"fixed"``).
         backend: the solver's backend (``"auto"``: compiled on the CPU, torch elsewhere).
+        hydraulics: how the compiled integrator evaluates Se and K (``"closed_form"``,
+            ``"tabulated"``); ``"tabulated"`` is skipped where the torch code runs.
 
     Returns:
         One dict per configuration with keys ``batch, dtype, device, time_stepping, backend,
-        seconds, zone_days_per_s, baseline_zone_days_per_s, ratio``.
+        hydraulics, seconds, zone_days_per_s, baseline_zone_days_per_s, ratio``.
     """
     if devices is None:
         devices = ("cpu", "cuda") if torch.cuda.is_available() else ("cpu",)
     per_col_day = time_lsoda_baseline(baseline_columns, n_days)
     baseline_rate = 1.0 / per_col_day
     combos = [
-        (ts, dev, dt, b)
+        (ts, hy, dev, dt, b)
         for ts in time_stepping
+        for hy in hydraulics
         for dev in devices
         for dt in dtypes
         for b in batch_sizes
+        if hy == "closed_form" or uses_numba(SolverConfig(backend=backend, compile=compile), dev)
     ]
     rows = []
-    for ts, dev, dt, b in tqdm(combos, desc="solver benchmark", disable=not progress):
-        config = SolverConfig(compile=compile, time_stepping=ts, backend=backend)
+    for ts, hy, dev, dt, b in tqdm(combos, desc="solver benchmark", disable=not progress):
+        config = SolverConfig(compile=compile, time_stepping=ts, backend=backend, hydraulics=hy)
         seconds = time_torch_solver(b, getattr(torch, dt), dev, n_days, config)
         rate = b * n_days / seconds
         rows.append(
@@ -157,6 +167,7 @@ def run_solver_benchmark(
                 device=dev,
                 time_stepping=ts,
                 backend="numba" if uses_numba(config, dev) else "torch",
+                hydraulics=hy,
                 seconds=seconds,
                 zone_days_per_s=rate,
                 baseline_zone_days_per_s=baseline_rate,
@@ -169,13 +180,15 @@ def run_solver_benchmark(
 def format_table(rows: list[dict]) -> str:
     """A fixed-width text table of :func:`run_solver_benchmark` rows."""
     head = (
-        f"{'stepping':<9} {'backend':<7} {'device':<6} {'dtype':<8} {'batch':>6} "
+        f"{'stepping':<9} {'backend':<7} {'hydraulics':<11} {'device':<6} {'dtype':<8} "
+        f"{'batch':>6} "
         f"{'zone-days/s':>12} {'LSODA':>8} {'ratio':>8}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
-            f"{r['time_stepping']:<9} {r['backend']:<7} {r['device']:<6} {r['dtype']:<8} "
+            f"{r['time_stepping']:<9} {r['backend']:<7} {r['hydraulics']:<11} {r['device']:<6} "
+            f"{r['dtype']:<8} "
             f"{r['batch']:>6} {r['zone_days_per_s']:>12.1f} "
             f"{r['baseline_zone_days_per_s']:>8.1f} {r['ratio']:>8.1f}"
         )

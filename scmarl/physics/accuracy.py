@@ -158,7 +158,7 @@ def adaptive_vs_fixed(
         :class:`AccuracyResult`.
     """
     grid = grid or Grid()
-    fixed = RichardsSolver(grid, SolverConfig(time_stepping="fixed"))
+    fixed = RichardsSolver(grid, SolverConfig(time_stepping="fixed", hydraulics="closed_form"))
     ref, schedule, solves_f, _ = run_days(fixed, heads, soil, stress, days, band=band)
     ada_solver = RichardsSolver(grid, adaptive or SolverConfig())
     ada, _, solves_a, bal = run_days(ada_solver, heads, soil, stress, days, irrigation=schedule)

@@ -16,6 +16,10 @@ kernel launches (about 100 small kernels per Newton iteration), not by arithmeti
 loop over 21 nodes has no launches at all. The numerics are written once, in the torch code's
 order; this module mirrors them and is tested against them.
 
+With ``SolverConfig(hydraulics="tabulated")`` (the default) Se and K come from per-soil cubic
+tables instead of the closed forms (:func:`build_table`; docs/physics.md, "Tabulated hydraulic
+functions"); with ``"closed_form"`` the results are the torch code's to round-off.
+
 Everything here works on float64 arrays (float32 inputs are converted by the caller, which then
 uses the float32 Newton tolerance).
 """
@@ -26,6 +30,9 @@ import math
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 _FLUX, _SATURATED, _DRY, _NO_EVAPORATION = 0, 1, 2, 3
 
@@ -79,8 +86,105 @@ def saturation_band_values(ks, n, l, xb):
 #: Per-column constants of :func:`_node_values`, computed once per column (``pc`` rows).
 _PC_TR, _PC_TS, _PC_ALPHA, _PC_N, _PC_KS, _PC_L, _PC_SS, _PC_M, _PC_SPAN = range(9)
 _PC_WP, _PC_LO, _PC_HI, _PC_AN, _PC_DRY, _PC_WET, _PC_KB, _PC_DKB, _PC_XB, _PC_MN = range(9, 19)
-_PC_INV_XB = 19
-_PC_SIZE = 20
+_PC_INV_XB, _PC_TAB_BASE, _PC_TAB_N = 19, 20, 21
+_PC_SIZE = 22
+
+
+# --- Tabulated hydraulic functions (SolverConfig(hydraulics="tabulated"), docs/physics.md) ---
+#
+# Se(x) and K(x), x = α|h|, are stored per soil as one cubic per interval on a grid that is
+# uniform within each binary octave of x: TABLE_BITS bits of mantissa, i.e. 2**TABLE_BITS
+# intervals per doubling of x. The interval of x and the position t ∈ [0, 1) in it are bit
+# fields of x's IEEE-754 representation (exponent and leading mantissa bits; the remaining
+# mantissa bits), so a look-up needs no logarithm and no division: one load of 8 doubles and
+# two cubics in Horner form. The cubics are the Hermite interpolants of the closed forms' values
+# and x-derivatives at the interval's ends, so Se and K are C¹ and the Newton Jacobian is the
+# exact derivative of what is evaluated. Below the saturation band edge x_b and above the
+# table's end the closed forms are used.
+
+#: Mantissa bits that index the table: 2**TABLE_BITS intervals per octave of x.
+TABLE_BITS = 7
+_TABLE_SHIFT = 52 - TABLE_BITS
+_TABLE_MASK = (1 << _TABLE_SHIFT) - 1
+_TABLE_T_SCALE = 2.0**-_TABLE_SHIFT
+#: Doubles per table row: the cubic coefficients (t⁰…t³) of Se, then of K.
+TABLE_ROW = 8
+
+
+@intrinsic
+def _float_bits(typingctx, x):
+    """The IEEE-754 bits of a float64 as an int64 (a bit cast, no conversion)."""
+    if x != types.float64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _bits_float(typingctx, b):
+    """The float64 whose IEEE-754 bits are the int64 ``b`` (inverse of _float_bits)."""
+    if b != types.int64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+@numba.njit(**_JIT)
+def build_table(alpha, n, ks, l, x_lo, x_hi):
+    """The cubic table of Se and K of one soil over x = α|h| ∈ [x_lo, x_hi] (x_lo > 0).
+
+    Returns (table [I, TABLE_ROW], base): row i covers the x whose bits shifted right by
+    ``52 − TABLE_BITS`` equal ``base + i``.
+    """
+    m = 1.0 - 1.0 / n
+    base = _float_bits(x_lo) >> _TABLE_SHIFT
+    top = _float_bits(x_hi) >> _TABLE_SHIFT
+    n_int = top - base + 1
+    tab = np.empty((n_int, TABLE_ROW))
+    vals = np.empty((n_int + 1, 5))
+    for i in range(n_int + 1):
+        x = _bits_float((base + i) << _TABLE_SHIFT)
+        p = math.exp(n * math.log(x))
+        log1p_p = math.log(1.0 + p) if p >= LOG1P_AS_LOG_MIN_P else math.log1p(p)
+        se = math.exp(-m * log1p_p)
+        k, dk_dx, dse_dx = _mualem(x, p, log1p_p, se, ks, n, m, l, True)
+        vals[i, 0] = x
+        vals[i, 1] = se
+        vals[i, 2] = dse_dx
+        vals[i, 3] = k
+        vals[i, 4] = dk_dx
+    for i in range(n_int):
+        dx = vals[i + 1, 0] - vals[i, 0]
+        for f in range(2):
+            f0, f1 = vals[i, 1 + 2 * f], vals[i + 1, 1 + 2 * f]
+            g0, g1 = vals[i, 2 + 2 * f] * dx, vals[i + 1, 2 + 2 * f] * dx
+            tab[i, 4 * f] = f0
+            tab[i, 4 * f + 1] = g0
+            tab[i, 4 * f + 2] = 3.0 * (f1 - f0) - 2.0 * g0 - g1
+            tab[i, 4 * f + 3] = 2.0 * (f0 - f1) + g0 + g1
+    return tab, base
+
+
+@numba.njit(inline="always", **_JIT)
+def _table_lookup(tab, i, b):
+    """Se, K, dSe/dx, dK/dx from row ``i`` of ``tab``, the row holding x (``b`` = x's bits)."""
+    t = (b & _TABLE_MASK) * _TABLE_T_SCALE
+    # 1/Δx of the row: Δx = 2**(e − TABLE_BITS) for x's binary exponent e.
+    inv_dx = _bits_float((2046 + TABLE_BITS - (b >> 52)) << 52)
+    # Scalar reads (a row view would be a reference-counted array object per node).
+    r0, r1, r2, r3 = tab[i, 0], tab[i, 1], tab[i, 2], tab[i, 3]
+    se = ((r3 * t + r2) * t + r1) * t + r0
+    dse = ((3.0 * r3 * t + 2.0 * r2) * t + r1) * inv_dx
+    q0, q1, q2, q3 = tab[i, 4], tab[i, 5], tab[i, 6], tab[i, 7]
+    k = ((q3 * t + q2) * t + q1) * t + q0
+    dk = ((3.0 * q3 * t + 2.0 * q2) * t + q1) * inv_dx
+    return se, k, dse, dk
 
 
 @numba.njit(**_JIT)
@@ -101,32 +205,24 @@ def column_constants(soil, stress, band, xb, pc):
     pc[_PC_XB] = xb
     pc[_PC_INV_XB] = 1.0 / xb
     pc[_PC_MN] = m * n
+    pc[_PC_TAB_BASE] = 0.0
+    pc[_PC_TAB_N] = 0.0
 
 
 @numba.njit(inline="always", **_JIT)
-def _node_values(h, pc, tpw, jac):
-    """Se, K, dθ/dh, dK/dh, θ, uptake, d(uptake)/dh at one node (mirrors kernels.pointwise_core)."""
-    alpha, n, ks, l, m = pc[_PC_ALPHA], pc[_PC_N], pc[_PC_KS], pc[_PC_L], pc[_PC_M]
-    xb, inv_xb = pc[_PC_XB], pc[_PC_INV_XB]
-    x = alpha * max(-h, 0.0)
-    if x > 0.0:
-        p = math.exp(n * math.log(x))
-        # log(1 + p) is as accurate as log1p(p) once p is not small, and about twice as fast.
-        log1p_p = math.log(1.0 + p) if p >= LOG1P_AS_LOG_MIN_P else math.log1p(p)
-        se = math.exp(-m * log1p_p)
-        k, dk_dx, dse_dx = _mualem(x, p, log1p_p, se, ks, n, m, l, jac)
-    else:
-        se = 1.0
-        k = ks
-        dk_dx = 0.0
-        dse_dx = 0.0
-    s = x * inv_xb
-    in_band = s < 1.0
-    kb, dkb = pc[_PC_KB], pc[_PC_DKB]
-    if in_band:
-        s2 = s * s
-        s3 = s2 * s
-        k = (2 * s3 - 3 * s2 + 1) * ks + (3 * s2 - 2 * s3) * kb + (s3 - s2) * xb * dkb
+def _pc_values(pc):
+    """The column constants as a tuple: register values, which the stores of a node loop
+    cannot alias (read from the array, they would be reloaded for every node)."""
+    return (
+        pc[0], pc[1], pc[2], pc[3], pc[4], pc[5], pc[6], pc[7], pc[8], pc[9], pc[10], pc[11],
+        pc[12], pc[13], pc[14], pc[15], pc[16], pc[17], pc[18], pc[19], pc[20], pc[21],
+    )  # fmt: skip
+
+
+@numba.njit(inline="always", **_JIT)
+def _stress_values(se, k, dse_dx, dk_dx, x, pc, tpw, jac):
+    """θ, dθ/dh, dK/dh and the uptake terms from Se, K and their x-derivatives."""
+    alpha = pc[_PC_ALPHA]
     theta = pc[_PC_TR] + pc[_PC_SPAN] * se
     # Stress factor ρ(θ) and its slope (mirrors uptake.stress_factor_and_slope).
     wp, lo, hi, an = pc[_PC_WP], pc[_PC_LO], pc[_PC_HI], pc[_PC_AN]
@@ -140,9 +236,6 @@ def _node_values(h, pc, tpw, jac):
     if not jac:
         return se, k, 0.0, 0.0, theta, rho * tpw, 0.0
     dth = -pc[_PC_SPAN] * alpha * dse_dx
-    if in_band:
-        s2 = s * s
-        dk_dx = ((6 * s2 - 6 * s) * (ks - kb) + (3 * s2 - 2 * s) * xb * dkb) * inv_xb
     dk = -alpha * dk_dx if x > 0.0 else 0.0
     if theta < lo and theta > wp:
         slope = dry_slope
@@ -153,9 +246,44 @@ def _node_values(h, pc, tpw, jac):
     return se, k, dth, dk, theta, rho * tpw, slope * dth * tpw
 
 
+@numba.njit(inline="always", **_JIT)
+def _node_values(h, pc, tab, tpw, jac):
+    """Se, K, dθ/dh, dK/dh, θ, uptake, d(uptake)/dh at one node (mirrors kernels.pointwise_core;
+    Se and K from the rows ``tab`` where ``pc`` says the column has a table)."""
+    alpha, n, ks, l, m = pc[_PC_ALPHA], pc[_PC_N], pc[_PC_KS], pc[_PC_L], pc[_PC_M]
+    xb, inv_xb = pc[_PC_XB], pc[_PC_INV_XB]
+    x = alpha * max(-h, 0.0)
+    if x >= xb and pc[_PC_TAB_N] > 0.0:
+        b = _float_bits(x)
+        i = (b >> _TABLE_SHIFT) - int(pc[_PC_TAB_BASE])
+        if i < int(pc[_PC_TAB_N]):
+            se, k, dse_dx, dk_dx = _table_lookup(tab, i, b)
+            return _stress_values(se, k, dse_dx, dk_dx, x, pc, tpw, jac)
+    if x > 0.0:
+        p = math.exp(n * math.log(x))
+        # log(1 + p) is as accurate as log1p(p) once p is not small, and about twice as fast.
+        log1p_p = math.log(1.0 + p) if p >= LOG1P_AS_LOG_MIN_P else math.log1p(p)
+        se = math.exp(-m * log1p_p)
+        k, dk_dx, dse_dx = _mualem(x, p, log1p_p, se, ks, n, m, l, jac)
+    else:
+        se = 1.0
+        k = ks
+        dk_dx = 0.0
+        dse_dx = 0.0
+    s = x * inv_xb
+    if s < 1.0:
+        kb, dkb = pc[_PC_KB], pc[_PC_DKB]
+        s2 = s * s
+        s3 = s2 * s
+        k = (2 * s3 - 3 * s2 + 1) * ks + (3 * s2 - 2 * s3) * kb + (s3 - s2) * xb * dkb
+        if jac:
+            dk_dx = ((6 * s2 - 6 * s) * (ks - kb) + (3 * s2 - 2 * s) * xb * dkb) * inv_xb
+    return _stress_values(se, k, dse_dx, dk_dx, x, pc, tpw, jac)
+
+
 @numba.njit(**_JIT)
 def _evaluate(
-    h, h_old, theta_old, ss_coef, dt, q_pot, flux_top, top_h, bot_h, pc, w, tp, vols, dz, jac,
+    h, h_old, theta_old, ss_coef, dt, q_pot, flux_top, top_h, bot_h, pc, tab, w, tp, vols, dz, jac,
     res, lower, diag, upper, se_o, k_o, theta_o, upt_o, dth_w, dk_w, dup_w,
 ):  # fmt: skip
     """Residual (and tridiagonal Jacobian) of one column at ``h`` (mirrors kernels.assembly_core).
@@ -164,8 +292,9 @@ def _evaluate(
     """
     nn = h.shape[0]
     vol, inv_vol = vols[0], vols[1]
+    pcv = _pc_values(pc)
     for j in range(nn):
-        se, k, dth, dk, th, up, dup = _node_values(h[j], pc, tp * w[j], jac)
+        se, k, dth, dk, th, up, dup = _node_values(h[j], pcv, tab, tp * w[j], jac)
         se_o[j] = se
         k_o[j] = k
         theta_o[j] = th
@@ -253,8 +382,8 @@ def _dirichlet(mode, top_fixed_head, bottom_head, h_crit):
 
 @numba.njit(**_JIT)
 def _newton(
-    h_old, theta_old, ss_coef, guess, dt, q_pot, ep, mode, auto, top_fixed, bot_head, pc, w, tp,
-    vols, dz, cfg, h, wk,
+    h_old, theta_old, ss_coef, guess, dt, q_pot, ep, mode, auto, top_fixed, bot_head, pc, tab, w,
+    tp, vols, dz, cfg, h, wk,
 ):  # fmt: skip
     """Damped Newton iteration of one column (mirrors RichardsSolver._newton).
 
@@ -292,14 +421,14 @@ def _newton(
         q_in = q_pot + ep if mode == _NO_EVAPORATION else q_pot
         if have_res and res_max <= predict * math.sqrt(tol):
             rm, _n = _evaluate(
-                h, h_old, theta_old, ss_coef, dt, q_in, flux_top, top_h, bot_h, pc, w, tp, vols,
-                dz, False, res, lower, diag, upper, se_o, k_o, th_o, up_o, dth_w, dk_w, dup_w,
+                h, h_old, theta_old, ss_coef, dt, q_in, flux_top, top_h, bot_h, pc, tab, w, tp,
+                vols, dz, False, res, lower, diag, upper, se_o, k_o, th_o, up_o, dth_w, dk_w, dup_w,
             )  # fmt: skip
             if rm <= tol:
                 conv = True
                 break
         res_max, res_norm = _evaluate(
-            h, h_old, theta_old, ss_coef, dt, q_in, flux_top, top_h, bot_h, pc, w, tp, vols,
+            h, h_old, theta_old, ss_coef, dt, q_in, flux_top, top_h, bot_h, pc, tab, w, tp, vols,
             dz, True, res, lower, diag, upper, se_o, k_o, th_o, up_o, dth_w, dk_w, dup_w,
         )  # fmt: skip
         have_res = True
@@ -401,7 +530,7 @@ def _step_fluxes(
 
 @numba.njit(**_JIT)
 def _solve_step(
-    h_old, theta_old, se_old, guess, dt, supply_rate, ep, top_fixed, bot_head, pc, w, tp, vols,
+    h_old, theta_old, se_old, guess, dt, supply_rate, ep, top_fixed, bot_head, pc, tab, w, tp, vols,
     dz, cfg, max_switches, mode_in, h, wk, fluxes,
 ):  # fmt: skip
     """One implicit step with top-boundary switching (mirrors RichardsSolver._solve_step).
@@ -425,8 +554,8 @@ def _solve_step(
     ok = False
     for _ in range(max_switches):
         conv, mode, s = _newton(
-            h_old, theta_old, ss_coef, g, dt, q_pot, ep, mode, auto, top_fixed, bot_head, pc, w,
-            tp, vols, dz, cfg, h, wk,
+            h_old, theta_old, ss_coef, g, dt, q_pot, ep, mode, auto, top_fixed, bot_head, pc, tab,
+            w, tp, vols, dz, cfg, h, wk,
         )  # fmt: skip
         solves += s
         k_o, th_o, up_o = wk[5], wk[6], wk[7]
@@ -473,7 +602,7 @@ def _solve_step(
 
 @numba.njit(**_JIT)
 def _explicit_rate(
-    h, theta, pc, w, tp, q_pot, vols, dz, top_fixed, bot_head, h_crit, wk, rate,
+    h, theta, pc, tab, w, tp, q_pot, vols, dz, top_fixed, bot_head, h_crit, wk, rate,
 ):  # fmt: skip
     """dθ/dt of the semi-discrete equations at ``h`` in flux mode (0 on Dirichlet nodes)."""
     nn = h.shape[0]
@@ -482,8 +611,8 @@ def _explicit_rate(
         zero[j] = 0.0
     top_h, bot_h = _dirichlet(_FLUX, top_fixed, bot_head, h_crit)
     _evaluate(
-        h, h, theta, zero, 1.0, q_pot, True, top_h, bot_h, pc, w, tp, vols, dz, False, wk[0], wk[1],
-        wk[2], wk[3], wk[4], wk[5], wk[6], wk[7], wk[8], wk[9], wk[10],
+        h, h, theta, zero, 1.0, q_pot, True, top_h, bot_h, pc, tab, w, tp, vols, dz, False, wk[0],
+        wk[1], wk[2], wk[3], wk[4], wk[5], wk[6], wk[7], wk[8], wk[9], wk[10],
     )  # fmt: skip
     res = wk[0]
     for j in range(nn):
@@ -496,8 +625,8 @@ def _explicit_rate(
 
 @numba.njit(**_JIT)
 def _tangent_step(
-    h_new, h_old, theta_old, ss_coef, dt, q_pot, ep, mode, top_fixed, bot_head, pc, w, tp, vols,
-    dz, h_crit, wk, phi, work,
+    h_new, h_old, theta_old, ss_coef, dt, q_pot, ep, mode, top_fixed, bot_head, pc, tab, w, tp,
+    vols, dz, h_crit, wk, phi, work,
 ):  # fmt: skip
     """Φ ← (∂h_new/∂h_old)·Φ for one accepted step: −J⁻¹·D·Φ by the implicit-function theorem,
     J = ∂F/∂h_new (the Newton Jacobian at the converged heads), D = ∂F/∂h_old (diagonal: h_old
@@ -509,7 +638,7 @@ def _tangent_step(
     d = work[0]
     span = pc[_PC_SPAN]
     for j in range(nn):
-        _, _, dth, _, _, _, _ = _node_values(h_old[j], pc, 0.0, True)
+        _, _, dth, _, _, _, _ = _node_values(h_old[j], pc, tab, 0.0, True)
         dse = dth / span
         d[j] = vol[j] / dt * (-dth + pc[_PC_SS] * dse * (h_new[j] - h_old[j]) - ss_coef[j])
     if not math.isnan(top_h):
@@ -519,7 +648,7 @@ def _tangent_step(
     _evaluate(
         h_new, h_old, theta_old, ss_coef, dt,
         q_pot + ep if mode == _NO_EVAPORATION else q_pot,
-        mode == _FLUX or mode == _NO_EVAPORATION, top_h, bot_h, pc, w, tp,
+        mode == _FLUX or mode == _NO_EVAPORATION, top_h, bot_h, pc, tab, w, tp,
         vols, dz, True, wk[0], wk[1], wk[2], wk[3], wk[4], wk[5], wk[6], wk[7], wk[8], wk[9],
         wk[10],
     )  # fmt: skip
@@ -562,7 +691,7 @@ def uptake_feedback_rate(theta, pc, w, tp, vols):
 @numba.njit(**_JIT)
 def integrate_day(
     h0, soil_all, stress_all, weights, tp_all, ep_all, supply_all, top_all, bottom_all,
-    band_all, vols, dz, cfg, icfg, acfg, rec_cap, jac_flags,
+    band_all, vols, dz, cfg, icfg, acfg, rec_cap, jac_flags, tables, table_info, table_of,
 ):  # fmt: skip
     """Advance every column of ``h0`` [C, N] by one day.
 
@@ -584,6 +713,9 @@ def integrate_day(
             tol, feedback_limit: the largest λ·Δt of a long step, see uptake_feedback_rate).
         rec_cap: steps recorded per column (0: no records).
         jac_flags: [C] int, 1 where the day's Jacobian ∂h_end/∂h_start is wanted.
+        tables: [T, I, TABLE_ROW] hydraulic tables (:func:`build_table`, zero-padded to I
+            rows); table_info: [T, 2] int (base, rows) of each; table_of: [C] int, the table
+            of each column (−1: the closed forms).
 
     Returns:
         (heads [C, N], sums [7, C], substeps [C], solves [C], status [C], n_records [C],
@@ -641,14 +773,26 @@ def integrate_day(
         tp, ep, supply = tp_all[c], ep_all[c], supply_all[c]
         top_fixed, bot_head = top_all[c], bottom_all[c]
         column_constants(soil, stress, band_all[c], xb, pc)
+        ti = table_of[c]
+        tab = tables[max(ti, 0)]
+        if ti >= 0:
+            pc[_PC_TAB_BASE] = table_info[ti, 0]
+            pc[_PC_TAB_N] = table_info[ti, 1]
         tr, ts, alpha, n = soil[0], soil[1], soil[2], soil[3]
         m = 1.0 - 1.0 / n
         for j in range(nn):
             h[j] = h0[c, j]
-            x = alpha * max(-h[j], 0.0)
-            p = math.exp(n * math.log(x)) if x > 0.0 else 0.0
-            se[j] = math.exp(-m * math.log1p(p))
-            theta[j] = tr + (ts - tr) * se[j]
+            if ti >= 0:
+                # θ(h) of the table, so that the storage change of the day's first step is
+                # measured with the same function as every other.
+                se_j, _, _, _, th_j, _, _ = _node_values(h[j], pc, tab, 0.0, False)
+                se[j] = se_j
+                theta[j] = th_j
+            else:
+                x = alpha * max(-h[j], 0.0)
+                p = math.exp(n * math.log(x)) if x > 0.0 else 0.0
+                se[j] = math.exp(-m * math.log1p(p))
+                theta[j] = tr + (ts - tr) * se[j]
             rate_h[j] = 0.0
             rate_h0[j] = 0.0
         # Rates of the last two accepted steps (n_rates of them valid) and their lengths.
@@ -666,7 +810,8 @@ def integrate_day(
         if adaptive:
             q_pot0 = supply / input_end - ep
             _explicit_rate(
-                h, theta, pc, w, tp, q_pot0, vols, dz, top_fixed, bot_head, cfg[1], wk, rate_th,
+                h, theta, pc, tab, w, tp, q_pot0, vols, dz, top_fixed, bot_head, cfg[1], wk,
+                rate_th,
             )  # fmt: skip
         while t < end:
             if adaptive and level < 0 and feedback_limit > 0.0:
@@ -704,8 +849,8 @@ def integrate_day(
                 se_old[j] = se[j]
                 guess[j] = h[j] + rate_h[j] * dt + curv_w * (rate_h[j] - rate_h0[j])
             ok, new_mode, s = _solve_step(
-                h_old, th_old, se_old, guess, dt, supply_rate, ep, top_fixed, bot_head, pc, w, tp,
-                vols, dz, cfg, max_sw, top_mode, h_new, wk, fluxes,
+                h_old, th_old, se_old, guess, dt, supply_rate, ep, top_fixed, bot_head, pc, tab, w,
+                tp, vols, dz, cfg, max_sw, top_mode, h_new, wk, fluxes,
             )  # fmt: skip
             solves_out[c] += s
             if not ok:
@@ -753,7 +898,7 @@ def integrate_day(
             if tangent:
                 _tangent_step(
                     h_new, h_old, th_old, wk[16], dt, supply_rate - ep, ep, new_mode, top_fixed,
-                    bot_head, pc, w, tp, vols, dz, cfg[1], wk, phi, tw,
+                    bot_head, pc, tab, w, tp, vols, dz, cfg[1], wk, phi, tw,
                 )  # fmt: skip
             if rec_cap > 0:
                 r = substeps[c]
@@ -774,7 +919,8 @@ def integrate_day(
             if adaptive and t_start < input_end <= t_start + dt < 1.0:
                 # The forcing changes at the end of the input window: restart the predictor.
                 _explicit_rate(
-                    h, theta, pc, w, tp, -ep, vols, dz, top_fixed, bot_head, cfg[1], wk, rate_th,
+                    h, theta, pc, tab, w, tp, -ep, vols, dz, top_fixed, bot_head, cfg[1], wk,
+                    rate_th,
                 )  # fmt: skip
         for j in range(nn):
             h_out[c, j] = h[j]
@@ -786,7 +932,7 @@ def integrate_day(
 @numba.njit(**_JIT)
 def integrate_days(
     h0, start, soil_all, stress_all, weights_days, tp_days, ep_days, supply_days, band_all,
-    vols, dz, cfg, icfg, acfg,
+    vols, dz, cfg, icfg, acfg, tables, table_info, table_of,
 ):  # fmt: skip
     """Advance column c of ``h0`` [C, N] over days ``start[c]`` … D − 1, one
     :func:`integrate_day` per day on the columns running that day (no Dirichlet heads, no
@@ -795,7 +941,8 @@ def integrate_days(
 
     Args:
         h0: [C, N] heads at the start of each column's first day; start: [C] int first days.
-        soil_all, stress_all, band_all, vols, dz, cfg, icfg, acfg: as :func:`integrate_day`.
+        soil_all, stress_all, band_all, vols, dz, cfg, icfg, acfg, tables, table_info,
+            table_of: as :func:`integrate_day`.
         weights_days: [D, C, N] root-uptake fractions; tp_days, ep_days, supply_days: [D, C]
             [m/day].
 
@@ -830,7 +977,7 @@ def integrate_days(
         res = integrate_day(
             h[idx], soil_all[idx], stress_all[idx], weights_days[d][idx], tp_days[d][idx],
             ep_days[d][idx], supply_days[d][idx], nan, nan, band_all[idx], vols, dz, cfg, icfg,
-            acfg, 0, np.zeros(k, dtype=np.int64),
+            acfg, 0, np.zeros(k, dtype=np.int64), tables, table_info, table_of[idx],
         )  # fmt: skip
         h_end, st = res[0], res[4]
         for i in range(k):

@@ -444,6 +444,7 @@ class RichardsSolver:
             fcfg,
             icfg,
             acfg,
+            *self._numba_tables(soil_a[:c], False),
         )
         bad = np.flatnonzero(status != ci.STATUS_OK)
         if bad.size:
@@ -860,6 +861,18 @@ class RichardsSolver:
         )
         return soil, stress, band, vols, fcfg, icfg, acfg
 
+    def _numba_tables(
+        self, soil: np.ndarray, keep: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The compiled integrator's hydraulic tables for the soil rows ``soil`` [C, 7]: the
+        cached tables with ``hydraulics="tabulated"``, except where the step is replayed in
+        torch for autograd (``keep``), whose closed forms the replay must match."""
+        from scmarl.physics.hydraulic_tables import SHARED_TABLES, no_tables
+
+        if self.config.hydraulics == "tabulated" and not keep:
+            return SHARED_TABLES.for_columns(soil)
+        return no_tables(soil.shape[0])
+
     def _integrate_numba(
         self, h0: Tensor, cols: _Columns, dtype, keep: bool, jac_mask: Tensor | None = None
     ):
@@ -878,6 +891,7 @@ class RichardsSolver:
         weights = np.ascontiguousarray(cols.weights.to(torch.float64).T.numpy())
         h_in = np.ascontiguousarray(h0.to(torch.float64).T.numpy())
         cap = RECORD_CAPACITY if keep else 0
+        tables = self._numba_tables(soil, keep)
         flags = (
             np.zeros(c, dtype=np.int64)
             if jac_mask is None
@@ -902,6 +916,7 @@ class RichardsSolver:
                 acfg,
                 cap,
                 flags,
+                *tables,
             )
             status = out[4]
             if keep and (status == ci.STATUS_RECORDS_FULL).any():

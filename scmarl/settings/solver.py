@@ -23,6 +23,14 @@ DEFAULT_TIME_STEPPING = "adaptive"
 #: is importable, torch otherwise), ``"torch"`` (batched tensor code, any device) or ``"numba"``.
 BACKEND_CHOICES = ("auto", "torch", "numba")
 DEFAULT_BACKEND = "auto"
+#: How the compiled CPU integrator evaluates Se(h) and K(h): ``"tabulated"`` (per-soil cubic
+#: tables, as HYDRUS does; the default wherever the compiled integrator runs: |ΔSe| ≤ 3e-10 and
+#: |ΔK|/K ≤ 1.5e-7 against the closed forms over the validated soils, the whole solver about
+#: twice as fast; docs/physics.md, "Tabulated hydraulic functions") or ``"closed_form"`` (the
+#: van Genuchten–Mualem formulas). The torch code (any device, and the autograd replay of a
+#: compiled step) always evaluates the closed forms.
+HYDRAULICS_CHOICES = ("closed_form", "tabulated")
+DEFAULT_HYDRAULICS = "tabulated"
 #: Adaptive stepping (docs/physics.md, "Adaptive time stepping"): backward-Euler steps of
 #: 2^k nominal steps (k ≥ 0; halvings below the nominal step after Newton failures, as in
 #: fixed stepping), so that wherever the solution changes fast the steps are exactly those of
@@ -80,6 +88,10 @@ class SolverConfig:
         time_stepping: ``"adaptive"`` or ``"fixed"`` (``None``: fixed when ``steps_per_day``
             is given, else :data:`DEFAULT_TIME_STEPPING`).
         backend: ``"auto"``, ``"torch"`` or ``"numba"`` (see :data:`BACKEND_CHOICES`).
+        hydraulics: ``"closed_form"`` or ``"tabulated"`` (see :data:`HYDRAULICS_CHOICES`):
+            how the compiled integrator evaluates Se and K (``None``:
+            :data:`DEFAULT_HYDRAULICS`, or ``"closed_form"`` with ``backend="torch"`` or
+            ``compile``, which run the torch code only).
         dt_max: longest adaptive step [day], rounded down to a power-of-two multiple of the
             nominal step ``1/steps_per_day`` (at least the nominal step).
         error_tol: adaptive local error tolerance on θ per step [m³/m³].
@@ -97,11 +109,14 @@ class SolverConfig:
     Examples:
         >>> SolverConfig().time_stepping, SolverConfig(steps_per_day=12).time_stepping
         ('adaptive', 'fixed')
+        >>> SolverConfig().hydraulics, SolverConfig(backend="torch").hydraulics
+        ('tabulated', 'closed_form')
     """
 
     steps_per_day: int | None = None
     time_stepping: str | None = None
     backend: str = DEFAULT_BACKEND
+    hydraulics: str | None = None
     dt_max: float = ADAPTIVE_DT_MAX
     error_tol: float = ADAPTIVE_ERROR_TOL
     max_newton_iter: int = DEFAULT_MAX_NEWTON_ITER
@@ -128,6 +143,20 @@ class SolverConfig:
         object.__setattr__(self, "steps_per_day", int(spd))
         if self.backend not in BACKEND_CHOICES:
             raise ValueError(f"backend must be one of {BACKEND_CHOICES}, got {self.backend!r}")
+        if self.hydraulics is None:
+            torch_only = self.backend == "torch" or self.compile
+            object.__setattr__(
+                self, "hydraulics", "closed_form" if torch_only else DEFAULT_HYDRAULICS
+            )
+        if self.hydraulics not in HYDRAULICS_CHOICES:
+            raise ValueError(
+                f"hydraulics must be one of {HYDRAULICS_CHOICES}, got {self.hydraulics!r}"
+            )
+        if self.hydraulics == "tabulated" and (self.backend == "torch" or self.compile):
+            raise ValueError(
+                "hydraulics='tabulated' is an option of the compiled CPU integrator; the torch "
+                "backend (and compile=True) evaluates the closed forms: use 'closed_form'"
+            )
         if self.backend == "numba" and self.compile:
             raise ValueError("compile=True fuses the torch backend; it cannot use backend='numba'")
         if not 0 < self.input_hours <= 24:
