@@ -252,3 +252,28 @@ def test_cache_drops_the_least_recently_used_soil():
         np.testing.assert_array_equal(tables[t, : tab.shape[0]], tab)
     with pytest.raises(ValueError, match="max_soils"):
         HydraulicTables(max_soils=0)
+
+
+def test_training_runs_choose_their_hydraulics():
+    """TrainConfig.solver_hydraulics reaches the training env's solver; compile_solver runs the
+    torch code (closed forms); a run saved before the option resumes on either."""
+    import dataclasses
+
+    from scmarl.training import TrainConfig
+    from scmarl.training.config import resume_differences
+    from scmarl.training.trainer import make_env
+
+    def solver_of(cfg):
+        return make_env(cfg, batch_size=1).base_env.config.solver
+
+    small = dict(episodes=2, num_envs=1, episode_days=2, logger="none", progress=False)
+    assert solver_of(TrainConfig(**small)).hydraulics == "tabulated"
+    assert solver_of(TrainConfig(**small, solver_hydraulics="closed_form")).hydraulics == (
+        "closed_form"
+    )
+    with pytest.raises(ValueError, match="solver_hydraulics must be one of"):
+        TrainConfig(**small, solver_hydraulics="tables")
+    saved = dataclasses.asdict(TrainConfig(**small))
+    del saved["solver_hydraulics"]  # a checkpoint written before the option
+    for h in ("tabulated", "closed_form"):
+        assert resume_differences(saved, TrainConfig(**small, solver_hydraulics=h)) == []

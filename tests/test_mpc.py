@@ -558,6 +558,64 @@ def test_hinge_box_qp_matches_brute_force():
     assert float(np.abs(d - dd[cost.argmin()]).max()) <= 0.1
 
 
+def _hinge_box_qp_reference(theta, g, lo_b, hi_b, q_hi, q_lo, r, d_lo, d_hi, maxiter=100):
+    """hinge_box_qp as first written: an Armijo search halving down to α = 1e-30."""
+    import numpy as np
+
+    from scmarl.control.scp import hinge_cost
+
+    args = (theta, g, lo_b, hi_b, q_hi, q_lo, r)
+    d = np.zeros(g.shape[1])
+    f_cur = hinge_cost(d, *args)
+    for _ in range(maxiter):
+        tl = theta + g @ d
+        over, under = np.maximum(tl - hi_b, 0.0), np.maximum(lo_b - tl, 0.0)
+        grad = g.T @ (2.0 * q_hi * over - 2.0 * q_lo * under) + r
+        pg = np.abs(d - np.clip(d - grad, d_lo, d_hi)).max()
+        if pg <= 1e-9:
+            break
+        w = 2.0 * q_hi * (tl > hi_b) + 2.0 * q_lo * (tl < lo_b)
+        hess = g.T @ (w[:, None] * g)
+        eps = min(1e-8, pg)
+        active = ((d <= d_lo + eps) & (grad > 0)) | ((d >= d_hi - eps) & (grad < 0))
+        free = ~active
+        p = np.where(active, -grad, 0.0)
+        if free.any():
+            hf = hess[np.ix_(free, free)]
+            reg = 1e-10 * float(np.trace(hf)) / int(free.sum()) + 1e-14
+            p[free] = -np.linalg.solve(hf + reg * np.eye(int(free.sum())), grad[free])
+        alpha, d_new, f_new = 1.0, d, f_cur
+        while alpha > 1e-30:
+            d_try = np.clip(d + alpha * p, d_lo, d_hi)
+            f_try = hinge_cost(d_try, *args)
+            if f_try <= f_cur + 1e-4 * float(grad @ (d_try - d)):
+                d_new, f_new = d_try, f_try
+                break
+            alpha *= 0.5
+        if np.abs(d_new - d).max() <= 1e-12:
+            break
+        d, f_cur = d_new, f_new
+    return d, f_cur
+
+
+def test_hinge_box_qp_line_search_shortcuts_change_nothing():
+    """The search skips points it has rejected and stops below steps of 1e-12: the same d and
+    cost, bit for bit, as halving on to 1e-30, on random problems and on ones that start where
+    no hinge is active (no curvature: Newton's step is huge and most halvings clip to a bound)."""
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    for k in range(60):
+        h, f = 14, int(rng.integers(1, 6))
+        g = np.tril(rng.uniform(0.001, 0.003, (h, f)), -int(rng.integers(0, 3)))
+        th = rng.uniform(0.22, 0.26, h) if k % 2 else rng.uniform(0.15, 0.32, h)
+        lo, hi = -rng.uniform(0.5, 2.5, f), rng.uniform(20.0, 28.0, f)
+        args = (th, g, 0.2, 0.28, 1.2e6, 1.0e6, 9.0, lo, hi)
+        d, cost = hinge_box_qp(*args)
+        d_ref, cost_ref = _hinge_box_qp_reference(*args)
+        assert np.array_equal(d, d_ref) and cost == cost_ref, k
+
+
 def test_scp_autograd_jacobian_matches(field):
     model = bucket([0.17, 0.24, 0.19], 4, et0=7.0)
     c = [[1, 0, 1, 0], [0, 1, 0, 0], [1, 1, 1, 1]]

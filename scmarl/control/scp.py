@@ -265,12 +265,20 @@ def hinge_box_qp(
             reg = 1e-10 * float(np.trace(hf)) / int(free.sum()) + 1e-14
             p[free] = -np.linalg.solve(hf + reg * np.eye(int(free.sum())), grad[free])
         alpha, d_new, f_new = 1.0, d, f_cur
-        while alpha > 1e-30:
+        # A step of at most 1e-12 ends the iteration below without being taken, so the search
+        # stops where no longer step is left to try (before, it halved on to α = 1e-30).
+        p_max = float(np.abs(p).max())
+        rejected = None
+        while alpha > 1e-30 and alpha * p_max > 1e-12:
             d_try = np.clip(d + alpha * p, d_lo, d_hi)
-            f_try = hinge_cost(d_try, *args)
-            if f_try <= f_cur + 1e-4 * float(grad @ (d_try - d)):
-                d_new, f_new = d_try, f_try
-                break
+            # Where the curvature vanishes p is huge and many halvings clip to the same point:
+            # the test of a point already rejected would reject it again.
+            if rejected is None or not np.array_equal(d_try, rejected):
+                f_try = hinge_cost(d_try, *args)
+                if f_try <= f_cur + 1e-4 * float(grad @ (d_try - d)):
+                    d_new, f_new = d_try, f_try
+                    break
+                rejected = d_try
             alpha *= 0.5
         if np.abs(d_new - d).max() <= 1e-12:
             break

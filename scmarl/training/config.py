@@ -43,6 +43,7 @@ from scmarl.settings.env import (
     ZONE_LAYOUTS,
     IrrigationEnvConfig,
 )
+from scmarl.settings.solver import HYDRAULICS_CHOICES
 from scmarl.training.profiles import DEFAULT_PROFILE, PROFILE_NAMES, TRAINING_PROFILES
 
 if TYPE_CHECKING:  # scmarl.field imports torch
@@ -103,6 +104,9 @@ RESUME_NEUTRAL_FIELDS = (
     "checkpoint_every",
     "num_threads",
     "profile",
+    # The tables move θ by ~2e-10 (docs/physics.md): a run trained on the closed forms (all
+    # those saved before the option) resumes on the tables, and the other way round.
+    "solver_hydraulics",
 )
 #: Fields a resumed run may increase (a longer run continues the shorter one exactly).
 RESUME_GROWABLE_FIELDS = ("episodes",)
@@ -162,6 +166,7 @@ TRAIN_CHOICES: dict[str, tuple[str, ...]] = {
     "critic_loss": CRITIC_LOSSES,
     "next_decision": NEXT_DECISIONS,
     "zone_layout": ZONE_LAYOUTS,
+    "solver_hydraulics": HYDRAULICS_CHOICES,
     "logger": LOGGERS,
     "profile": PROFILE_NAMES,
 }
@@ -267,6 +272,10 @@ class TrainConfig:
     48-step grid = 30 min)."""
     compile_solver: bool = False
     """Fuse the solver residual with torch.compile (long runs; ~30–60 s compile)."""
+    solver_hydraulics: str = "tabulated"
+    """How the compiled solver evaluates Se and K: ``"tabulated"`` (the solver's default) or
+    ``"closed_form"`` (as runs saved before the option; docs/physics.md, "Tabulated hydraulic
+    functions"). With ``compile_solver`` the torch code runs, which uses the closed forms."""
     zone: str | None = None
     """Train on this zone of the training field alone (a one-zone field; ``None``: every zone).
     Set per zone by ``"decentralized"`` runs."""
@@ -314,6 +323,11 @@ class TrainConfig:
         algorithms, stacked_algorithms = registered_algorithms()
         if self.algo not in algorithms:
             raise ValueError(f"algo must be one of {algorithms}, got {self.algo!r}")
+        if self.solver_hydraulics not in HYDRAULICS_CHOICES:
+            raise ValueError(
+                f"solver_hydraulics must be one of {HYDRAULICS_CHOICES}, "
+                f"got {self.solver_hydraulics!r}"
+            )
         if self.zone_layout not in ZONE_LAYOUTS:
             raise ValueError(f"zone_layout must be one of {ZONE_LAYOUTS}, got {self.zone_layout!r}")
         if self.zone_layout == "stacked" and self.algo not in stacked_algorithms:

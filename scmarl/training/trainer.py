@@ -195,7 +195,12 @@ def make_env(
     """
     # Built, not replaced: a given steps_per_day selects fixed stepping (SolverConfig resolves
     # its stepping when it is built, so dataclasses.replace would keep "adaptive").
-    solver = SolverConfig(compile=config.compile_solver, steps_per_day=config.steps_per_day)
+    solver = SolverConfig(
+        compile=config.compile_solver,
+        steps_per_day=config.steps_per_day,
+        # compile runs the torch code, which has no tables.
+        hydraulics="closed_form" if config.compile_solver else config.solver_hydraulics,
+    )
     env_cfg = IrrigationEnvConfig(
         episode_days=config.episode_days,
         solver=solver,
