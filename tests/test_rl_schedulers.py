@@ -155,6 +155,31 @@ def test_decision_probability_is_the_coordinators_and_decides_c(runs, algo):
     assert bool((sched.decision_probability(theta, et0, kc, rain) < 0.001).all())
 
 
+@pytest.mark.parametrize("algo", ALGOS)
+def test_decisions_skip_the_log_probabilities_and_equal_the_policys(runs, algo):
+    """act runs the policy without log-probabilities: the same actions as the policy with
+    them, and the policy's own setting is back afterwards (training still gets them)."""
+    sched = RLScheduler.from_run(runs[algo])
+    gen = torch.Generator().manual_seed(1)
+    theta = 0.08 + 0.35 * torch.rand(16, 3, 21, generator=gen, dtype=torch.float64)
+    args = (
+        theta,
+        8 * torch.rand(16, generator=gen),
+        torch.rand(16, generator=gen),
+        torch.zeros(16),
+    )
+    td = sched.act_batch(*args, full=True)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        ref = sched.policy(sched.scale(sched._build(*args)))
+    groups = (sched.coordinator_group, *sched.zone_groups)
+    for g in groups:
+        assert torch.equal(td.get((g, "action")), ref.get((g, "action")))
+    # No log-probability anywhere in the decision's output, where the policy gives some.
+    lp = [k for k in ref.keys(True, True) if "log_prob" in str(k)]
+    assert lp and not [k for k in td.keys(True, True) if "log_prob" in str(k)]
+    assert all(m.return_log_prob for m in sched._sampling_modules)
+
+
 def test_shape_mismatch_is_a_clear_error(runs):
     sched = RLScheduler.from_run(runs["scmarl"])
     with pytest.raises(ValueError, match="3 zones × 21 nodes"):

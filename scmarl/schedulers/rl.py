@@ -43,12 +43,14 @@ coordinator observation whose joint action ``[c, a_1 … a_M]`` is split into th
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict
+from tensordict.nn import ProbabilisticTensorDictModule
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -212,6 +214,10 @@ class RLScheduler:
         self.run_dir = run_dir
         self.agents = trained.agents
         self.policy = trained.policy
+        # The policy's sampling modules, whose log-probabilities a decision does not need.
+        self._sampling_modules = [
+            m for m in self.policy.modules() if isinstance(m, ProbabilisticTensorDictModule)
+        ]
         self.transform = trained.transform
         self.algo: str = str(trained.config.algo)
         self.name = name or self.algo
@@ -357,7 +363,11 @@ class RLScheduler:
             The policy's output tensordict and the :class:`PolicyOutput`.
         """
         td = self.scale(observations.to(self.device))
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        with (
+            torch.no_grad(),
+            set_exploration_type(ExplorationType.DETERMINISTIC),
+            self._without_log_prob(),
+        ):
             td = self.policy(td)
         b = td.batch_size[0]
         c = td.get((self.coordinator_group, ACTION_KEY)).reshape(b, -1)[:, 0].to(torch.int64)
@@ -365,6 +375,19 @@ class RLScheduler:
         parts = [td.get((z, ACTION_KEY)).reshape(b, -1) for z in self.zone_groups]
         a = torch.cat(parts, -1).to(ASSEMBLY_DTYPE)
         return td, PolicyOutput(c, a * MM_PER_M)
+
+    @contextmanager
+    def _without_log_prob(self) -> Iterator[None]:
+        """The policy without the actions' log-probabilities (40 % of a small policy's time:
+        each builds the distribution's log-density), restored after."""
+        saved = [m.return_log_prob for m in self._sampling_modules]
+        try:
+            for m in self._sampling_modules:
+                m.return_log_prob = False
+            yield
+        finally:
+            for m, v in zip(self._sampling_modules, saved, strict=True):
+                m.return_log_prob = v
 
     def act_batch(
         self,
