@@ -133,6 +133,7 @@ def _bench_solver(args: argparse.Namespace) -> int:
         time_stepping=args.time_stepping,
         backend=args.backend,
         hydraulics=args.hydraulics,
+        solver_threads=args.solver_threads,
     )
     if args.json:
         print(json.dumps({"solver_benchmark": rows}, indent=2))
@@ -317,6 +318,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=["closed_form"],
         choices=HYDRAULICS_CHOICES,
         help="how the compiled integrator evaluates Se and K (tabulated: per-soil tables)",
+    )
+    solver.add_argument(
+        "--solver-threads",
+        type=positive_int,
+        default=1,
+        help="threads the compiled integrator spreads the columns over (SolverConfig.threads)",
     )
     solver.add_argument("--json", action="store_true", help="print one JSON object")
     solver.set_defaults(func=_bench_solver)

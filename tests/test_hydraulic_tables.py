@@ -277,3 +277,40 @@ def test_training_runs_choose_their_hydraulics():
     del saved["solver_hydraulics"]  # a checkpoint written before the option
     for h in ("tabulated", "closed_form"):
         assert resume_differences(saved, TrainConfig(**small, solver_hydraulics=h)) == []
+
+
+@pytest.mark.parametrize("hydraulics", ["closed_form", "tabulated"])
+def test_threads_over_columns_give_the_same_days_bit_for_bit(hydraulics):
+    """SolverConfig(threads=2) spreads the columns of a step over two threads: heads, balance,
+    substeps, solves and the EKF's tangent Jacobians equal one thread's, bit for bit, on mixed
+    soils, ponding storms and dry days; gradients (the recorded steps' replay) too."""
+    f = Field.lethbridge()
+    idx = torch.arange(48) % 3
+    soil, stress = f.soil_parameters().index(idx), f.stress_parameters().index(idx)
+    h0 = f.initial_heads()[idx] * torch.linspace(0.5, 3.0, 48, dtype=F64)[:, None]
+    days = [DailyForcing(0.0, 20.0, 6.0, 1.1), DailyForcing(420.0, 0.0, 2.0, 0.9)]
+    days += [DailyForcing(0.0, 0.0, 9.0, 1.2)]
+    runs = []
+    for threads in (1, 2):
+        solver = RichardsSolver(f.grid, SolverConfig(hydraulics=hydraulics, threads=threads))
+        h, outs = h0, []
+        for day in days:
+            out = solver.step(h, soil, stress, day, jacobian=True)
+            h = out.heads
+            outs.append(out)
+        hg = h0.clone().requires_grad_(True)
+        grad = torch.autograd.grad(solver.step(hg, soil, stress, days[0]).heads.sum(), hg)[0]
+        runs.append((outs, grad))
+    (a, ga), (b, gb) = runs
+    for x, y in zip(a, b, strict=True):
+        assert torch.equal(x.heads, y.heads) and torch.equal(x.jacobian, y.jacobian)
+        assert torch.equal(x.substeps, y.substeps) and torch.equal(x.newton_solves, y.newton_solves)
+        assert all(torch.equal(p, q) for p, q in zip(x.balance, y.balance, strict=True))
+    assert torch.equal(ga, gb)
+    assert float(a[1].balance.runoff.max()) > 0, "the storm must pond"
+
+
+def test_threads_must_be_a_positive_integer():
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match="threads must be an integer >= 1"):
+            SolverConfig(threads=bad)

@@ -11,7 +11,7 @@ Examples:
     ...                             baseline_columns=1, devices=("cpu",), progress=False)
     >>> sorted(rows[0])  # doctest: +NORMALIZE_WHITESPACE
     ['backend', 'baseline_zone_days_per_s', 'batch', 'device', 'dtype', 'hydraulics', 'ratio',
-     'seconds', 'time_stepping', 'zone_days_per_s']
+     'seconds', 'solver_threads', 'time_stepping', 'zone_days_per_s']
 """
 
 from __future__ import annotations
@@ -129,6 +129,7 @@ def run_solver_benchmark(
     time_stepping: Sequence[str] = (DEFAULT_TIME_STEPPING,),
     backend: str = DEFAULT_BACKEND,
     hydraulics: Sequence[str] = (DEFAULT_HYDRAULICS,),
+    solver_threads: int = 1,
 ) -> list[dict]:
     """Measure zone-days per second for every (device, dtype, batch) and the LSODA baseline.
 
@@ -137,6 +138,7 @@ def run_solver_benchmark(
         backend: the solver's backend (``"auto"``: compiled on the CPU, torch elsewhere).
         hydraulics: how the compiled integrator evaluates Se and K (``"closed_form"``,
             ``"tabulated"``); ``"tabulated"`` is skipped where the torch code runs.
+        solver_threads: the compiled integrator's threads over columns (``SolverConfig.threads``).
 
     Returns:
         One dict per configuration with keys ``batch, dtype, device, time_stepping, backend,
@@ -157,7 +159,13 @@ def run_solver_benchmark(
     ]
     rows = []
     for ts, hy, dev, dt, b in tqdm(combos, desc="solver benchmark", disable=not progress):
-        config = SolverConfig(compile=compile, time_stepping=ts, backend=backend, hydraulics=hy)
+        config = SolverConfig(
+            compile=compile,
+            time_stepping=ts,
+            backend=backend,
+            hydraulics=hy,
+            threads=solver_threads,
+        )
         seconds = time_torch_solver(b, getattr(torch, dt), dev, n_days, config)
         rate = b * n_days / seconds
         rows.append(
@@ -168,6 +176,7 @@ def run_solver_benchmark(
                 time_stepping=ts,
                 backend="numba" if uses_numba(config, dev) else "torch",
                 hydraulics=hy,
+                solver_threads=solver_threads,
                 seconds=seconds,
                 zone_days_per_s=rate,
                 baseline_zone_days_per_s=baseline_rate,

@@ -689,6 +689,237 @@ def uptake_feedback_rate(theta, pc, w, tp, vols):
 
 
 @numba.njit(**_JIT)
+def _day_outputs(c_n, nn, rec_cap, jac_flags):
+    """The output arrays of :func:`integrate_day` and whether any column wants a Jacobian."""
+    cap = max(rec_cap, 1)
+    want_jac = False
+    for c in range(c_n):
+        if jac_flags[c] != 0:
+            want_jac = True
+    out = (
+        np.empty((c_n, nn)),
+        np.zeros((7, c_n)),
+        np.zeros(c_n, dtype=np.int64),
+        np.zeros(c_n, dtype=np.int64),
+        np.zeros(c_n, dtype=np.int64),
+        np.zeros(c_n, dtype=np.int64),
+        np.zeros((c_n, cap)),
+        np.zeros((c_n, cap)),
+        np.zeros((c_n, cap), dtype=np.int64),
+        np.zeros((c_n, cap, nn)),
+        np.zeros((c_n if want_jac else 1, nn, nn)),
+    )
+    return out, want_jac
+
+
+@numba.njit(**_JIT)
+def _column_scratch(nn):
+    """One column's work arrays: the Newton rows, the tangent rows, the column constants, the
+    step's fluxes and 11 node vectors."""
+    return (
+        np.zeros((19, nn)),
+        np.zeros((4, nn)),
+        np.empty(_PC_SIZE),
+        np.empty(7),
+        np.empty((11, nn)),
+    )
+
+
+@numba.njit(**_JIT)
+def _integrate_column(
+    c, h0, soil_all, stress_all, weights, tp_all, ep_all, supply_all, top_all, bottom_all,
+    band_all, vols, dz, cfg, icfg, acfg, rec_cap, jac_flags, tables, table_info, table_of,
+    want_jac, out, scr,
+):  # fmt: skip
+    """Column ``c`` of :func:`integrate_day` into the outputs ``out`` (:func:`_day_outputs`),
+    with the work arrays ``scr`` (:func:`_column_scratch`; one set per thread)."""
+    nn = h0.shape[1]
+    xb = cfg[9]
+    input_end = cfg[10]
+    adaptive = icfg[0] == 1
+    spd, max_halv, max_sw, ticks = icfg[1], icfg[2], icfg[3], icfg[4]
+    max_up, iter_high = icfg[5], icfg[6]
+    tol_e, grow_below, shrink_above, feedback_limit = acfg[0], acfg[1], acfg[2], acfg[3]
+    end = spd * ticks
+    # Grid points around the end of the rain/irrigation window: large steps stop there, so
+    # the nominal step that straddles it is the same as in fixed stepping.
+    w_lo = int(math.floor(input_end * spd + 1e-9)) * ticks
+    w_hi = int(math.ceil(input_end * spd - 1e-9)) * ticks
+    day_per_tick = 1.0 / (spd * ticks)
+    h_out, sums, substeps, solves_out, status, n_rec = (
+        out[0],
+        out[1],
+        out[2],
+        out[3],
+        out[4],
+        out[5],
+    )
+    rec_dt, rec_share, rec_mode, rec_h, jac = out[6], out[7], out[8], out[9], out[10]
+    wk, tw, pc, fluxes = scr[0], scr[1], scr[2], scr[3]
+    v = scr[4]
+    h, h_new, theta, se, rate_h, rate_h0 = v[0], v[1], v[2], v[3], v[4], v[5]
+    rate_th, guess, h_old, th_old, se_old = v[6], v[7], v[8], v[9], v[10]
+    soil = soil_all[c]
+    stress = stress_all[c]
+    w = weights[c]
+    tp, ep, supply = tp_all[c], ep_all[c], supply_all[c]
+    top_fixed, bot_head = top_all[c], bottom_all[c]
+    column_constants(soil, stress, band_all[c], xb, pc)
+    ti = table_of[c]
+    tab = tables[max(ti, 0)]
+    if ti >= 0:
+        pc[_PC_TAB_BASE] = table_info[ti, 0]
+        pc[_PC_TAB_N] = table_info[ti, 1]
+    tr, ts, alpha, n = soil[0], soil[1], soil[2], soil[3]
+    m = 1.0 - 1.0 / n
+    for j in range(nn):
+        h[j] = h0[c, j]
+        if ti >= 0:
+            # θ(h) of the table, so that the storage change of the day's first step is
+            # measured with the same function as every other.
+            se_j, _, _, _, th_j, _, _ = _node_values(h[j], pc, tab, 0.0, False)
+            se[j] = se_j
+            theta[j] = th_j
+        else:
+            x = alpha * max(-h[j], 0.0)
+            p = math.exp(n * math.log(x)) if x > 0.0 else 0.0
+            se[j] = math.exp(-m * math.log1p(p))
+            theta[j] = tr + (ts - tr) * se[j]
+        rate_h[j] = 0.0
+        rate_h0[j] = 0.0
+    # Rates of the last two accepted steps (n_rates of them valid) and their lengths.
+    n_rates = 0
+    dt1 = 1.0
+    dt0 = 1.0
+    t = 0
+    level = 0
+    top_mode = _FLUX
+    tangent = jac_flags[c] != 0
+    phi = jac[c] if want_jac else jac[0]
+    if want_jac:  # identity where not wanted (never written where no column wants one)
+        for i in range(nn):
+            for j in range(nn):
+                phi[i, j] = 1.0 if i == j else 0.0
+    if adaptive:
+        q_pot0 = supply / input_end - ep
+        _explicit_rate(
+            h, theta, pc, tab, w, tp, q_pot0, vols, dz, top_fixed, bot_head, cfg[1], wk,
+            rate_th,
+        )  # fmt: skip
+    while t < end:
+        if adaptive and level < 0 and feedback_limit > 0.0:
+            # A long step may not let the uptake feedback grow by more than the limit.
+            lam = uptake_feedback_rate(theta, pc, w, tp, vols)
+            while level < 0 and (ticks << (-level)) * day_per_tick * lam > feedback_limit:
+                level += 1
+        if level >= 0:
+            dt_ticks = ticks >> level
+        else:
+            dt_ticks = ticks << (-level)
+        clipped = False
+        if level < 0:
+            stop = end
+            if t < w_lo:
+                stop = w_lo
+            elif t < w_hi:
+                stop = w_hi
+            if t + dt_ticks > stop:
+                dt_ticks = stop - t
+                clipped = True
+        t_start = t * day_per_tick
+        dt = dt_ticks * day_per_tick
+        overlap = max(min(t_start + dt, input_end) - t_start, 0.0)
+        share = overlap / (dt * input_end)
+        supply_rate = supply * share
+        # Newton's first iterate: quadratic extrapolation of the last two steps (linear
+        # after one, h_old after none).
+        curv_w = 0.0
+        if n_rates >= 2:
+            curv_w = dt * 0.5 * (dt1 + dt) / (0.5 * (dt1 + dt0))
+        for j in range(nn):
+            h_old[j] = h[j]
+            th_old[j] = theta[j]
+            se_old[j] = se[j]
+            guess[j] = h[j] + rate_h[j] * dt + curv_w * (rate_h[j] - rate_h0[j])
+        ok, new_mode, s = _solve_step(
+            h_old, th_old, se_old, guess, dt, supply_rate, ep, top_fixed, bot_head, pc, tab, w,
+            tp, vols, dz, cfg, max_sw, top_mode, h_new, wk, fluxes,
+        )  # fmt: skip
+        solves_out[c] += s
+        if not ok:
+            # Newton failed: halve the step (below the nominal one if need be).
+            level += 1
+            if level > max_halv:
+                status[c] = STATUS_TOO_MANY_HALVINGS
+                break
+            for j in range(nn):
+                rate_h[j] = 0.0
+            n_rates = 0
+            continue
+        err = 0.0
+        if adaptive:
+            th_new = wk[6]
+            for j in range(nn):
+                e = 0.5 * abs(th_new[j] - th_old[j] - dt * rate_th[j])
+                if e > err:
+                    err = e
+            if level < 0 and err > tol_e:
+                level += 1  # a step longer than the nominal one is too inaccurate: redo
+                continue
+        t += dt_ticks
+        if level > 0:
+            # Step back up when the next, doubled step stays aligned.
+            if t % (2 * dt_ticks) == 0:
+                level -= 1
+        elif adaptive and not clipped:
+            if err <= grow_below * tol_e and s < iter_high and level > -max_up:
+                if t % ticks == 0:
+                    level -= 1
+            elif level < 0 and (err > shrink_above * tol_e or s >= iter_high):
+                level += 1
+        # Accepted step.
+        se_n, th_n = wk[4], wk[6]
+        for j in range(nn):
+            rate_h0[j] = rate_h[j]
+            rate_h[j] = (h_new[j] - h_old[j]) / dt
+            rate_th[j] = (th_n[j] - th_old[j]) / dt
+            h[j] = h_new[j]
+            theta[j] = th_n[j]
+            se[j] = se_n[j]
+        for i in range(7):
+            sums[i, c] += fluxes[i]
+        if tangent:
+            _tangent_step(
+                h_new, h_old, th_old, wk[16], dt, supply_rate - ep, ep, new_mode, top_fixed,
+                bot_head, pc, tab, w, tp, vols, dz, cfg[1], wk, phi, tw,
+            )  # fmt: skip
+        if rec_cap > 0:
+            r = substeps[c]
+            if r >= rec_cap:
+                status[c] = STATUS_RECORDS_FULL
+                break
+            rec_dt[c, r] = dt
+            rec_share[c, r] = share
+            rec_mode[c, r] = new_mode
+            for j in range(nn):
+                rec_h[c, r, j] = h_new[j]
+            n_rec[c] = r + 1
+        substeps[c] += 1
+        n_rates = min(n_rates + 1, 2)
+        dt0 = dt1
+        dt1 = dt
+        top_mode = new_mode
+        if adaptive and t_start < input_end <= t_start + dt < 1.0:
+            # The forcing changes at the end of the input window: restart the predictor.
+            _explicit_rate(
+                h, theta, pc, tab, w, tp, -ep, vols, dz, top_fixed, bot_head, cfg[1], wk,
+                rate_th,
+            )  # fmt: skip
+    for j in range(nn):
+        h_out[c, j] = h[j]
+
+
+@numba.njit(**_JIT)
 def integrate_day(
     h0, soil_all, stress_all, weights, tp_all, ep_all, supply_all, top_all, bottom_all,
     band_all, vols, dz, cfg, icfg, acfg, rec_cap, jac_flags, tables, table_info, table_of,
@@ -723,210 +954,34 @@ def integrate_day(
         (identity where not wanted))
     """
     c_n, nn = h0.shape
-    xb = cfg[9]
-    input_end = cfg[10]
-    adaptive = icfg[0] == 1
-    spd, max_halv, max_sw, ticks = icfg[1], icfg[2], icfg[3], icfg[4]
-    max_up, iter_high = icfg[5], icfg[6]
-    tol_e, grow_below, shrink_above, feedback_limit = acfg[0], acfg[1], acfg[2], acfg[3]
-    end = spd * ticks
-    # Grid points around the end of the rain/irrigation window: large steps stop there, so
-    # the nominal step that straddles it is the same as in fixed stepping.
-    w_lo = int(math.floor(input_end * spd + 1e-9)) * ticks
-    w_hi = int(math.ceil(input_end * spd - 1e-9)) * ticks
-    day_per_tick = 1.0 / (spd * ticks)
-    h_out = np.empty_like(h0)
-    sums = np.zeros((7, c_n))
-    substeps = np.zeros(c_n, dtype=np.int64)
-    solves_out = np.zeros(c_n, dtype=np.int64)
-    status = np.zeros(c_n, dtype=np.int64)
-    n_rec = np.zeros(c_n, dtype=np.int64)
-    cap = max(rec_cap, 1)
-    rec_dt = np.zeros((c_n, cap))
-    rec_share = np.zeros((c_n, cap))
-    rec_mode = np.zeros((c_n, cap), dtype=np.int64)
-    rec_h = np.zeros((c_n, cap, nn))
-    wk = np.zeros((19, nn))
-    tw = np.zeros((4, nn))
-    want_jac = False
+    out, want_jac = _day_outputs(c_n, nn, rec_cap, jac_flags)
+    scr = _column_scratch(nn)
     for c in range(c_n):
-        if jac_flags[c] != 0:
-            want_jac = True
-    jac = np.zeros((c_n if want_jac else 1, nn, nn))
-    h = np.empty(nn)
-    h_new = np.empty(nn)
-    theta = np.empty(nn)
-    se = np.empty(nn)
-    rate_h = np.empty(nn)
-    rate_h0 = np.empty(nn)
-    rate_th = np.empty(nn)
-    guess = np.empty(nn)
-    fluxes = np.empty(7)
-    h_old = np.empty(nn)
-    th_old = np.empty(nn)
-    se_old = np.empty(nn)
-    pc = np.empty(_PC_SIZE)
-    for c in range(c_n):
-        soil = soil_all[c]
-        stress = stress_all[c]
-        w = weights[c]
-        tp, ep, supply = tp_all[c], ep_all[c], supply_all[c]
-        top_fixed, bot_head = top_all[c], bottom_all[c]
-        column_constants(soil, stress, band_all[c], xb, pc)
-        ti = table_of[c]
-        tab = tables[max(ti, 0)]
-        if ti >= 0:
-            pc[_PC_TAB_BASE] = table_info[ti, 0]
-            pc[_PC_TAB_N] = table_info[ti, 1]
-        tr, ts, alpha, n = soil[0], soil[1], soil[2], soil[3]
-        m = 1.0 - 1.0 / n
-        for j in range(nn):
-            h[j] = h0[c, j]
-            if ti >= 0:
-                # θ(h) of the table, so that the storage change of the day's first step is
-                # measured with the same function as every other.
-                se_j, _, _, _, th_j, _, _ = _node_values(h[j], pc, tab, 0.0, False)
-                se[j] = se_j
-                theta[j] = th_j
-            else:
-                x = alpha * max(-h[j], 0.0)
-                p = math.exp(n * math.log(x)) if x > 0.0 else 0.0
-                se[j] = math.exp(-m * math.log1p(p))
-                theta[j] = tr + (ts - tr) * se[j]
-            rate_h[j] = 0.0
-            rate_h0[j] = 0.0
-        # Rates of the last two accepted steps (n_rates of them valid) and their lengths.
-        n_rates = 0
-        dt1 = 1.0
-        dt0 = 1.0
-        t = 0
-        level = 0
-        top_mode = _FLUX
-        tangent = jac_flags[c] != 0
-        phi = jac[c if want_jac else 0]
-        for i in range(nn):
-            for j in range(nn):
-                phi[i, j] = 1.0 if i == j else 0.0
-        if adaptive:
-            q_pot0 = supply / input_end - ep
-            _explicit_rate(
-                h, theta, pc, tab, w, tp, q_pot0, vols, dz, top_fixed, bot_head, cfg[1], wk,
-                rate_th,
-            )  # fmt: skip
-        while t < end:
-            if adaptive and level < 0 and feedback_limit > 0.0:
-                # A long step may not let the uptake feedback grow by more than the limit.
-                lam = uptake_feedback_rate(theta, pc, w, tp, vols)
-                while level < 0 and (ticks << (-level)) * day_per_tick * lam > feedback_limit:
-                    level += 1
-            if level >= 0:
-                dt_ticks = ticks >> level
-            else:
-                dt_ticks = ticks << (-level)
-            clipped = False
-            if level < 0:
-                stop = end
-                if t < w_lo:
-                    stop = w_lo
-                elif t < w_hi:
-                    stop = w_hi
-                if t + dt_ticks > stop:
-                    dt_ticks = stop - t
-                    clipped = True
-            t_start = t * day_per_tick
-            dt = dt_ticks * day_per_tick
-            overlap = max(min(t_start + dt, input_end) - t_start, 0.0)
-            share = overlap / (dt * input_end)
-            supply_rate = supply * share
-            # Newton's first iterate: quadratic extrapolation of the last two steps (linear
-            # after one, h_old after none).
-            curv_w = 0.0
-            if n_rates >= 2:
-                curv_w = dt * 0.5 * (dt1 + dt) / (0.5 * (dt1 + dt0))
-            for j in range(nn):
-                h_old[j] = h[j]
-                th_old[j] = theta[j]
-                se_old[j] = se[j]
-                guess[j] = h[j] + rate_h[j] * dt + curv_w * (rate_h[j] - rate_h0[j])
-            ok, new_mode, s = _solve_step(
-                h_old, th_old, se_old, guess, dt, supply_rate, ep, top_fixed, bot_head, pc, tab, w,
-                tp, vols, dz, cfg, max_sw, top_mode, h_new, wk, fluxes,
-            )  # fmt: skip
-            solves_out[c] += s
-            if not ok:
-                # Newton failed: halve the step (below the nominal one if need be).
-                level += 1
-                if level > max_halv:
-                    status[c] = STATUS_TOO_MANY_HALVINGS
-                    break
-                for j in range(nn):
-                    rate_h[j] = 0.0
-                n_rates = 0
-                continue
-            err = 0.0
-            if adaptive:
-                th_new = wk[6]
-                for j in range(nn):
-                    e = 0.5 * abs(th_new[j] - th_old[j] - dt * rate_th[j])
-                    if e > err:
-                        err = e
-                if level < 0 and err > tol_e:
-                    level += 1  # a step longer than the nominal one is too inaccurate: redo
-                    continue
-            t += dt_ticks
-            if level > 0:
-                # Step back up when the next, doubled step stays aligned.
-                if t % (2 * dt_ticks) == 0:
-                    level -= 1
-            elif adaptive and not clipped:
-                if err <= grow_below * tol_e and s < iter_high and level > -max_up:
-                    if t % ticks == 0:
-                        level -= 1
-                elif level < 0 and (err > shrink_above * tol_e or s >= iter_high):
-                    level += 1
-            # Accepted step.
-            se_n, th_n = wk[4], wk[6]
-            for j in range(nn):
-                rate_h0[j] = rate_h[j]
-                rate_h[j] = (h_new[j] - h_old[j]) / dt
-                rate_th[j] = (th_n[j] - th_old[j]) / dt
-                h[j] = h_new[j]
-                theta[j] = th_n[j]
-                se[j] = se_n[j]
-            for i in range(7):
-                sums[i, c] += fluxes[i]
-            if tangent:
-                _tangent_step(
-                    h_new, h_old, th_old, wk[16], dt, supply_rate - ep, ep, new_mode, top_fixed,
-                    bot_head, pc, tab, w, tp, vols, dz, cfg[1], wk, phi, tw,
-                )  # fmt: skip
-            if rec_cap > 0:
-                r = substeps[c]
-                if r >= rec_cap:
-                    status[c] = STATUS_RECORDS_FULL
-                    break
-                rec_dt[c, r] = dt
-                rec_share[c, r] = share
-                rec_mode[c, r] = new_mode
-                for j in range(nn):
-                    rec_h[c, r, j] = h_new[j]
-                n_rec[c] = r + 1
-            substeps[c] += 1
-            n_rates = min(n_rates + 1, 2)
-            dt0 = dt1
-            dt1 = dt
-            top_mode = new_mode
-            if adaptive and t_start < input_end <= t_start + dt < 1.0:
-                # The forcing changes at the end of the input window: restart the predictor.
-                _explicit_rate(
-                    h, theta, pc, tab, w, tp, -ep, vols, dz, top_fixed, bot_head, cfg[1], wk,
-                    rate_th,
-                )  # fmt: skip
-        for j in range(nn):
-            h_out[c, j] = h[j]
-    return (
-        h_out, sums, substeps, solves_out, status, n_rec, rec_dt, rec_share, rec_mode, rec_h, jac,
-    )  # fmt: skip
+        _integrate_column(
+            c, h0, soil_all, stress_all, weights, tp_all, ep_all, supply_all, top_all,
+            bottom_all, band_all, vols, dz, cfg, icfg, acfg, rec_cap, jac_flags, tables,
+            table_info, table_of, want_jac, out, scr,
+        )  # fmt: skip
+    return out
+
+
+@numba.njit(parallel=True, **_JIT)
+def integrate_day_parallel(
+    h0, soil_all, stress_all, weights, tp_all, ep_all, supply_all, top_all, bottom_all,
+    band_all, vols, dz, cfg, icfg, acfg, rec_cap, jac_flags, tables, table_info, table_of,
+):  # fmt: skip
+    """:func:`integrate_day` with the columns spread over numba's threads (each column's
+    arithmetic is the same, so the results are too, bit for bit)."""
+    c_n, nn = h0.shape
+    out, want_jac = _day_outputs(c_n, nn, rec_cap, jac_flags)
+    for c in numba.prange(c_n):
+        scr = _column_scratch(nn)
+        _integrate_column(
+            c, h0, soil_all, stress_all, weights, tp_all, ep_all, supply_all, top_all,
+            bottom_all, band_all, vols, dz, cfg, icfg, acfg, rec_cap, jac_flags, tables,
+            table_info, table_of, want_jac, out, scr,
+        )  # fmt: skip
+    return out
 
 
 @numba.njit(**_JIT)

@@ -97,6 +97,12 @@ _TICKS = 1 << 20  # sub-step bookkeeping in integer ticks per nominal step (exac
 _FLUX, _SATURATED, _DRY, _NO_EVAPORATION = 0, 1, 2, 3
 
 
+#: Columns from which ``SolverConfig(threads > 1)`` spreads a step's columns over threads (the
+#: compiled integrator's ``integrate_day_parallel``): below it the threads' start-up costs more
+#: than it saves.
+PARALLEL_MIN_COLUMNS = 32
+
+
 def numba_available() -> bool:
     """Whether the compiled CPU integrator (numba) can be imported."""
     try:
@@ -897,8 +903,14 @@ class RichardsSolver:
             if jac_mask is None
             else jac_mask.cpu().numpy().astype(np.int64)
         )
+        integrate = ci.integrate_day
+        if cfg.threads > 1 and c >= PARALLEL_MIN_COLUMNS:
+            import numba
+
+            numba.set_num_threads(min(cfg.threads, numba.config.NUMBA_NUM_THREADS))
+            integrate = ci.integrate_day_parallel
         while True:
-            out = ci.integrate_day(
+            out = integrate(
                 h_in,
                 soil,
                 stress,

@@ -102,6 +102,10 @@ class SolverConfig:
         h_crit: evaporation-limiting surface head [m].
         input_hours: hours over which the day's rain and irrigation fall (from 00:00).
         max_bc_switches: top-boundary switches tried within one step before halving it.
+        threads: threads the compiled integrator spreads a step's columns over (from 32
+            columns; 1: one thread). The results are the same bit for bit. Opt-in: numba's
+            OpenMP threads do not survive a ``fork`` of the process, and other threading
+            layers abort on concurrent calls.
         validate: check the inputs (finite, non-negative, shapes); costs a device sync on GPU.
         compile: fuse the residual/Jacobian evaluation with ``torch.compile`` (torch backend;
             needs a C++ compiler on CPU; the first call of each batch size pays the compilation).
@@ -125,6 +129,7 @@ class SolverConfig:
     h_crit: float = DEFAULT_H_CRIT
     input_hours: float = DEFAULT_INPUT_HOURS
     max_bc_switches: int = 4
+    threads: int = 1
     validate: bool = True
     compile: bool = False
 
@@ -163,6 +168,8 @@ class SolverConfig:
             raise ValueError(f"input_hours must lie in (0, 24], got {self.input_hours}")
         if not self.h_crit < 0:
             raise ValueError(f"h_crit must be negative, got {self.h_crit}")
+        if isinstance(self.threads, bool) or int(self.threads) != self.threads or self.threads < 1:
+            raise ValueError(f"threads must be an integer >= 1, got {self.threads!r}")
         if self.max_newton_iter < 1 or self.max_halvings < 0 or self.max_bc_switches < 1:
             raise ValueError("max_newton_iter, max_bc_switches must be >= 1, max_halvings >= 0")
         if self.newton_tol is not None and not (
