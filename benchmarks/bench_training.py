@@ -57,6 +57,8 @@ def main() -> None:
         overrides["episode_days"] = args.episode_days
     if args.epochs is not None:
         overrides["epochs"] = args.epochs
+    # The run folder (CSV log, checkpoints) is the trainer's cost to time, not an output.
+    scratch = tempfile.TemporaryDirectory(prefix="bench_training_")
     cfg = TrainConfig.from_profile(
         args.profile,
         algo=args.algo,
@@ -66,7 +68,7 @@ def main() -> None:
         compile_solver=args.compile,
         num_threads=args.threads,
         device=args.device,
-        out_dir=tempfile.mkdtemp(prefix="bench_training_"),
+        out_dir=scratch.name,
         logger="csv",
         progress=False,
         **overrides,
@@ -111,6 +113,7 @@ def main() -> None:
         wall = time.perf_counter() - t0
     finally:
         trainer.build_agents, trainer.episode_metrics = build_agents, episode_metrics
+        scratch.cleanup()
     h = result.history
     policy = [b - a for a, b in zip([0.0, *policy_marks], policy_marks, strict=False)]
     # Wall time per update as the trainer lives it (logging and checkpoints included).
