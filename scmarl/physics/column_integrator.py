@@ -746,17 +746,8 @@ def _integrate_column(
     w_lo = int(math.floor(input_end * spd + 1e-9)) * ticks
     w_hi = int(math.ceil(input_end * spd - 1e-9)) * ticks
     day_per_tick = 1.0 / (spd * ticks)
-    h_out, sums, substeps, solves_out, status, n_rec = (
-        out[0],
-        out[1],
-        out[2],
-        out[3],
-        out[4],
-        out[5],
-    )
-    rec_dt, rec_share, rec_mode, rec_h, jac = out[6], out[7], out[8], out[9], out[10]
-    wk, tw, pc, fluxes = scr[0], scr[1], scr[2], scr[3]
-    v = scr[4]
+    h_out, sums, substeps, solves_out, status, n_rec, rec_dt, rec_share, rec_mode, rec_h, jac = out
+    wk, tw, pc, fluxes, v = scr
     h, h_new, theta, se, rate_h, rate_h0 = v[0], v[1], v[2], v[3], v[4], v[5]
     rate_th, guess, h_old, th_old, se_old = v[6], v[7], v[8], v[9], v[10]
     soil = soil_all[c]

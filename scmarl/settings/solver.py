@@ -148,8 +148,8 @@ class SolverConfig:
         object.__setattr__(self, "steps_per_day", int(spd))
         if self.backend not in BACKEND_CHOICES:
             raise ValueError(f"backend must be one of {BACKEND_CHOICES}, got {self.backend!r}")
+        torch_only = self.backend == "torch" or self.compile
         if self.hydraulics is None:
-            torch_only = self.backend == "torch" or self.compile
             object.__setattr__(
                 self, "hydraulics", "closed_form" if torch_only else DEFAULT_HYDRAULICS
             )
@@ -157,7 +157,7 @@ class SolverConfig:
             raise ValueError(
                 f"hydraulics must be one of {HYDRAULICS_CHOICES}, got {self.hydraulics!r}"
             )
-        if self.hydraulics == "tabulated" and (self.backend == "torch" or self.compile):
+        if self.hydraulics == "tabulated" and torch_only:
             raise ValueError(
                 "hydraulics='tabulated' is an option of the compiled CPU integrator; the torch "
                 "backend (and compile=True) evaluates the closed forms: use 'closed_form'"
